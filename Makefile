@@ -1,0 +1,42 @@
+# `make demo` and `make test` work on a fresh machine: each creates .venv and installs what it needs.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+DAQ    := $(VENV)/bin/daq
+STAMP  := $(VENV)/.installed
+# Debian packages the firmware build and its simulator tests need.
+APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev
+
+.PHONY: all venv demo test test-all bench firmware firmware-deps clean
+
+all: test
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+firmware-deps:
+	@scripts/ensure-apt.sh $(APT_FIRMWARE)
+
+firmware: firmware-deps
+	@if [ -f firmware/Makefile ]; then $(MAKE) -C firmware; fi
+
+demo: $(STAMP)
+	$(DAQ) demo --out runs/demo
+
+test: $(STAMP) firmware
+	$(PY) -m pytest -q
+
+test-all: $(STAMP) firmware
+	$(PY) -m pytest -q -m ''
+
+bench: $(STAMP)
+	$(PY) -m pip install -q -e '.[test,bench]'
+	@set -e; for b in bench/*.py; do echo "== $$b"; $(PY) $$b; done
+
+clean:
+	rm -rf $(VENV) firmware/build .pytest_cache
