@@ -29,7 +29,7 @@ demo: $(STAMP)
 	$(DAQ) demo --out runs/demo
 
 test: $(STAMP) firmware
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 test-all: $(STAMP) firmware
 	$(PY) -m pytest -q -m ''
