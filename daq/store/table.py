@@ -1,0 +1,195 @@
+"""The measurement table: one row per RSSI sample, the interface between acquisition and analysis.
+
+Required columns (SI units in the names): `t_s` (seconds), `rx_x_m`, `rx_y_m`, `tx_x_m`, `tx_y_m`
+(metres, floor-plan frame) and `rssi_dbm` (dBm; NaN = packet lost / no signal field). Optional
+columns have fixed dtypes (`OPTIONAL_COLUMNS`); any other column is kept as it is.
+
+Files: `.csv`, `.parquet` (also `.pq`), or a run directory / `journal.jsonl` (the journal is
+converted to rows by `daq.store.export`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REQUIRED_COLUMNS: tuple[str, ...] = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
+
+OPTIONAL_COLUMNS: dict[str, str] = {
+    "route": "str",
+    "tx_id": "str",
+    "rx_id": "str",
+    "rx_heading_deg": "float64",
+    "antenna": "str",
+    "channel_mhz": "float64",
+    "seq": "Int64",
+    "tx_z_m": "float64",
+    "rx_z_m": "float64",
+    "step_id": "str",
+    "tx_heading_deg": "float64",
+    "noise_dbm": "float64",
+}
+
+# Columns that must be finite in every row (a sample without a time or position is unusable).
+_FINITE_COLUMNS = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
+# Physically plausible received power; anything outside is a unit or parsing mistake.
+RSSI_RANGE_DBM = (-200.0, 60.0)
+
+_CSV_SUFFIXES = {".csv"}
+_PARQUET_SUFFIXES = {".parquet", ".pq"}
+
+
+class TableError(ValueError):
+    """A measurement table is malformed; the message names the source and the column/row."""
+
+
+def _first_bad_row(df: pd.DataFrame, mask: np.ndarray) -> tuple[object, object]:
+    position = int(np.flatnonzero(mask)[0])
+    return df.index[position], position
+
+
+def _to_numeric(df: pd.DataFrame, column: str, source: str) -> pd.Series:
+    raw = df[column]
+    values = pd.to_numeric(raw, errors="coerce")
+    # A value that was present but did not parse (not a blank cell) is an error, not a NaN.
+    bad = values.isna().to_numpy() & raw.notna().to_numpy()
+    if raw.dtype == object or pd.api.types.is_string_dtype(raw.dtype):
+        blank = raw.astype("str").str.strip().isin(["", "nan", "NaN", "None"]).to_numpy()
+        bad &= ~blank
+    if bad.any():
+        label, position = _first_bad_row(df, bad)
+        raise TableError(
+            f"{source}: column {column!r} must be numeric; row {position} (index {label!r}) "
+            f"holds {raw.iloc[position]!r}"
+        )
+    return values.astype("float64")
+
+
+def validate_measurement_table(df: pd.DataFrame, *, source: str = "<table>") -> pd.DataFrame:
+    """Check and normalise a measurement table; returns a new frame with canonical dtypes.
+
+    Required columns come first in their canonical order, then the optional ones present, then
+    any extra columns unchanged. Raises `TableError` naming `source` and the offending
+    column/row; the input frame is never modified.
+    """
+    if not isinstance(df, pd.DataFrame):
+        raise TableError(f"{source}: expected a pandas DataFrame, got {type(df).__name__}")
+    duplicated = sorted({c for c in df.columns if list(df.columns).count(c) > 1}, key=str)
+    if duplicated:
+        raise TableError(f"{source}: duplicate column(s) {duplicated}")
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise TableError(
+            f"{source}: missing required column(s) {missing}; a measurement table needs "
+            f"{list(REQUIRED_COLUMNS)} (units in the names: seconds, metres, dBm)"
+        )
+    out: dict[str, pd.Series] = {}
+    for column in REQUIRED_COLUMNS:
+        values = _to_numeric(df, column, source)
+        if column in _FINITE_COLUMNS:
+            bad = ~np.isfinite(values.to_numpy())
+            if bad.any():
+                label, position = _first_bad_row(df, bad)
+                raise TableError(
+                    f"{source}: column {column!r} must be finite in every row; row {position} "
+                    f"(index {label!r}) holds {df[column].iloc[position]!r}"
+                )
+        else:
+            array = values.to_numpy()
+            lo, hi = RSSI_RANGE_DBM
+            bad = np.isinf(array) | (np.isfinite(array) & ((array < lo) | (array > hi)))
+            if bad.any():
+                label, position = _first_bad_row(df, bad)
+                raise TableError(
+                    f"{source}: column 'rssi_dbm' row {position} (index {label!r}) holds "
+                    f"{df[column].iloc[position]!r}, outside the plausible range {lo}..{hi} dBm "
+                    f"(is it in dBm? use NaN for a lost packet)"
+                )
+        out[column] = values
+    for column, dtype in OPTIONAL_COLUMNS.items():
+        if column not in df.columns:
+            continue
+        if dtype == "str":
+            raw = df[column]
+            text = raw.astype("str")
+            out[column] = text.where(raw.notna(), np.nan).astype("str")
+        elif dtype == "Int64":
+            values = _to_numeric(df, column, source)
+            array = values.to_numpy()
+            bad = ~np.isnan(array) & ~(np.isfinite(array) & (array == np.round(array)))
+            if bad.any():
+                label, position = _first_bad_row(df, bad)
+                raise TableError(
+                    f"{source}: column {column!r} must hold integers; row {position} "
+                    f"(index {label!r}) holds {df[column].iloc[position]!r}"
+                )
+            out[column] = values.astype("Int64")
+        else:
+            out[column] = _to_numeric(df, column, source)
+    for column in df.columns:
+        if column not in out:
+            out[column] = df[column]
+    result = pd.DataFrame(out)
+    result.index = pd.RangeIndex(len(result))
+    return result
+
+
+def _suffix(path: Path) -> str:
+    return path.suffix.lower()
+
+
+def read_measurement_table(path: str | Path) -> pd.DataFrame:
+    """Read and validate a measurement table from `.csv`, `.parquet`, or a run directory.
+
+    A run directory (or its `journal.jsonl`) is converted from the journal's documents.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such measurement table or run directory")
+    if path.is_dir() or path.name.endswith(".jsonl"):
+        from daq.store.export import journal_table
+
+        return validate_measurement_table(journal_table(path), source=str(path))
+    suffix = _suffix(path)
+    try:
+        if suffix in _CSV_SUFFIXES:
+            df = pd.read_csv(path)
+        elif suffix in _PARQUET_SUFFIXES:
+            df = pd.read_parquet(path)
+        else:
+            raise TableError(
+                f"{path}: unknown table format {suffix or '(no extension)'!r}; "
+                f"use .csv, .parquet or a run directory"
+            )
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
+        if isinstance(exc, TableError):
+            raise
+        raise TableError(f"{path}: cannot read as a measurement table: {exc}") from exc
+    return validate_measurement_table(df, source=str(path))
+
+
+def write_measurement_table(df: pd.DataFrame, path: str | Path) -> None:
+    """Validate `df` and write it to `path` by extension (`.csv` or `.parquet`/`.pq`).
+
+    The file is written to a temporary sibling and renamed, so a reader never sees half a file.
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    if suffix not in _CSV_SUFFIXES | _PARQUET_SUFFIXES:
+        raise TableError(
+            f"{path}: unknown table format {suffix or '(no extension)'!r}; use .csv or .parquet"
+        )
+    table = validate_measurement_table(df, source=str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        if suffix in _CSV_SUFFIXES:
+            table.to_csv(tmp, index=False)
+        else:
+            table.to_parquet(tmp, index=False)
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
