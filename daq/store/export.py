@@ -1,0 +1,97 @@
+"""Journal -> measurement table (one row per RSSI sample), and exports to Parquet/CSV.
+
+A resumed run is exported together with the runs it resumes (found as sibling run directories),
+so the table covers the whole campaign. Only events of steps that have a `step_done` in the same
+run are exported: an interrupted step is redone by the resume and must not appear twice.
+`t_s` is seconds since the start of the earliest run of the chain.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from daq.store.journal import Journal, JournalError, journal_path, read_journal
+from daq.store.table import REQUIRED_COLUMNS, write_measurement_table
+
+RSSI_STREAM = "rssi"
+FORMATS = ("parquet", "csv")
+
+
+def run_chain(run: str | Path) -> list[Journal]:
+    """The journals of `run` and of every run it (transitively) resumes, oldest first."""
+    first = read_journal(run)
+    runs_root = journal_path(run).parent.parent
+    chain = [first]
+    seen = {first.uid}
+    queue = list(first.start.get("resumes", []))
+    while queue:
+        uid = queue.pop()
+        if uid in seen:
+            continue
+        seen.add(uid)
+        candidate = runs_root / uid
+        if not journal_path(candidate).exists():
+            raise JournalError(
+                f"{journal_path(run)}: resumes run {uid!r}, but {candidate} holds no journal; "
+                f"keep resumed runs next to each other"
+            )
+        journal = read_journal(candidate)
+        chain.append(journal)
+        queue.extend(journal.start.get("resumes", []))
+    chain.sort(key=lambda j: float(j.start["time"]))
+    return chain
+
+
+def _rows(journal: Journal, t0_s: float, include_partial: bool) -> list[dict[str, Any]]:
+    done = set(journal.done_step_ids())
+    rows = []
+    for event in journal.events(RSSI_STREAM):
+        step_id = event.get("step_id")
+        if not include_partial and step_id is not None and step_id not in done:
+            continue
+        row = dict(event["data"])
+        stamp = event["timestamps"].get("rssi_dbm", event["time"])
+        row["t_s"] = float(stamp) - t0_s
+        row["step_id"] = step_id
+        row["run_uid"] = journal.uid
+        rows.append(row)
+    return rows
+
+
+def journal_table(run: str | Path, *, include_partial: bool = False) -> pd.DataFrame:
+    """The measurement table of a run directory (with the runs it resumes), unvalidated.
+
+    `include_partial` also keeps events of steps without `step_done` (e.g. to inspect a crash).
+    """
+    chain = run_chain(run)
+    t0_s = float(chain[0].start["time"])
+    rows: list[dict[str, Any]] = []
+    for journal in chain:
+        rows.extend(_rows(journal, t0_s, include_partial))
+    if not rows:
+        return pd.DataFrame({c: np.array([], dtype=float) for c in REQUIRED_COLUMNS})
+    df = pd.DataFrame(rows)
+    if "rssi_dbm" in df:
+        df["rssi_dbm"] = pd.to_numeric(df["rssi_dbm"], errors="coerce")  # JSON null = lost
+    df = df.sort_values("t_s", kind="stable").reset_index(drop=True)
+    return df
+
+
+def export_run(run: str | Path, out: str | Path, *, fmt: str | None = None) -> int:
+    """Write the measurement table of `run` to `out` (`parquet` or `csv`); returns the row count."""
+    out = Path(out)
+    if fmt is None:
+        fmt = out.suffix.lower().lstrip(".") or "parquet"
+        fmt = "parquet" if fmt == "pq" else fmt
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; use one of {FORMATS}")
+    wanted = {"parquet": (".parquet", ".pq"), "csv": (".csv",)}[fmt]
+    if out.suffix.lower() not in wanted:
+        raise ValueError(f"{out}: a {fmt} export must end in {' or '.join(wanted)}")
+    df = journal_table(run)
+    write_measurement_table(df, out)
+    return len(df)

@@ -1,0 +1,236 @@
+"""The run journal: append-only JSON Lines, one document per line, the source of truth of a run.
+
+Durability policy: every document is flushed to the OS as it is written; the file is fsynced at
+every checkpoint, whenever unsynced data is older than `fsync_interval_s` (2 s; a background
+thread covers quiet periods) and at close. A reader tolerates one torn last line (a crash
+mid-write) and reports it; any other unreadable line is an error naming its line number.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import json
+import os
+import threading
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from daq.store.documents import DocumentError, check_document
+
+JOURNAL_NAME = "journal.jsonl"
+FSYNC_INTERVAL_S = 2.0
+
+
+class JournalError(RuntimeError):
+    """The journal cannot be written or read."""
+
+
+class JournalDiskFull(JournalError):
+    """The disk (or quota) is full: nothing more can be recorded."""
+
+
+def journal_path(run: str | Path) -> Path:
+    """The journal file of a run directory (or the path itself if it is a journal file)."""
+    run = Path(run)
+    return run / JOURNAL_NAME if run.is_dir() or not run.suffix else run
+
+
+def _fsync(stream: IO[bytes]) -> None:
+    try:
+        descriptor = stream.fileno()
+    except (io.UnsupportedOperation, AttributeError):  # an in-memory stream: nothing to sync
+        return
+    os.fsync(descriptor)
+
+
+class JournalWriter:
+    """Append documents to a journal file with the fsync policy above. Thread-safe."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        fsync_interval_s: float = FSYNC_INTERVAL_S,
+        stream: IO[bytes] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.fsync_interval_s = float(fsync_interval_s)
+        self._lock = threading.Lock()
+        try:
+            if stream is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: IO[bytes] = stream if stream is not None else open(self.path, "ab")
+        except OSError as exc:
+            raise self._error("open", exc) from exc
+        self._dirty_since: float | None = None
+        self._closed = False
+        self.documents_written = 0
+        self.fsyncs = 0
+        self._stop_timer = threading.Event()
+        self._timer = threading.Thread(target=self._fsync_loop, name="journal-fsync", daemon=True)
+        self._timer.start()
+
+    def _error(self, action: str, exc: OSError) -> JournalError:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            return JournalDiskFull(
+                f"disk full while trying to {action} the journal {self.path}: {exc.strerror}; "
+                f"free some space, then `daq campaign resume {self.path.parent}`"
+            )
+        return JournalError(f"cannot {action} the journal {self.path}: {exc}")
+
+    def write(self, doc: Mapping[str, Any]) -> None:
+        """Append one document and flush it; fsync if unsynced data is older than the interval."""
+        line = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+        with self._lock:
+            if self._closed:
+                raise JournalError(f"journal {self.path} is closed")
+            try:
+                self._file.write(line)
+                self._file.flush()
+            except OSError as exc:
+                raise self._error("write to", exc) from exc
+            self.documents_written += 1
+            now = time.monotonic()
+            if self._dirty_since is None:
+                self._dirty_since = now
+            elif now - self._dirty_since >= self.fsync_interval_s:
+                self._fsync_locked()
+
+    def checkpoint(self) -> None:
+        """Flush and fsync now (after a step's events, before its `step_done`)."""
+        with self._lock:
+            if not self._closed:
+                self._fsync_locked()
+
+    def _fsync_locked(self) -> None:
+        try:
+            self._file.flush()
+            _fsync(self._file)
+        except OSError as exc:
+            raise self._error("fsync", exc) from exc
+        self.fsyncs += 1
+        self._dirty_since = None
+
+    def _fsync_loop(self) -> None:
+        while not self._stop_timer.wait(min(0.5, self.fsync_interval_s / 2)):
+            with self._lock:
+                if self._closed:
+                    return
+                if (self._dirty_since is not None
+                        and time.monotonic() - self._dirty_since >= self.fsync_interval_s):
+                    try:
+                        self._fsync_locked()
+                    except JournalError:
+                        return  # the next write() reports it
+
+    def close(self) -> None:
+        """Fsync and close; safe to call twice. Raises `JournalError` if the final sync fails."""
+        self._stop_timer.set()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._file.flush()
+                _fsync(self._file)
+            except OSError as exc:
+                raise self._error("close", exc) from exc
+            finally:
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> JournalWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class Journal:
+    """What a journal holds: its documents, and the torn last line dropped (if any)."""
+
+    path: Path
+    documents: list[dict[str, Any]]
+    torn_tail: str | None = None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def start(self) -> dict[str, Any]:
+        return self.documents[0]
+
+    @property
+    def stop(self) -> dict[str, Any] | None:
+        last = self.documents[-1]
+        return last if last["type"] == "stop" else None
+
+    @property
+    def complete(self) -> bool:
+        """A run is complete iff its journal ends with a stop document."""
+        return self.stop is not None
+
+    @property
+    def uid(self) -> str:
+        return str(self.start["uid"])
+
+    def of_type(self, kind: str) -> Iterator[dict[str, Any]]:
+        return (d for d in self.documents if d["type"] == kind)
+
+    def done_step_ids(self) -> list[str]:
+        return [str(d["step_id"]) for d in self.of_type("step_done")]
+
+    def descriptors(self) -> dict[str, dict[str, Any]]:
+        """Descriptor uid -> descriptor."""
+        return {d["uid"]: d for d in self.of_type("descriptor")}
+
+    def events(self, stream: str) -> Iterator[dict[str, Any]]:
+        wanted = {u for u, d in self.descriptors().items() if d["name"] == stream}
+        return (d for d in self.of_type("event") if d["descriptor"] in wanted)
+
+
+def read_journal(path: str | Path) -> Journal:
+    """Read a journal (file or run directory), dropping and reporting one torn last line."""
+    path = journal_path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise JournalError(f"{path}: no journal here (is it a run directory?)") from None
+    except OSError as exc:
+        raise JournalError(f"{path}: cannot read the journal: {exc}") from exc
+    lines = raw.split(b"\n")
+    ended_cleanly = lines[-1] == b""
+    if ended_cleanly:
+        lines.pop()
+    documents: list[dict[str, Any]] = []
+    torn: str | None = None
+    problems: list[str] = []
+    for number, line in enumerate(lines, start=1):
+        is_last = number == len(lines)
+        try:
+            doc = json.loads(line)
+            check_document(doc, where=f"{path}:{number}")
+        except (ValueError, DocumentError) as exc:
+            if is_last:
+                torn = line.decode(errors="replace")
+                problems.append(f"{path}:{number}: dropped a torn last line ({len(line)} bytes)")
+                break
+            raise JournalError(f"{path}:{number}: unreadable journal line: {exc}") from exc
+        if is_last and not ended_cleanly:
+            problems.append(f"{path}:{number}: last line lacks its newline (kept; it parses)")
+        documents.append(doc)
+    if not documents:
+        raise JournalError(f"{path}: the journal holds no document")
+    if documents[0]["type"] != "start":
+        raise JournalError(f"{path}:1: a journal must begin with a start document, "
+                           f"found {documents[0]['type']!r}")
+    return Journal(path=path, documents=documents, torn_tail=torn, problems=problems)
