@@ -1,1 +1,113 @@
-"""Byte pipes opened by URL: serial ports, sockets, ptys, loopback and replayed wire logs."""
+"""Byte pipes opened by URL: serial ports, sockets, ptys, loopback and replayed wire logs.
+
+`open_transport(url)` is the only place that knows what a URL means:
+
+- `/dev/ttyUSB0?baud=9600` or `serial:/dev/ttyUSB0?baud=9600`: a serial port, raw 8N1
+  (default 9600 baud, the Pioneer's power-on rate)
+- `socket://host:port`: a TCP client (MobileSim/AMRISim and our simulator use port 8101)
+- `loop://`: an in-process loop that echoes writes back
+- `replay:FILE[?speed=1&strict=0]`: the R2C side of a wire log, played back
+- pty pairs for tests and simulators: `daq.transport.pty.open_pty_pair()`
+
+`record=PATH` wraps any of them in a `RecordingTransport` writing the wire-log format.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from urllib.parse import parse_qs
+
+from daq.transport.base import Transport, TransportClosed, TransportError
+from daq.transport.loop import LoopTransport
+from daq.transport.pty import open_pty_pair
+from daq.transport.recording import RecordingTransport
+from daq.transport.wirelog import WireChunk, WireLogError, read_wire_log
+
+__all__ = [
+    "Transport",
+    "TransportClosed",
+    "TransportError",
+    "LoopTransport",
+    "RecordingTransport",
+    "WireChunk",
+    "WireLogError",
+    "open_pty_pair",
+    "open_transport",
+    "parse_url",
+    "read_wire_log",
+]
+
+_URL_HELP = ("expected a device path (/dev/ttyUSB0?baud=9600), serial:PATH, socket://host:port, "
+             "loop:// or replay:FILE")
+
+
+def _split_query(rest: str, url: str, allowed: set[str]) -> tuple[str, dict[str, str]]:
+    base, _, query = rest.partition("?")
+    options: dict[str, str] = {}
+    for key, values in parse_qs(query, keep_blank_values=True, strict_parsing=False).items():
+        if key not in allowed:
+            raise TransportError(f"{url}: unknown option {key!r} (allowed: {', '.join(sorted(allowed))})")
+        options[key] = values[-1]
+    return base, options
+
+
+def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
+    """Split a transport URL into (kind, target, options); kind is serial/socket/loop/replay."""
+    text = url.strip()
+    if not text:
+        raise TransportError(f"empty transport URL: {_URL_HELP}")
+    if text.startswith("socket://"):
+        target, options = _split_query(text[len("socket://"):], url, set())
+        return "socket", target, options
+    if text.startswith("loop://"):
+        return "loop", "", {}
+    if text.startswith("replay:"):
+        target, options = _split_query(text[len("replay:"):], url, {"speed", "strict"})
+        if not target:
+            raise TransportError(f"{url}: replay needs a file, e.g. replay:session.txt")
+        return "replay", target, options
+    if text.startswith("serial:"):
+        text = text[len("serial:"):]
+        if text.startswith("//"):
+            text = text[2:]
+    if text.startswith("/") or text.upper().startswith("COM"):
+        target, options = _split_query(text, url, {"baud"})
+        return "serial", target, options
+    raise TransportError(f"unknown transport URL {url!r}: {_URL_HELP}")
+
+
+def open_transport(url: str, *, record: str | Path | None = None) -> Transport:
+    """Open the byte pipe a URL names; with `record`, log every chunk to that wire-log file."""
+    kind, target, options = parse_url(url)
+    transport: Transport
+    if kind == "socket":
+        from daq.transport.socket import SocketTransport
+
+        host, sep, port_text = target.rpartition(":")
+        if not sep or not host or not port_text.isdigit():
+            raise TransportError(f"{url}: expected socket://host:port, e.g. socket://127.0.0.1:8101")
+        transport = SocketTransport(host.strip("[]"), int(port_text), url=url)
+    elif kind == "loop":
+        transport = LoopTransport(url)
+    elif kind == "replay":
+        from daq.transport.replay import ReplayTransport
+
+        try:
+            speed = float(options.get("speed", "1"))
+        except ValueError:
+            raise TransportError(f"{url}: speed must be a number, got {options['speed']!r}") from None
+        strict = options.get("strict", "0").lower() in ("1", "true", "yes")
+        try:
+            transport = ReplayTransport(target, speed=speed, strict=strict, url=url)
+        except WireLogError as exc:
+            raise TransportError(f"{url}: {exc}") from exc
+    else:
+        from daq.transport.serial import DEFAULT_BAUD, SerialTransport
+
+        baud_text = options.get("baud", str(DEFAULT_BAUD))
+        if not baud_text.isdigit() or int(baud_text) <= 0:
+            raise TransportError(f"{url}: baud must be a positive integer, got {baud_text!r}")
+        transport = SerialTransport(target, int(baud_text), url=url)
+    if record is not None:
+        transport = RecordingTransport(transport, record)
+    return transport
