@@ -1,0 +1,240 @@
+"""The supervisor side of an agent link: a signed MAVLink 2 client that drives one robot.
+
+It sends a signed HEARTBEAT at 2 Hz (the agent's watchdog stops the robot when they stop),
+retransmits a COMMAND_LONG until it is acknowledged, follows IN_PROGRESS acknowledgements to the
+final result, and accepts telemetry only when the agent signed it with the shared key.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from daq.agent.backend import AgentSample
+from daq.agent.dialect import load_dialect
+from daq.agent.link import LinkAddress, LinkError, MavLink
+from daq.agent.server import INT16_NONE, UINT32_NONE, Signer
+from daq.agent.signing import SignatureVerifier, Verdict
+from daq.clock import Clock, RealClock
+
+log = logging.getLogger(__name__)
+
+HEARTBEAT_PERIOD_S = 0.5
+RETRANSMIT_S = 0.5
+
+
+class AgentError(RuntimeError):
+    """An agent refused a command, failed it, or stopped answering."""
+
+
+@dataclass
+class _Pending:
+    command: int
+    event: threading.Event
+    result: int | None = None
+    value: int = 0
+    last_progress_s: float = 0.0
+
+
+class AgentClient:
+    """Drive the robot behind an agent at `url` (`mavlink+udp://host:port` or `mavlink+tcp://host:port`)."""
+
+    def __init__(self, url: str, key: bytes, *, system_id: int = 255, clock: Clock | None = None,
+                 link_timeout_s: float = 3.0) -> None:
+        self.url = url
+        self.dialect = load_dialect()
+        self.clock = clock or RealClock()
+        self.link_timeout_s = link_timeout_s
+        self.link = MavLink(self.dialect, LinkAddress.parse(url), server=False)
+        self.signer = Signer(self.dialect, key, system_id=system_id,
+                             component_id=self.dialect.MAV_COMP_ID_MISSIONPLANNER, clock=self.clock)
+        self.verifier = SignatureVerifier(key)
+        self.counts: Counter[str] = Counter()
+        self.target_system: int | None = None
+        self._pose: tuple[float, float, float] | None = None
+        self._battery_v: float | None = None
+        self._armed = False
+        self._last_heard_s: float | None = None
+        self._pending: _Pending | None = None
+        self._samples: dict[int, list[AgentSample]] = {}
+        self._step_done: dict[int, int] = {}
+        self._lock = threading.Lock()
+        self._heard = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._rx_loop, name="agent-client-rx", daemon=True),
+            threading.Thread(target=self._heartbeat_loop, name="agent-client-hb", daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
+
+    # ---- state -----------------------------------------------------------------------------
+    def wait_connected(self, timeout_s: float = 5.0) -> None:
+        """Wait for the agent's first authentic heartbeat."""
+        deadline = self.clock.now() + timeout_s
+        with self._heard:
+            while self.target_system is None or self._pose is None:
+                remaining = deadline - self.clock.now()
+                if remaining <= 0:
+                    raise AgentError(f"no signed heartbeat from the agent at {self.url} within {timeout_s:.1f} s "
+                                     "(is it running, and do both sides use the same key?)")
+                self._heard.wait(timeout=min(remaining / self.clock.time_scale, 0.1))
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Last reported pose: x_m, y_m, heading_deg (map frame)."""
+        with self._lock:
+            if self._pose is None:
+                raise AgentError(f"no pose received from {self.url} yet")
+            return self._pose
+
+    @property
+    def battery_v(self) -> float | None:
+        with self._lock:
+            return self._battery_v
+
+    @property
+    def link_ok(self) -> bool:
+        with self._lock:
+            return self._last_heard_s is not None and self.clock.now() - self._last_heard_s < self.link_timeout_s
+
+    # ---- commands --------------------------------------------------------------------------
+    def go_to(self, x_m: float, y_m: float, heading_deg: float | None = None, speed_m_s: float = 0.0,
+              *, step: int = 0, timeout_s: float = 120.0) -> None:
+        heading = math.nan if heading_deg is None else heading_deg
+        self.command(self.dialect.MAV_CMD_DAQ_GOTO, (x_m, y_m, heading, speed_m_s, step, 0, 0), timeout_s=timeout_s)
+
+    def stop(self) -> None:
+        self.command(self.dialect.MAV_CMD_DO_PAUSE_CONTINUE, (0, 0, 0, 0, 0, 0, 0), timeout_s=3.0)
+
+    def set_antenna_deg(self, azimuth_deg: float, *, timeout_s: float = 10.0) -> float:
+        value = self.command(self.dialect.MAV_CMD_DAQ_ANTENNA, (azimuth_deg, 0, 0, 0, 0, 0, 0), timeout_s=timeout_s)
+        return value / 100.0
+
+    def measure(self, step: int, packets: int, dwell_s: float, *, timeout_s: float | None = None) -> list[AgentSample]:
+        """Run one measurement step on the robot and return its samples."""
+        with self._lock:
+            self._samples[step] = []
+            self._step_done.pop(step, None)
+        self.command(self.dialect.MAV_CMD_DAQ_MEASURE, (step, packets, dwell_s, 0, 0, 0, 0),
+                     timeout_s=timeout_s or dwell_s + 10.0)
+        deadline = self.clock.now() + 2.0
+        with self._heard:
+            while step not in self._step_done and self.clock.now() < deadline:
+                self._heard.wait(timeout=0.05)
+            return list(self._samples.pop(step, []))
+
+    def command(self, command: int, params: tuple[float, ...], *, timeout_s: float = 30.0) -> int:
+        """Send a COMMAND_LONG until acknowledged; wait for the final result; return result_param2."""
+        d = self.dialect
+        if self.target_system is None:
+            self.wait_connected()
+        pending = _Pending(command, threading.Event(), last_progress_s=self.clock.now())
+        with self._lock:
+            self._pending = pending
+        deadline = self.clock.now() + timeout_s
+        confirmation = 0
+        try:
+            while True:
+                if pending.result is None or pending.result == d.MAV_RESULT_IN_PROGRESS and \
+                        self.clock.now() - pending.last_progress_s > 2 * RETRANSMIT_S:
+                    message = d.MAVLink_command_long_message(self.target_system, 0, command, confirmation, *params)
+                    self._send(message)
+                    confirmation = min(confirmation + 1, 255)
+                pending.event.wait(timeout=RETRANSMIT_S / self.clock.time_scale)
+                pending.event.clear()
+                if pending.result is not None and pending.result != d.MAV_RESULT_IN_PROGRESS:
+                    break
+                if self.clock.now() > deadline:
+                    raise AgentError(f"command {command} to {self.url} timed out after {timeout_s:.0f} s")
+        finally:
+            with self._lock:
+                self._pending = None
+        if pending.result != d.MAV_RESULT_ACCEPTED:
+            name = d.enums["MAV_RESULT"][pending.result].name if pending.result in d.enums["MAV_RESULT"] else pending.result
+            raise AgentError(f"agent at {self.url} answered command {command} with {name}")
+        return pending.value
+
+    # ---- loops -----------------------------------------------------------------------------
+    def _send(self, message: Any) -> None:
+        try:
+            self.link.send(self.signer.pack(message))
+        except LinkError as exc:
+            self.counts["send_failed"] += 1
+            log.debug("send failed: %s", exc)
+
+    def _heartbeat_loop(self) -> None:
+        d = self.dialect
+        while not self._stop.is_set():
+            self._send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3))
+            self.clock.sleep(HEARTBEAT_PERIOD_S)
+
+    def _rx_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                received = self.link.receive(timeout_s=0.05)
+            except LinkError:
+                return
+            for message, _peer in received:
+                verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=self.clock.wall_time())
+                if verdict is not Verdict.OK:
+                    self.counts[f"rejected_{verdict.value}"] += 1
+                    continue
+                self._on_message(message)
+
+    def _on_message(self, m: Any) -> None:
+        kind = m.get_type()
+        with self._heard:
+            self._last_heard_s = self.clock.now()
+            if kind == "HEARTBEAT":
+                self.target_system = m.get_srcSystem()
+                self._armed = bool(m.base_mode & self.dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif kind == "LOCAL_POSITION_NED":
+                heading = self._pose[2] if self._pose else 0.0
+                self._pose = (m.y, m.x, heading)
+            elif kind == "ATTITUDE":
+                if self._pose is not None:
+                    heading = (90.0 - math.degrees(m.yaw) + 180.0) % 360.0 - 180.0
+                    self._pose = (self._pose[0], self._pose[1], heading)
+            elif kind == "SYS_STATUS":
+                self._battery_v = None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0
+            elif kind == "COMMAND_ACK":
+                pending = self._pending
+                if pending is not None and m.command == pending.command:
+                    pending.result = m.result
+                    pending.value = m.result_param2
+                    pending.last_progress_s = self.clock.now()
+                    pending.event.set()
+            elif kind == "DAQ_RSSI_SAMPLE":
+                self._samples.setdefault(m.step, []).append(_sample_from(m))
+            elif kind == "DAQ_STEP_STATUS" and m.state == self.dialect.DAQ_STEP_STATE_DONE:
+                self._step_done[m.step] = m.samples
+            self._heard.notify_all()
+
+    def close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self.link.close()
+
+    def __enter__(self) -> "AgentClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _sample_from(m: Any) -> AgentSample:
+    def centi(v: int) -> float | None:
+        return None if v == INT16_NONE else v / 100.0
+
+    return AgentSample(
+        t_unix_s=m.time_usec / 1e6, step=m.step, rssi_dbm=centi(m.rssi_cdbm), noise_dbm=centi(m.noise_cdbm),
+        seq=None if m.seq == UINT32_NONE else m.seq, tx_id=m.tx_id, channel_mhz=m.channel_mhz or None,
+        x_m=m.x_mm / 1000.0, y_m=m.y_mm / 1000.0, heading_deg=(m.heading_cdeg / 100.0),
+        antenna_deg=centi(m.antenna_cdeg) or 0.0,
+    )

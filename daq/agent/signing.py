@@ -1,0 +1,75 @@
+"""MAVLink 2 message signing: verification that cannot be poisoned, and outgoing timestamps.
+
+pymavlink's own check updates a stream's timestamp *before* it compares the signature, so one
+forged frame with a far-future timestamp would make every later genuine frame look replayed.
+Here the signature is checked first and the timestamp recorded only for authentic frames.
+Timestamps are in units of 10 µs since 2015-01-01 00:00:00 UTC (MAVLink signing spec).
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import hmac
+import logging
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+
+SIGNATURE_BLOCK_LEN = 13
+MAVLINK_IFLAG_SIGNED = 0x01
+EPOCH_2015_UNIX_S = 1420070400
+TICKS_PER_S = 100_000
+NEW_STREAM_WINDOW_TICKS = 60 * TICKS_PER_S  # a new stream may be at most one minute behind
+
+log = logging.getLogger(__name__)
+
+
+def signing_timestamp(unix_time_s: float) -> int:
+    """MAVLink signing timestamp (10 µs ticks since 2015-01-01) for a UNIX time in seconds."""
+    return int((unix_time_s - EPOCH_2015_UNIX_S) * TICKS_PER_S)
+
+
+class Verdict(enum.Enum):
+    """Outcome of checking one received frame."""
+
+    OK = "ok"
+    UNSIGNED = "unsigned"
+    BAD_SIGNATURE = "bad_signature"
+    REPLAYED = "replayed"
+    STALE_STREAM = "stale_stream"
+
+
+@dataclass
+class SignatureVerifier:
+    """Checks signed MAVLink 2 frames against one shared key and rejects replays."""
+
+    key: bytes
+    stream_timestamps: dict[tuple[int, int, int], int] = field(default_factory=dict)
+    counts: Counter[str] = field(default_factory=Counter)
+
+    def check(self, msgbuf: bytes, *, now_unix_s: float) -> Verdict:
+        """Verdict on one whole frame (header to signature) received at `now_unix_s`."""
+        verdict = self._check(bytes(msgbuf), now_unix_s)
+        self.counts[verdict.value] += 1
+        return verdict
+
+    def _check(self, buf: bytes, now_unix_s: float) -> Verdict:
+        if len(buf) < 10 + 2 + SIGNATURE_BLOCK_LEN or buf[0] != 0xFD or not buf[2] & MAVLINK_IFLAG_SIGNED:
+            return Verdict.UNSIGNED
+        expected = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected, buf[-6:]):
+            return Verdict.BAD_SIGNATURE
+        link_id = buf[-13]
+        low, high = struct.unpack("<IH", buf[-12:-6])
+        timestamp = low | (high << 32)
+        src_system, src_component = buf[5], buf[6]
+        stream = (link_id, src_system, src_component)
+        last = self.stream_timestamps.get(stream)
+        if last is not None:
+            if timestamp <= last:
+                return Verdict.REPLAYED
+        elif timestamp + NEW_STREAM_WINDOW_TICKS < signing_timestamp(now_unix_s):
+            return Verdict.STALE_STREAM
+        self.stream_timestamps[stream] = timestamp
+        return Verdict.OK
