@@ -1,0 +1,349 @@
+"""Small-scale fading: Nakagami m (gamma-shape MLE on power), small-sample correction, Rician K,
+the lognormal alternative, and their comparison on the normalised envelope r = √p.
+
+p = 10^((P − P̄_W)/10) is power normalised by the local mean (dimensionless). Never calls
+`scipy.stats.nakagami.fit` (its free-location fit is unreliable and the fixed one is slow).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import special, stats
+
+from daq.analysis.errors import AnalysisError
+from daq.analysis.fit_quality import ks_distance, mse_cdf, nmse_pdf
+
+_LN2 = math.log(2.0)
+_HALF_LN_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def greenwood_durand(delta: np.ndarray | float) -> np.ndarray:
+    """Closed-form gamma-shape estimate from Δ = ln(mean p) − mean(ln p) (Greenwood & Durand 1960,
+    as given by Cheng & Beaulieu, IEEE Commun. Lett. 5(3), 2001); within 2e-4 of the MLE."""
+    y = np.asarray(delta, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        small = (0.5000876 + 0.1648852 * y - 0.0544274 * y * y) / y
+        large = (8.898919 + 9.059950 * y + 0.9775373 * y * y) / (
+            y * (17.79728 + 11.968477 * y + y * y)
+        )
+    return np.where(y <= 0.5772, small, large)
+
+
+def gamma_shape_from_delta(delta: np.ndarray | float, iterations: int = 5) -> np.ndarray:
+    """Exact gamma-shape MLE m solving ln m − ψ(m) = Δ (vectorised Newton in ln m, GD start)."""
+    y = np.asarray(delta, dtype=float)
+    if np.any(~(y > 0)):
+        raise AnalysisError(
+            "nakagami: Δ = ln(mean p) − mean(ln p) must be > 0 (constant power has no finite m)"
+        )
+    m = greenwood_durand(y)
+    for _ in range(iterations):
+        g = np.log(m) - special.digamma(m) - y
+        dg = 1.0 - m * special.polygamma(1, m)  # d/d(ln m)
+        m = m * np.exp(-g / dg)
+    return m
+
+
+def _delta(p: np.ndarray) -> float:
+    return float(math.log(np.mean(p)) - np.mean(np.log(p)))
+
+
+def nakagami_mle(power: np.ndarray) -> tuple[float, float]:
+    """(m, Ω) by maximum likelihood from power samples p = r² (gamma shape m, scale Ω/m)."""
+    p = _check_power(power, "nakagami")
+    return float(gamma_shape_from_delta(_delta(p))), float(np.mean(p))
+
+
+def nakagami_m_by_section(power: np.ndarray, sections: np.ndarray) -> np.ndarray:
+    """Vectorised Nakagami m MLE for every section label 0..k−1 of `sections` (power > 0)."""
+    p = np.asarray(power, dtype=float)
+    code = np.asarray(sections, dtype=np.int64)
+    k = int(code.max()) + 1
+    n = np.bincount(code, minlength=k).astype(float)
+    mean_p = np.bincount(code, p, k) / n
+    mean_log = np.bincount(code, np.log(p), k) / n
+    return gamma_shape_from_delta(np.log(mean_p) - mean_log)
+
+
+def bias_corrected_m(m: float, n_eff: float) -> float:
+    """First-order small-sample correction m̂_bc = (n − 3)/n · m̂ + 2/(3n), n = effective samples."""
+    if n_eff <= 3:
+        return math.nan
+    return (n_eff - 3.0) / n_eff * m + 2.0 / (3.0 * n_eff)
+
+
+def rician_k_moment(power: np.ndarray) -> tuple[float, bool]:
+    """Rician K by the (2,4) moment estimator (Greenstein et al. 1999); (K, clipped).
+
+    When 2μ2² ≤ μ4 (fading worse than Rayleigh) K is 0 and `clipped` is True.
+    """
+    p = np.asarray(power, dtype=float)
+    mu2 = float(np.mean(p))
+    mu4 = float(np.mean(p * p))
+    disc = 2.0 * mu2 * mu2 - mu4
+    if disc <= 0:
+        return 0.0, True
+    root = math.sqrt(disc)
+    return root / (mu2 - root), False
+
+
+def moment_m(power: np.ndarray) -> float:
+    """Inverse normalised variance m̂_INV = (mean p)² / var(p) (population variance)."""
+    p = np.asarray(power, dtype=float)
+    var = float(np.var(p))
+    return float(np.mean(p)) ** 2 / var if var > 0 else math.inf
+
+
+def _check_power(power: np.ndarray, name: str, n_min: int = 2) -> np.ndarray:
+    p = np.asarray(power, dtype=float)
+    p = p[np.isfinite(p)]
+    if p.size < n_min:
+        raise AnalysisError(f"{name}: only {p.size} finite samples; need at least {n_min}")
+    if np.any(p <= 0):
+        raise AnalysisError(f"{name}: power samples must be > 0 (normalised linear power)")
+    return p
+
+
+def nakagami_loglik(r: np.ndarray, m: float, omega: float) -> float:
+    """Log-likelihood of envelope samples r under Nakagami(m, Ω)."""
+    return float(
+        np.sum(
+            _LN2 + m * math.log(m) - special.gammaln(m) - m * math.log(omega)
+            + (2 * m - 1) * np.log(r) - m * r * r / omega
+        )
+    )
+
+
+def nakagami_cdf(r: np.ndarray, m: float, omega: float) -> np.ndarray:
+    return special.gammainc(m, m * r * r / omega)
+
+
+def nakagami_pdf(r: np.ndarray, m: float, omega: float) -> np.ndarray:
+    return np.exp(
+        _LN2 + m * math.log(m) - special.gammaln(m) - m * math.log(omega)
+        + (2 * m - 1) * np.log(np.maximum(r, 1e-300)) - m * r * r / omega
+    )
+
+
+def lognormal_fit(r: np.ndarray) -> tuple[float, float]:
+    """(μ, s) of ln r by ML, i.e. `lognorm.fit(r, floc=0)` = (s, 0, e^μ) in closed form."""
+    lr = np.log(r)
+    return float(np.mean(lr)), float(np.std(lr))
+
+
+def lognormal_loglik(r: np.ndarray, mu: float, s: float) -> float:
+    lr = np.log(r)
+    return float(np.sum(-lr - math.log(s) - _HALF_LN_2PI - (lr - mu) ** 2 / (2 * s * s)))
+
+
+@dataclass(frozen=True)
+class FadingFit:
+    """Fading statistics of one stationary section (or all samples of a link)."""
+
+    section: str
+    n: int
+    n_eff: float
+    window_lambda: float | None
+    m: float
+    m_corrected: float
+    m_inv: float
+    omega: float
+    k_rice: float
+    k_clipped: bool
+    lognormal_mu: float
+    lognormal_sigma_db: float  # 20/ln10 · s: the same for power in dB
+    loglik_nakagami: float
+    loglik_lognormal: float
+    aic_nakagami: float
+    aic_lognormal: float
+    ks_nakagami: float
+    ks_lognormal: float
+    nmse_pdf_nakagami: float
+    nmse_pdf_lognormal: float
+    mse_cdf_nakagami: float
+    mse_cdf_lognormal: float
+    p_boot_nakagami: float | None
+    p_boot_lognormal: float | None
+    n_boot: int
+    start_s_m: float | None = None
+    end_s_m: float | None = None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def preferred(self) -> str:
+        return "nakagami" if self.loglik_nakagami >= self.loglik_lognormal else "lognormal"
+
+    def to_dict(self) -> dict[str, object]:
+        out = asdict(self)
+        out["warnings"] = list(self.warnings)
+        out["preferred"] = self.preferred
+        return out
+
+
+def fit_fading(
+    power: np.ndarray,
+    *,
+    section: str = "all",
+    n_eff: float | None = None,
+    window_lambda: float | None = None,
+    n_boot: int = 0,
+    seed: int = 0,
+    start_s_m: float | None = None,
+    end_s_m: float | None = None,
+) -> FadingFit:
+    """Nakagami and lognormal fits to normalised power p (envelope r = √p), with comparison.
+
+    `n_eff` (effective independent samples, default n) drives the small-sample correction.
+    `n_boot` > 0 adds parametric-bootstrap p-values of the KS distance for both models.
+    """
+    name = f"fading ({section})"
+    p = _check_power(power, name, n_min=5)
+    n = p.size
+    delta = _delta(p)
+    if not delta > 0:
+        raise AnalysisError(f"{name}: all {n} power samples are equal; fading cannot be fitted")
+    m = float(gamma_shape_from_delta(delta))
+    omega = float(np.mean(p))
+    r = np.sqrt(p)
+    r_sorted = np.sort(r)
+    mu, s = lognormal_fit(r)
+    ll_n = nakagami_loglik(r, m, omega)
+    ll_l = lognormal_loglik(r, mu, s)
+    cdf_n = nakagami_cdf(r_sorted, m, omega)
+    cdf_l = stats.norm.cdf((np.log(r_sorted) - mu) / s)
+    ks_n = float(ks_distance(r_sorted, cdf_n))
+    ks_l = float(ks_distance(r_sorted, cdf_l))
+    n_eff_v = float(n if n_eff is None else min(n, n_eff))
+    k, clipped = rician_k_moment(p)
+    warnings: list[str] = []
+    if clipped:
+        warnings.append("Rician K clipped to 0: 2μ2² ≤ μ4 (fading worse than Rayleigh)")
+    if m < 1:
+        warnings.append(f"m̂ = {m:.2f} < 1: possible non-stationarity (shadowing leaking in)")
+    if n_eff_v < 20:
+        warnings.append(f"only {n_eff_v:.0f} effective samples: m and K are uncertain")
+    p_n = p_l = None
+    if n_boot > 0:
+        rng = np.random.default_rng(seed)
+        p_n = _p_boot_nakagami(n, m, omega, ks_n, n_boot, rng)
+        p_l = _p_boot_lognormal(n, mu, s, ks_l, n_boot, rng)
+    return FadingFit(
+        section=section,
+        n=n,
+        n_eff=n_eff_v,
+        window_lambda=window_lambda,
+        m=m,
+        m_corrected=bias_corrected_m(m, n_eff_v),
+        m_inv=moment_m(p),
+        omega=omega,
+        k_rice=k,
+        k_clipped=clipped,
+        lognormal_mu=mu,
+        lognormal_sigma_db=20.0 / math.log(10.0) * s,
+        loglik_nakagami=ll_n,
+        loglik_lognormal=ll_l,
+        aic_nakagami=4.0 - 2.0 * ll_n,
+        aic_lognormal=4.0 - 2.0 * ll_l,
+        ks_nakagami=ks_n,
+        ks_lognormal=ks_l,
+        nmse_pdf_nakagami=nmse_pdf(r, lambda x: nakagami_pdf(x, m, omega)),
+        nmse_pdf_lognormal=nmse_pdf(r, lambda x: stats.lognorm.pdf(x, s, 0, math.exp(mu))),
+        mse_cdf_nakagami=mse_cdf(r_sorted, cdf_n),
+        mse_cdf_lognormal=mse_cdf(r_sorted, cdf_l),
+        p_boot_nakagami=p_n,
+        p_boot_lognormal=p_l,
+        n_boot=int(n_boot),
+        start_s_m=start_s_m,
+        end_s_m=end_s_m,
+        warnings=tuple(warnings),
+    )
+
+
+_BOOT_CHUNK_VALUES = 2_000_000
+
+
+def _chunks(n: int, n_boot: int) -> list[int]:
+    per = max(1, _BOOT_CHUNK_VALUES // max(n, 1))
+    return [min(per, n_boot - i) for i in range(0, n_boot, per)]
+
+
+def _p_boot_nakagami(
+    n: int, m: float, omega: float, d_obs: float, n_boot: int, rng: np.random.Generator
+) -> float:
+    """Parametric bootstrap p of KS D with (m, Ω) refitted on each simulated sample."""
+    exceed = 0
+    for rows in _chunks(n, n_boot):
+        p = rng.gamma(m, omega / m, size=(rows, n))
+        mean_p = p.mean(axis=1)
+        mb = gamma_shape_from_delta(np.log(mean_p) - np.log(p).mean(axis=1))
+        r = np.sort(np.sqrt(p), axis=1)
+        cdf = special.gammainc(mb[:, None], mb[:, None] * r * r / mean_p[:, None])
+        exceed += int(np.count_nonzero(ks_distance(r, cdf) >= d_obs))
+    return (1 + exceed) / (n_boot + 1)
+
+
+def _p_boot_lognormal(
+    n: int, mu: float, s: float, d_obs: float, n_boot: int, rng: np.random.Generator
+) -> float:
+    exceed = 0
+    for rows in _chunks(n, n_boot):
+        lr = np.sort(rng.normal(mu, s, size=(rows, n)), axis=1)
+        mb, sb = lr.mean(axis=1), lr.std(axis=1)
+        cdf = stats.norm.cdf((lr - mb[:, None]) / sb[:, None])
+        exceed += int(np.count_nonzero(ks_distance(lr, cdf) >= d_obs))
+    return (1 + exceed) / (n_boot + 1)
+
+
+def stationary_sections(
+    heading_deg: np.ndarray | None,
+    change_codes: np.ndarray | None = None,
+    *,
+    max_heading_change_deg: float | None = 15.0,
+) -> np.ndarray:
+    """Section label per sample (rows in route order): a new section starts where `change_codes`
+    (route, antenna, link) changes or the heading departs more than `max_heading_change_deg`
+    from the section's first heading."""
+    n = 0 if heading_deg is None else len(heading_deg)
+    if change_codes is not None:
+        n = len(change_codes)
+    starts = np.zeros(n, dtype=bool)
+    if n:
+        starts[0] = True
+    if change_codes is not None and n > 1:
+        cc = np.asarray(change_codes)
+        starts[1:] |= cc[1:] != cc[:-1]
+    if heading_deg is not None and max_heading_change_deg is not None and n:
+        h = np.asarray(heading_deg, dtype=float)
+        finite = np.isfinite(h)
+        h = np.degrees(np.unwrap(np.radians(np.where(finite, h, 0.0))))
+        h = np.where(finite, h, np.nan)
+        boundaries = np.flatnonzero(starts).tolist() + [n]
+        for a, b in zip(boundaries[:-1], boundaries[1:], strict=True):
+            i = a
+            while i < b:
+                ref = h[i]
+                if not np.isfinite(ref):
+                    i += 1
+                    continue
+                j = _first_departure(h, i, b, ref, max_heading_change_deg)
+                if j >= b:
+                    break
+                starts[j] = True
+                i = j
+    return np.cumsum(starts) - 1
+
+
+def _first_departure(h: np.ndarray, i: int, b: int, ref: float, limit: float) -> int:
+    step = 1024
+    lo = i + 1
+    while lo < b:
+        hi = min(b, lo + step)
+        over = np.flatnonzero(np.abs(h[lo:hi] - ref) > limit)
+        if over.size:
+            return lo + int(over[0])
+        lo = hi
+        step *= 2
+    return b

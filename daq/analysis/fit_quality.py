@@ -1,0 +1,43 @@
+"""Goodness-of-fit metrics shared by the shadowing and fading fits (definitions as printed in reports).
+
+- KS D = sup |F̂_n(x) − F(x)| on the sorted sample;
+- NMSE_pdf = Σ_b (f̂_b − f(x_b))² / Σ_b f̂_b², f̂_b a density histogram of 40 equal bins over
+  [min x, max x], x_b the bin centres;
+- MSE_cdf = (1/n) Σ_i (F̂(x_(i)) − F(x_(i)))², F̂(x_(i)) = (i − 0.5)/n.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+NMSE_BINS = 40
+NMSE_DEFINITION = "NMSE_pdf: 40 equal bins over [min, max], Σ(f̂−f)²/Σf̂²"
+MSE_CDF_DEFINITION = "MSE_cdf: mean over sorted samples of (F̂ − F)², F̂ = (i − 0.5)/n"
+
+
+def ks_distance(x_sorted: np.ndarray, cdf_values: np.ndarray) -> float:
+    """Kolmogorov–Smirnov D of a sorted sample against model CDF values at those points."""
+    n = x_sorted.shape[-1]
+    i = np.arange(1, n + 1)
+    upper = np.max(i / n - cdf_values, axis=-1)
+    lower = np.max(cdf_values - (i - 1) / n, axis=-1)
+    return np.maximum(upper, lower)  # type: ignore[return-value]
+
+
+def nmse_pdf(x: np.ndarray, pdf: Callable[[np.ndarray], np.ndarray], bins: int = NMSE_BINS) -> float:
+    """Normalised squared error of the model pdf against a density histogram (definition above)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 2 or np.ptp(x) == 0:
+        return float("nan")
+    hist, edges = np.histogram(x, bins=bins, range=(float(x.min()), float(x.max())), density=True)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    return float(np.sum((hist - pdf(centres)) ** 2) / np.sum(hist**2))
+
+
+def mse_cdf(x_sorted: np.ndarray, cdf_values: np.ndarray) -> float:
+    """Mean squared CDF error at the sorted samples with plotting positions (i − 0.5)/n."""
+    n = x_sorted.size
+    empirical = (np.arange(1, n + 1) - 0.5) / n
+    return float(np.mean((empirical - cdf_values) ** 2))

@@ -1,0 +1,104 @@
+"""Local mean over small-scale fading: a window of W = w·λ metres along the route, in linear power."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from daq.analysis.errors import AnalysisError
+
+
+@dataclass(frozen=True)
+class LocalMean:
+    """Local-mean power (dBm) per sample for one window, with its window size and sample counts."""
+
+    window_lambda: float
+    window_m: float
+    mean_db: np.ndarray  # local mean per sample, dB (NaN where the sample's power is NaN)
+    n_window: np.ndarray  # valid samples in each sample's window, N_W (per row)
+    n_censored: np.ndarray  # censored samples inside each window
+    average: str
+    min_samples: int
+
+    def _valid_n(self) -> np.ndarray:
+        return self.n_window[np.isfinite(self.mean_db)]
+
+    @property
+    def median_n(self) -> float:
+        n = self._valid_n()
+        return float(np.median(n)) if n.size else float("nan")
+
+    @property
+    def min_n(self) -> int:
+        n = self._valid_n()
+        return int(n.min()) if n.size else 0
+
+    @property
+    def fraction_below_min(self) -> float:
+        """Fraction of samples whose window holds fewer than `min_samples` samples."""
+        n = self._valid_n()
+        return float(np.mean(n < self.min_samples)) if n.size else float("nan")
+
+
+def local_mean(
+    route_s_m: np.ndarray,
+    power_db: np.ndarray,
+    *,
+    window_lambda: float,
+    wavelength_m: float,
+    groups: np.ndarray | None = None,
+    censored: np.ndarray | None = None,
+    average: str = "linear",
+    min_samples: int = 10,
+) -> LocalMean:
+    """P̄_W(s_i) = 10 log10 mean{10^(P_j/10) : |s_j − s_i| ≤ W/2}, per group (route/link).
+
+    `route_s_m` is the route distance (m) of each sample; `power_db` may hold NaN (lost
+    samples: they are not averaged). `average="db"` averages dB values, for comparison only.
+    """
+    s = np.asarray(route_s_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    if s.shape != p.shape or s.ndim != 1:
+        raise AnalysisError("local mean: route distance and power must be 1-D of equal length")
+    if not np.isfinite(window_lambda) or window_lambda <= 0:
+        raise AnalysisError(f"local mean: window must be > 0 wavelengths, got {window_lambda}")
+    if average not in ("linear", "db"):
+        raise ValueError(f"average must be 'linear' or 'db', got {average!r}")
+    g = np.zeros(s.size, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    c = np.zeros(s.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
+    window_m = window_lambda * wavelength_m
+    half = window_m / 2.0
+    valid = np.isfinite(p) & np.isfinite(s)
+    value = np.where(valid, 10.0 ** (p / 10.0) if average == "linear" else p, 0.0)
+    # Sort by (group, s); a window never crosses groups because groups are offset far apart.
+    span = (np.nanmax(s) - np.nanmin(s) + 10 * window_m + 1.0) if s.size else 1.0
+    key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    cum_v = np.concatenate([[0.0], np.cumsum(value[order])])
+    cum_n = np.concatenate([[0], np.cumsum(valid[order])])
+    cum_c = np.concatenate([[0], np.cumsum(c[order])])
+    lo = np.searchsorted(ks, ks - half, side="left")
+    hi = np.searchsorted(ks, ks + half, side="right")
+    total = cum_v[hi] - cum_v[lo]
+    count = cum_n[hi] - cum_n[lo]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = total / count
+        mean_db_sorted = 10.0 * np.log10(mean) if average == "linear" else mean
+    mean_db = np.empty(s.size)
+    n_window = np.empty(s.size, dtype=np.int64)
+    n_cens = np.empty(s.size, dtype=np.int64)
+    mean_db[order] = mean_db_sorted
+    n_window[order] = count
+    n_cens[order] = cum_c[hi] - cum_c[lo]
+    mean_db = np.where(valid, mean_db, np.nan)
+    return LocalMean(
+        window_lambda=float(window_lambda),
+        window_m=float(window_m),
+        mean_db=mean_db,
+        n_window=n_window,
+        n_censored=n_cens,
+        average=average,
+        min_samples=int(min_samples),
+    )

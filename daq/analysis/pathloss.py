@@ -1,0 +1,386 @@
+"""Distance-dependent path loss: OLS, censored (Tobit) ML, dual slope, route-block bootstrap CIs.
+
+Model (dB): P = β − 10 η log10(d/d0) + residual, d0 = 1 m; β in the device's RSSI scale (dBm),
+d the 3-D TX–RX distance in metres, η dimensionless, σ in dB.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy import optimize, stats
+
+from daq.analysis.errors import AnalysisError
+
+LOG_DISTANCE_BIN_DECADES = 0.1
+
+
+@dataclass(frozen=True)
+class DualSlopeFit:
+    """Continuous two-slope fit: η1 up to the break distance d_b (m), η2 beyond it."""
+
+    beta_db: float
+    eta1: float
+    eta2: float
+    break_m: float
+    sigma_db: float
+    bic: float
+    bic_single: float
+    selected: bool
+    break_ci_m: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class PathLossFit:
+    """A path-loss fit, the parameters that produced it, its uncertainties and warnings."""
+
+    beta_db: float
+    eta: float
+    sigma_db: float
+    d0_m: float
+    n: int
+    n_excluded: int
+    d_min_m: float
+    d_range_m: tuple[float, float]
+    method: str  # "ols" or "tobit"
+    weights: str | None
+    se_ols: dict[str, float]  # naive OLS standard errors: residuals assumed independent
+    n_censored: int = 0
+    sensitivity_dbm: float | None = None
+    sigma_ols_db: float | None = None  # σ of the uncensored-only OLS, for comparison
+    ci: dict[str, tuple[float, float]] = field(default_factory=dict)
+    ci_method: str = "none"
+    block_m: float | None = None
+    n_blocks: int | None = None
+    dual: DualSlopeFit | None = None
+    warnings: tuple[str, ...] = ()
+
+    def predict_db(self, distance_m: np.ndarray | float) -> np.ndarray:
+        """Mean received power (dB) of the single-slope line at `distance_m`."""
+        d = np.asarray(distance_m, dtype=float)
+        return self.beta_db - 10.0 * self.eta * np.log10(d / self.d0_m)
+
+    def to_dict(self) -> dict[str, object]:
+        out = asdict(self)
+        out["ci"] = {k: list(v) for k, v in self.ci.items()}
+        out["d_range_m"] = list(self.d_range_m)
+        out["warnings"] = list(self.warnings)
+        return out
+
+
+def log_distance(distance_m: np.ndarray, d0_m: float = 1.0) -> np.ndarray:
+    """Regressor x = −10 log10(d/d0), so that P = β + η x."""
+    return -10.0 * np.log10(np.asarray(distance_m, dtype=float) / d0_m)
+
+
+def _prepare(
+    distance_m: np.ndarray, power_db: np.ndarray, d_min_m: float, name: str
+) -> tuple[np.ndarray, np.ndarray, int]:
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    if d.shape != p.shape or d.ndim != 1:
+        raise AnalysisError(f"{name}: distance and power must be 1-D arrays of the same length")
+    ok = np.isfinite(d) & np.isfinite(p) & (d > 0)
+    keep = ok & (d >= d_min_m)
+    return d[keep], p[keep], int(np.count_nonzero(ok & (d < d_min_m)))
+
+
+def _check_spread(d: np.ndarray, n_min: int, name: str, n_excluded: int, d_min_m: float) -> None:
+    if d.size < n_min:
+        raise AnalysisError(
+            f"{name}: only {d.size} usable samples (finite power and position, d >= {d_min_m} m; "
+            f"{n_excluded} closer samples excluded); at least {n_min} are needed"
+        )
+    if np.ptp(np.log10(d)) < 1e-9:
+        raise AnalysisError(
+            f"{name}: all {d.size} samples are at a single distance ({d[0]:.3g} m); "
+            "the exponent η needs samples at two or more distances"
+        )
+
+
+def _range_warnings(d: np.ndarray, min_decades: float) -> list[str]:
+    decades = float(np.log10(d.max() / d.min()))
+    if decades < min_decades:
+        return [
+            f"narrow distance range: {d.min():.3g}–{d.max():.3g} m spans {decades:.2f} decades "
+            f"(< {min_decades}); η is poorly determined"
+        ]
+    return []
+
+
+def _bin_weights(d: np.ndarray) -> np.ndarray:
+    bins = np.floor(np.log10(d) / LOG_DISTANCE_BIN_DECADES).astype(np.int64)
+    _, inverse, counts = np.unique(bins, return_inverse=True, return_counts=True)
+    w = 1.0 / counts[inverse]
+    return w * (d.size / w.sum())
+
+
+def fit_path_loss(
+    distance_m: np.ndarray,
+    power_db: np.ndarray,
+    *,
+    d0_m: float = 1.0,
+    d_min_m: float = 1.0,
+    min_decades: float = 0.7,
+    weights: str | None = None,
+) -> PathLossFit:
+    """OLS of power (dB) on −10 log10(d/d0); σ = residual std with ddof = 2.
+
+    `weights="log_distance_bins"` gives each 0.1-decade distance bin equal total weight.
+    Samples closer than `d_min_m` (m) are excluded and counted.
+    """
+    name = "path loss"
+    d, p, n_excluded = _prepare(distance_m, power_db, d_min_m, name)
+    _check_spread(d, 3, name, n_excluded, d_min_m)
+    if weights not in (None, "log_distance_bins"):
+        raise ValueError(f"weights must be None or 'log_distance_bins', got {weights!r}")
+    x = log_distance(d, d0_m)
+    w = _bin_weights(d) if weights else np.ones_like(d)
+    X = np.column_stack([np.ones_like(x), x])
+    xtwx = X.T @ (X * w[:, None])
+    coef = np.linalg.solve(xtwx, X.T @ (w * p))
+    resid = p - X @ coef
+    n = d.size
+    sigma = math.sqrt(float(np.sum(w * resid**2)) / (n - 2))
+    cov = np.linalg.inv(xtwx) * sigma**2
+    warnings = _range_warnings(d, min_decades)
+    warnings.append("OLS standard errors assume independent residuals (too small for shadowing)")
+    return PathLossFit(
+        beta_db=float(coef[0]),
+        eta=float(coef[1]),
+        sigma_db=sigma,
+        d0_m=d0_m,
+        n=n,
+        n_excluded=n_excluded,
+        d_min_m=d_min_m,
+        d_range_m=(float(d.min()), float(d.max())),
+        method="ols",
+        weights=weights,
+        se_ols={"beta_db": float(math.sqrt(cov[0, 0])), "eta": float(math.sqrt(cov[1, 1]))},
+        sigma_ols_db=sigma,
+        warnings=tuple(warnings),
+    )
+
+
+def _tobit_negloglik(
+    theta: np.ndarray, x_u: np.ndarray, p_u: np.ndarray, x_c: np.ndarray, limit_c: np.ndarray
+) -> tuple[float, np.ndarray]:
+    beta, eta, log_sigma = theta
+    sigma = math.exp(log_sigma)
+    z = (p_u - beta - eta * x_u) / sigma
+    c = (limit_c - beta - eta * x_c) / sigma
+    log_cdf = stats.norm.logcdf(c)
+    ll = -0.5 * np.sum(z * z) - x_u.size * (log_sigma + 0.5 * math.log(2 * math.pi))
+    ll += np.sum(log_cdf)
+    mills = np.exp(stats.norm.logpdf(c) - log_cdf)  # φ(c)/Φ(c)
+    d_mu_u = z / sigma
+    d_mu_c = -mills / sigma
+    grad = np.array(
+        [
+            np.sum(d_mu_u) + np.sum(d_mu_c),
+            np.sum(d_mu_u * x_u) + np.sum(d_mu_c * x_c),
+            np.sum(z * z - 1.0) + np.sum(-mills * c),
+        ]
+    )
+    return -float(ll), -grad
+
+
+def fit_path_loss_tobit(
+    distance_m: np.ndarray,
+    power_db: np.ndarray,
+    censored: np.ndarray,
+    sensitivity_dbm: float | np.ndarray,
+    *,
+    d0_m: float = 1.0,
+    d_min_m: float = 1.0,
+    min_decades: float = 0.7,
+) -> PathLossFit:
+    """Left-censored Gaussian ML path loss (Tobit): censored samples contribute Φ((P_sens−μ)/σ).
+
+    `censored` marks samples at or below the receiver floor `sensitivity_dbm` (dBm; scalar or
+    per sample); their `power_db` is ignored. σ is the ML estimate (divisor n).
+    """
+    name = "path loss (tobit)"
+    d_all = np.asarray(distance_m, dtype=float)
+    p_all = np.asarray(power_db, dtype=float)
+    cens = np.asarray(censored, dtype=bool)
+    limit = np.broadcast_to(np.asarray(sensitivity_dbm, dtype=float), d_all.shape)
+    if not (d_all.shape == p_all.shape == cens.shape):
+        raise AnalysisError(f"{name}: distance, power and censored must have the same length")
+    good_d = np.isfinite(d_all) & (d_all > 0)
+    n_excluded = int(np.count_nonzero(good_d & (d_all < d_min_m)))
+    good_d &= d_all >= d_min_m
+    unc = good_d & ~cens & np.isfinite(p_all)
+    cen = good_d & cens & np.isfinite(limit)
+    n_u, n_c = int(np.count_nonzero(unc)), int(np.count_nonzero(cen))
+    if n_u == 0 and n_c > 0:
+        raise AnalysisError(
+            f"{name}: all {n_c} samples are censored (at or below {np.nanmax(limit):.1f} dBm); "
+            "the censored likelihood has no finite maximum without uncensored samples"
+        )
+    ols = fit_path_loss(d_all[unc], p_all[unc], d0_m=d0_m, d_min_m=d_min_m, min_decades=0.0)
+    x_u, p_u = log_distance(d_all[unc], d0_m), p_all[unc]
+    x_c, l_c = log_distance(d_all[cen], d0_m), limit[cen]
+    start = np.array([ols.beta_db, ols.eta, math.log(max(ols.sigma_db, 1e-3))])
+    res = optimize.minimize(
+        _tobit_negloglik,
+        start,
+        args=(x_u, p_u, x_c, l_c),
+        jac=True,
+        method="L-BFGS-B",
+        options={"ftol": 1e-15, "gtol": 1e-9, "maxiter": 500},
+    )
+    if not np.all(np.isfinite(res.x)):
+        raise AnalysisError(f"{name}: the optimiser did not converge ({res.message})")
+    beta, eta, log_sigma = (float(v) for v in res.x)
+    d_used = d_all[unc | cen]
+    warnings = _range_warnings(d_used, min_decades)
+    if not res.success:
+        warnings.append(f"tobit optimiser reports: {res.message}")
+    return PathLossFit(
+        beta_db=beta,
+        eta=eta,
+        sigma_db=math.exp(log_sigma),
+        d0_m=d0_m,
+        n=n_u + n_c,
+        n_excluded=n_excluded,
+        d_min_m=d_min_m,
+        d_range_m=(float(d_used.min()), float(d_used.max())),
+        method="tobit",
+        weights=None,
+        se_ols=ols.se_ols,
+        n_censored=n_c,
+        sensitivity_dbm=float(np.nanmax(limit)) if n_c else None,
+        sigma_ols_db=ols.sigma_db,
+        warnings=tuple(warnings),
+    )
+
+
+def _dual_design(x_log10: np.ndarray, break_m: float) -> np.ndarray:
+    hinge = np.maximum(0.0, x_log10 - math.log10(break_m))
+    return np.column_stack([np.ones_like(x_log10), -10.0 * x_log10, -10.0 * hinge])
+
+
+def fit_dual_slope(
+    distance_m: np.ndarray,
+    power_db: np.ndarray,
+    *,
+    d_min_m: float = 1.0,
+    n_grid: int = 80,
+    bic_margin: float = 10.0,
+) -> DualSlopeFit:
+    """Continuous piecewise-linear path loss in log10 d with break d_b on a log grid (10–90 % of d).
+
+    Selected over a single slope only if the BIC drops by more than `bic_margin`.
+    """
+    name = "dual-slope path loss"
+    d, p, n_excluded = _prepare(distance_m, power_db, d_min_m, name)
+    _check_spread(d, 6, name, n_excluded, d_min_m)
+    lo, hi = np.percentile(d, [10, 90])
+    if hi <= lo * 1.01:
+        raise AnalysisError(f"{name}: 10–90 % distance range {lo:.3g}–{hi:.3g} m is too narrow")
+    lg = np.log10(d)
+    n = d.size
+    single = fit_path_loss(d, p, d0_m=1.0, d_min_m=0.0)
+    rss_single = single.sigma_db**2 * (n - 2)
+    best: tuple[float, float, np.ndarray] | None = None
+    for break_m in np.geomspace(lo, hi, n_grid):
+        X = _dual_design(lg, float(break_m))
+        coef, *_ = np.linalg.lstsq(X, p, rcond=None)
+        rss = float(np.sum((p - X @ coef) ** 2))
+        if best is None or rss < best[0]:
+            best = (rss, float(break_m), coef)
+    assert best is not None
+    rss, break_m, coef = best
+    bic_single = n * math.log(rss_single / n) + 3 * math.log(n)
+    bic_dual = n * math.log(rss / n) + 5 * math.log(n)
+    return DualSlopeFit(
+        beta_db=float(coef[0]),
+        eta1=float(coef[1]),
+        eta2=float(coef[1] + coef[2]),
+        break_m=break_m,
+        sigma_db=math.sqrt(rss / (n - 4)),
+        bic=bic_dual,
+        bic_single=bic_single,
+        selected=bool(bic_single - bic_dual > bic_margin),
+    )
+
+
+def route_blocks(route_codes: np.ndarray, route_s_m: np.ndarray, block_m: float) -> np.ndarray:
+    """Block index per sample: contiguous stretches of `block_m` metres along each route."""
+    if block_m <= 0:
+        raise ValueError(f"block length must be > 0 m, got {block_m}")
+    k = np.floor(np.asarray(route_s_m, dtype=float) / block_m).astype(np.int64)
+    pairs = np.column_stack([np.asarray(route_codes, dtype=np.int64), k])
+    _, blocks = np.unique(pairs, axis=0, return_inverse=True)
+    return blocks.ravel()
+
+
+def bootstrap_path_loss(
+    fit: PathLossFit,
+    distance_m: np.ndarray,
+    power_db: np.ndarray,
+    blocks: np.ndarray,
+    *,
+    block_m: float,
+    n_boot: int = 1000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> PathLossFit:
+    """Route-block bootstrap percentile CIs of β, η, σ for an OLS fit (blocks resampled whole).
+
+    Uses per-block sufficient statistics, so each resample costs O(blocks), not O(samples).
+    """
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    b = np.asarray(blocks)
+    keep = np.isfinite(d) & np.isfinite(p) & (d > 0) & (d >= fit.d_min_m)
+    d, p, b = d[keep], p[keep], b[keep]
+    _, b = np.unique(b, return_inverse=True)
+    n_blocks = int(b.max()) + 1 if b.size else 0
+    if n_blocks < 5:
+        return replace(
+            fit,
+            warnings=fit.warnings
+            + (f"only {n_blocks} route blocks of {block_m:g} m: no bootstrap CI, OLS only",),
+        )
+    x = log_distance(d, fit.d0_m)
+    stats_per_block = np.stack(
+        [
+            np.bincount(b, minlength=n_blocks).astype(float),
+            np.bincount(b, x, n_blocks),
+            np.bincount(b, p, n_blocks),
+            np.bincount(b, x * x, n_blocks),
+            np.bincount(b, x * p, n_blocks),
+            np.bincount(b, p * p, n_blocks),
+        ],
+        axis=1,
+    )
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, n_blocks, size=(n_boot, n_blocks))
+    counts = np.zeros((n_boot, n_blocks))
+    np.add.at(counts, (np.repeat(np.arange(n_boot), n_blocks), draws.ravel()), 1.0)
+    n_, sx, sy, sxx, sxy, syy = (counts @ stats_per_block).T
+    det = n_ * sxx - sx * sx
+    ok = (det > 1e-9 * np.maximum(n_ * sxx, 1.0)) & (n_ > 2)
+    eta = (n_ * sxy - sx * sy) / np.where(ok, det, 1.0)
+    beta = (sy - eta * sx) / np.where(ok, n_, 1.0)
+    rss = syy - 2 * beta * sy - 2 * eta * sxy + beta**2 * n_ + 2 * beta * eta * sx + eta**2 * sxx
+    sigma = np.sqrt(np.maximum(rss, 0.0) / np.where(ok, n_ - 2, 1.0))
+    alpha = (1.0 - level) / 2.0
+    q = [100 * alpha, 100 * (1 - alpha)]
+    ci = {
+        "beta_db": tuple(float(v) for v in np.percentile(beta[ok], q)),
+        "eta": tuple(float(v) for v in np.percentile(eta[ok], q)),
+        "sigma_db": tuple(float(v) for v in np.percentile(sigma[ok], q)),
+    }
+    return replace(
+        fit,
+        ci=ci,  # type: ignore[arg-type]
+        ci_method=f"route-block bootstrap, {n_boot} resamples, {level:.0%} percentile",
+        block_m=float(block_m),
+        n_blocks=n_blocks,
+        warnings=tuple(w for w in fit.warnings if not w.startswith("OLS standard errors")),
+    )

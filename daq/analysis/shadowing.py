@@ -1,0 +1,117 @@
+"""Shadowing: residual of the local mean about a path-loss line refitted on local means, σ_dB per window."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from daq.analysis.errors import AnalysisError
+from daq.analysis.fit_quality import ks_distance, mse_cdf, nmse_pdf
+from daq.analysis.local_mean import LocalMean
+from daq.analysis.pathloss import fit_path_loss
+
+
+@dataclass(frozen=True)
+class ShadowingFit:
+    """σ_W (dB) of local-mean residuals for one window, the refitted line and the normal-fit quality."""
+
+    window_lambda: float
+    window_m: float
+    sigma_db: float
+    beta_db: float
+    eta: float
+    n: int
+    median_n_window: float
+    min_n_window: int
+    fraction_below_min_samples: float
+    min_samples: int
+    n_censored_windows: int
+    mean_db: float
+    ks_normal: float
+    nmse_pdf_normal: float
+    mse_cdf_normal: float
+    loglik_normal: float
+    warnings: tuple[str, ...] = ()
+    residual_db: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "window_lambda": self.window_lambda,
+            "window_m": self.window_m,
+            "sigma_db": self.sigma_db,
+            "beta_db": self.beta_db,
+            "eta": self.eta,
+            "n": self.n,
+            "median_n_window": self.median_n_window,
+            "min_n_window": self.min_n_window,
+            "fraction_below_min_samples": self.fraction_below_min_samples,
+            "min_samples": self.min_samples,
+            "n_censored_windows": self.n_censored_windows,
+            "mean_db": self.mean_db,
+            "ks_normal": self.ks_normal,
+            "nmse_pdf_normal": self.nmse_pdf_normal,
+            "mse_cdf_normal": self.mse_cdf_normal,
+            "loglik_normal": self.loglik_normal,
+            "warnings": list(self.warnings),
+        }
+
+
+def fit_shadowing(
+    distance_m: np.ndarray,
+    local: LocalMean,
+    *,
+    d0_m: float = 1.0,
+    d_min_m: float = 1.0,
+) -> ShadowingFit:
+    """σ_W = std(P̄_W − PL_fit,W(d), ddof = 2) with the path loss refitted on the local means (dB).
+
+    The residual per sample (NaN where unusable) is kept in `residual_db` for Gudmundson.
+    """
+    d = np.asarray(distance_m, dtype=float)
+    if d.shape != local.mean_db.shape:
+        raise AnalysisError("shadowing: distance and local mean must have the same length")
+    try:
+        line = fit_path_loss(d, local.mean_db, d0_m=d0_m, d_min_m=d_min_m, min_decades=0.0)
+    except AnalysisError as exc:
+        raise AnalysisError(f"shadowing at {local.window_lambda:g}λ: {exc}") from exc
+    usable = np.isfinite(d) & np.isfinite(local.mean_db) & (d > 0) & (d >= d_min_m)
+    residual = np.where(usable, local.mean_db - line.predict_db(np.where(d > 0, d, 1.0)), np.nan)
+    r = residual[usable]
+    sigma = line.sigma_db
+    r_sorted = np.sort(r)
+    mu = float(np.mean(r))
+    s_ml = float(np.std(r))
+    cdf = stats.norm.cdf(r_sorted, mu, s_ml)
+    warnings: list[str] = []
+    below = local.fraction_below_min
+    if below > 0:
+        warnings.append(
+            f"{below:.0%} of windows at {local.window_lambda:g}λ hold fewer than "
+            f"{local.min_samples} samples (median N_W {local.median_n:g})"
+        )
+    n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
+    if n_cens:
+        warnings.append(f"{n_cens} windows contain censored samples: their local mean is biased high")
+    return ShadowingFit(
+        window_lambda=local.window_lambda,
+        window_m=local.window_m,
+        sigma_db=sigma,
+        beta_db=line.beta_db,
+        eta=line.eta,
+        n=int(r.size),
+        median_n_window=local.median_n,
+        min_n_window=local.min_n,
+        fraction_below_min_samples=below,
+        min_samples=local.min_samples,
+        n_censored_windows=n_cens,
+        mean_db=mu,
+        ks_normal=float(ks_distance(r_sorted, cdf)),
+        nmse_pdf_normal=nmse_pdf(r, lambda x: stats.norm.pdf(x, mu, s_ml)),
+        mse_cdf_normal=mse_cdf(r_sorted, cdf),
+        loglik_normal=float(np.sum(stats.norm.logpdf(r, mu, s_ml))) if s_ml > 0 else math.nan,
+        warnings=tuple(warnings),
+        residual_db=residual,
+    )
