@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 DAQ    := $(VENV)/bin/daq
 STAMP  := $(VENV)/.installed
 # Debian packages the firmware build and its simulator tests need.
-APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev
+APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev
 
 .PHONY: all venv demo test test-all bench firmware firmware-deps clean
 
