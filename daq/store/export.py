@@ -1,8 +1,9 @@
 """Journal -> measurement table (one row per RSSI sample), and exports to Parquet/CSV.
 
 A resumed run is exported together with the runs it resumes (found as sibling run directories),
-so the table covers the whole campaign. Only events of steps that have a `step_done` in the same
-run are exported: an interrupted step is redone by the resume and must not appear twice.
+so the table covers the whole campaign. Only events of the attempt that a `step_done` in the same
+run confirms are exported: an interrupted step is redone (later in the run, or by the resume)
+and must not appear twice.
 `t_s` is seconds since the start of the earliest run of the chain.
 """
 
@@ -47,12 +48,16 @@ def run_chain(run: str | Path) -> list[Journal]:
 
 
 def _rows(journal: Journal, t0_s: float, include_partial: bool) -> list[dict[str, Any]]:
-    done = set(journal.done_step_ids())
+    # step id -> the attempt that completed it (None: any attempt counts)
+    done = {d["step_id"]: d.get("attempt") for d in journal.of_type("step_done")}
     rows = []
     for event in journal.events(RSSI_STREAM):
         step_id = event.get("step_id")
-        if not include_partial and step_id is not None and step_id not in done:
-            continue
+        if not include_partial and step_id is not None:
+            if step_id not in done:
+                continue
+            if done[step_id] is not None and event.get("attempt", 0) != done[step_id]:
+                continue  # an interrupted attempt, redone later in this run
         row = dict(event["data"])
         stamp = event["timestamps"].get("rssi_dbm", event["time"])
         row["t_s"] = float(stamp) - t0_s
