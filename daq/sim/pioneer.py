@@ -1,0 +1,955 @@
+"""A simulated Pioneer 3-AT speaking P2OS/ARCOS: skid-steer model, odometry, gyro, watchdog.
+
+``PioneerModel`` is pure (no I/O): ``handle(cmd, now_s)`` applies one client command and
+``step(now_s)`` advances the physics, both returning the frames to send. True pose and the
+controller's odometry are kept apart; systematic and random errors (``PioneerErrors``) act
+between them. ``PioneerSimServer`` serves a model on TCP or a pty (``daq.sim.server``).
+
+Units: mm, mm/s, degrees (°/s) at the interface; radians inside. Time: model seconds from the
+injected clock. Controller behaviour follows ``spec/p2os.md`` §6–§9 and the SIMSTAT appendix.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import Counter
+from dataclasses import dataclass, fields
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import yaml
+
+from daq.clock import Clock, RealClock
+from daq.protocols.p2os import (
+    DIFF_CONV_FACTOR,
+    DIST_CONV_FACTOR_MM,
+    VEL2_DIVISOR_MM_S,
+    Cmd,
+    CommandDecoder,
+    CommandPacket,
+    ConfigPacket,
+    SimStatPacket,
+    Sip,
+    deg_to_th_raw,
+    encode_config,
+    encode_encoder,
+    encode_gyro,
+    encode_simstat,
+    encode_sip,
+    encode_sync_reply,
+)
+from daq.sim.server import ByteModelServer
+
+__all__ = [
+    "GYRO_LSB_DEG_S",
+    "NOMINAL_TRACK_MM",
+    "PioneerErrors",
+    "PioneerErrorsError",
+    "PioneerModel",
+    "PioneerSimServer",
+    "PioneerWire",
+]
+
+NOMINAL_TRACK_MM = 2.0 / DIFF_CONV_FACTOR  # ARIA's effective skid-steer track, ≈ 588 mm
+REV_COUNT_REF = 32550  # RevCount that corresponds to NOMINAL_TRACK_MM (unit unconfirmed: ratio only)
+GYRO_SCALER_NOMINAL = 1.626  # ARIA params/p3at*.p GyroScaler
+GYRO_LSB_DEG_S = (5.0 / 1023.0) * (300.0 / 2.5) * GYRO_SCALER_NOMINAL  # ≈ 0.954 °/s per count
+GYRO_CENTRE = 512
+GYRO_SAMPLE_S = 0.025  # 40 Hz, 4 readings per SIP
+SIP_CYCLE_S = 0.1
+WATCHDOG_S = 2.0
+HANDSHAKE_LIMIT_S = 10.0
+HANDSHAKE_MAX_ATTEMPTS = 10
+SONAR_COUNT = 16
+SONAR_MAX_RANGE_MM = 5000  # empty world: every transducer reads its maximum range
+TICKS_MM_DEFAULT = {"p3at": 138, "p3at-sh": 164}  # manual Table 20 P3-AT; one factory P3-AT-SH
+TRANS_VEL_TOP_MM_S = 1500
+ROT_VEL_TOP_DEG_S = 360
+TRANS_ACC_TOP_MM_S2 = 2000
+ROT_ACC_TOP_DEG_S2 = 300
+MOVE_TOLERANCE_MM = 1.0
+HEAD_TOLERANCE_DEG = 0.5
+
+
+class PioneerErrorsError(ValueError):
+    """An errors file or mapping has an unknown key or a bad value."""
+
+
+@dataclass
+class PioneerErrors:
+    """Systematic and random errors injected between the true motion and the robot's sensors.
+
+    Scales are true/nominal ratios (1.0 = perfect). ``gyro_scale_cw``/``_ccw`` are the true
+    GyroScaler over the nominal 1.626 per turn direction (a client using 1.626 × scale reads
+    rates exactly). Noise terms: ``gyro_noise_deg_s`` std per 25 ms reading;
+    ``encoder_noise_ticks`` std per wheel per 100 mm of wheel travel; ``slip_fraction`` std of
+    the per-step multiplicative ground slip of each wheel; ``turn_skid_fraction`` std of the
+    per-step multiplicative error of the true turn rate.
+    """
+
+    left_wheel_scale: float = 1.0
+    right_wheel_scale: float = 1.0
+    wheelbase_scale: float = 1.0
+    ticks_mm_scale: float = 1.0
+    gyro_bias_deg_s: float = 0.0
+    gyro_scale_cw: float = 1.0
+    gyro_scale_ccw: float = 1.0
+    gyro_noise_deg_s: float = 0.0
+    gyro_temp_coeff_deg_s_per_c: float = 0.0
+    encoder_noise_ticks: float = 0.0
+    slip_fraction: float = 0.0
+    turn_skid_fraction: float = 0.0
+    gyro_bias_walk_deg_s_per_sqrt_s: float = 0.0
+    temperature_c: float = 25.0
+    temperature_ramp_c_per_h: float = 0.0
+
+    _POSITIVE = ("left_wheel_scale", "right_wheel_scale", "wheelbase_scale", "ticks_mm_scale",
+                 "gyro_scale_cw", "gyro_scale_ccw")
+    _NON_NEGATIVE = ("gyro_noise_deg_s", "encoder_noise_ticks", "slip_fraction",
+                     "turn_skid_fraction", "gyro_bias_walk_deg_s_per_sqrt_s")
+
+    def __post_init__(self) -> None:
+        self.validate("PioneerErrors")
+
+    def validate(self, source: str) -> None:
+        """Raise PioneerErrorsError naming ``source`` and the field if a value is unusable."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise PioneerErrorsError(f"{source}: {f.name} must be a finite number, got {v!r}")
+            setattr(self, f.name, float(v))
+        for name in self._POSITIVE:
+            if getattr(self, name) <= 0:
+                raise PioneerErrorsError(f"{source}: {name} must be > 0, got {getattr(self, name)}")
+        for name in self._NON_NEGATIVE:
+            if getattr(self, name) < 0:
+                raise PioneerErrorsError(
+                    f"{source}: {name} must be >= 0, got {getattr(self, name)}"
+                )
+
+    @classmethod
+    def keys(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str = "errors") -> PioneerErrors:
+        """Build from a mapping; unknown keys and bad values raise naming ``source``."""
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise PioneerErrorsError(
+                f"{source}: expected a mapping of error names to numbers, got "
+                f"{type(data).__name__}"
+            )
+        known = set(cls.keys())
+        for key in data:
+            if key not in known:
+                raise PioneerErrorsError(
+                    f"{source}: unknown key {key!r}; known keys: {', '.join(cls.keys())}"
+                )
+        try:
+            obj = cls.__new__(cls)
+            for f in fields(cls):
+                setattr(obj, f.name, data.get(f.name, f.default))
+        except TypeError as exc:  # pragma: no cover - defensive
+            raise PioneerErrorsError(f"{source}: {exc}") from exc
+        obj.validate(source)
+        return obj
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> PioneerErrors:
+        """Load from a YAML mapping file; unknown keys -> error naming the file and key."""
+        p = Path(path)
+        try:
+            data = yaml.safe_load(p.read_text())
+        except OSError as exc:
+            raise PioneerErrorsError(f"cannot read errors file {p}: {exc}") from exc
+        except yaml.YAMLError as exc:
+            raise PioneerErrorsError(f"errors file {p} is not valid YAML: {exc}") from exc
+        return cls.from_mapping(data, source=str(p))
+
+    def any_systematic(self) -> bool:
+        """True if any field differs from a perfect robot (SIMSTAT flag bit 2)."""
+        return any(getattr(self, f.name) != f.default for f in fields(self)
+                   if f.name not in ("temperature_c",))
+
+
+def _wrap_rad(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _sign8(b: int) -> int:
+    b &= 0xFF
+    return b - 0x100 if b & 0x80 else b
+
+
+def _approach(current: float, target: float, accel: float, decel: float, dt: float) -> float:
+    """Move ``current`` toward ``target`` limited by accel (speeding up) or decel (slowing)."""
+    if current == target:
+        return current
+    speeding_up = abs(target) > abs(current) and (current == 0 or (target > 0) == (current > 0))
+    rate = accel if speeding_up else decel
+    step = rate * dt
+    if abs(target - current) <= step:
+        return target
+    return current + step if target > current else current - step
+
+
+class PioneerModel:
+    """A P3-AT with an ARCOS-like controller; pure model advanced by ``handle`` and ``step``.
+
+    ``true_pose`` is where the robot really is; ``odometry_pose`` is what the controller
+    believes and reports in SIPs; commands (MOVE, HEAD, DHEAD) are executed on odometry.
+    """
+
+    def __init__(
+        self,
+        *,
+        subclass: str = "p3at",
+        name: str = "daqsim",
+        errors: PioneerErrors | None = None,
+        seed: int = 0,
+        start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        gyro: bool = True,
+        signed_positions: bool = False,
+        physics_dt_s: float = 0.005,
+    ) -> None:
+        if subclass not in DIST_CONV_FACTOR_MM:
+            raise ValueError(
+                f"unknown Pioneer subclass {subclass!r}; the simulator models "
+                f"{', '.join(DIST_CONV_FACTOR_MM)}"
+            )
+        if not 0 < physics_dt_s <= GYRO_SAMPLE_S:
+            raise ValueError(f"physics_dt_s must be in (0, {GYRO_SAMPLE_S}], got {physics_dt_s}")
+        self.subclass = subclass
+        self.name = name
+        self.errors = errors if errors is not None else PioneerErrors()
+        self.seed = seed
+        self.start_pose = (float(start_pose[0]), float(start_pose[1]), float(start_pose[2]))
+        self.has_gyro = gyro
+        self.signed_positions = signed_positions
+        self.dt = physics_dt_s
+        self.dist_conv = DIST_CONV_FACTOR_MM[subclass]
+        self._rng = random.Random(seed)
+        self._gyro_steps = max(1, round(GYRO_SAMPLE_S / self.dt))
+        self.exit_code: int | None = None
+        self.drop_client = False
+        self.ignored_commands: Counter[int] = Counter()
+        self.commands_received = 0
+        self.sips_sent = 0
+        self._t: float | None = None
+        # FLASH-like values and their working copies (#88, #89, #93 change the working ones).
+        self.ticks_mm = TICKS_MM_DEFAULT[subclass]
+        self.rev_count = REV_COUNT_REF
+        self.drift_factor = 0
+        self._physical_ticks_mm = self.ticks_mm * self.errors.ticks_mm_scale
+        self.gyro_cw = 0
+        self.gyro_ccw = 0
+        self._reset_pose_state()
+        self._reset_controller()
+        self._conn = "idle"
+        self._hs_attempts = 0
+        self._hs_start_s = 0.0
+
+    # ------------------------------------------------------------------ public state
+
+    @property
+    def true_pose(self) -> tuple[float, float, float]:
+        """True pose (x_mm, y_mm, th_deg in (−180, 180])."""
+        return (self._x, self._y, math.degrees(_wrap_rad(self._th)))
+
+    @property
+    def odometry_pose(self) -> tuple[float, float, float]:
+        """The controller's odometry (x_mm, y_mm, th_deg in (−180, 180]), as sent in SIPs."""
+        return (self._ox, self._oy, math.degrees(_wrap_rad(self._oth)))
+
+    @property
+    def encoder_ticks(self) -> tuple[int, int]:
+        """Accumulated (left, right) encoder ticks."""
+        return (self._il, self._ir)
+
+    @property
+    def connected(self) -> bool:
+        """True while a client has the connection open (SIPs streaming)."""
+        return self._conn == "open"
+
+    @property
+    def motors_enabled(self) -> bool:
+        return self._motors
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        return self._watchdog
+
+    @property
+    def wheel_velocities_mm_s(self) -> tuple[float, float]:
+        """Commanded (controller) left/right wheel velocities in mm/s."""
+        return self._wheel_cmd()
+
+    @property
+    def temperature_c(self) -> float:
+        t = self._t or 0.0
+        return self.errors.temperature_c + self.errors.temperature_ramp_c_per_h * t / 3600.0
+
+    @property
+    def time_s(self) -> float | None:
+        return self._t
+
+    def set_true_pose(self, x_mm: float, y_mm: float, th_deg: float) -> None:
+        """Move the simulated robot (odometry unchanged), as SIM_SET_POSE does."""
+        self._x, self._y, self._th = float(x_mm), float(y_mm), math.radians(th_deg)
+
+    def config(self) -> ConfigPacket:
+        """The CONFIGpac this robot sends (working values included)."""
+        return ConfigPacket(
+            robot_type="Pioneer",
+            subtype=self.subclass,
+            serial_num="SIM",
+            rot_vel_top=ROT_VEL_TOP_DEG_S,
+            trans_vel_top=TRANS_VEL_TOP_MM_S,
+            rot_acc_top=ROT_ACC_TOP_DEG_S2,
+            trans_acc_top=TRANS_ACC_TOP_MM_S2,
+            name=self.name,
+            sip_cycle_ms=round(SIP_CYCLE_S * 1000),
+            front_sonar=1,
+            rev_count=self.rev_count,
+            watchdog_ms=round(WATCHDOG_S * 1000),
+            rot_vel_max=round(self._rot_vel_max),
+            trans_vel_max=round(self._trans_vel_max),
+            rot_accel=round(self._rot_accel),
+            rot_decel=round(self._rot_decel),
+            trans_accel=round(self._trans_accel),
+            trans_decel=round(self._trans_decel),
+            sonar_cycle_ms=40,
+            auto_baud=0,
+            gyro_type=1 if self.has_gyro else 0,
+            drift_factor=self.drift_factor,
+            ticks_mm=self.ticks_mm,
+            firmware_version="daqsim-1",
+            gyro_cw=self.gyro_cw,
+            gyro_ccw=self.gyro_ccw,
+        )
+
+    # ------------------------------------------------------------------ commands
+
+    def handle(self, cmd: CommandPacket, now_s: float) -> list[bytes]:
+        """Apply one client command at ``now_s``; returns the frames to send (replies and any
+        periodic frames that fell due while the model caught up to ``now_s``)."""
+        out = self.step(now_s)
+        self.commands_received += 1
+        self._last_cmd_s = now_s
+        if self._watchdog:
+            self._watchdog = False  # communication restored: resume toward the old setpoints
+        c = cmd.command
+        if c in (Cmd.SIM_SET_POSE, Cmd.SIM_RESET, Cmd.SIM_STAT, Cmd.SIM_EXIT, Cmd.CONFIG):
+            out += self._sim_or_config(cmd, now_s)
+        elif self._conn != "open":
+            out += self._handshake(cmd, now_s)
+        else:
+            out += self._open_command(cmd, now_s)
+        return out
+
+    def _handshake(self, cmd: CommandPacket, now_s: float) -> list[bytes]:
+        c = cmd.command
+        if c == Cmd.OPEN and self._conn == "synced":
+            self._open(now_s)
+            return []
+        if c not in (0, 1, 2):
+            self.ignored_commands[c] += 1
+            return []
+        if self._conn == "idle":
+            self._hs_start_s = now_s
+            self._hs_attempts = 0
+        if c == 0:
+            self._hs_attempts += 1
+        if self._hs_attempts > HANDSHAKE_MAX_ATTEMPTS:
+            self._drop(now_s)
+            return []
+        # Out-of-order SYNCs: adopt the client's number, as AMRISim does.
+        if c == 2:
+            self._conn = "synced"
+            return [encode_sync_reply(2, self.name, "Pioneer", self.subclass)]
+        self._conn = "sync"
+        return [encode_sync_reply(c)]
+
+    def _drop(self, now_s: float) -> None:
+        self._conn = "idle"
+        self.drop_client = True
+
+    def _open(self, now_s: float) -> None:
+        self._conn = "open"
+        self._motors = False  # motors are disabled at every OPEN
+        self._sonar_on = True
+        self._encoder_mode = 0
+        self._gyro_stream = False
+        self._gyro_readings = []
+        self._simstat_mode = 0
+        self._next_sip_s = now_s + SIP_CYCLE_S
+        self._last_sip_s = now_s
+        self._sip_dl = self._sip_dr = 0.0
+        self._last_cmd_s = now_s
+        self._watchdog = False
+
+    def close_connection(self) -> None:
+        """End the session (CLOSE or a TCP client leaving): stop, disable motors, no SIPs."""
+        self._conn = "idle"
+        self._motors = False
+        self._stop_setpoints()
+        self._encoder_mode = 0
+        self._gyro_stream = False
+        self._simstat_mode = 0
+        self._watchdog = False
+
+    def _open_command(self, cmd: CommandPacket, now_s: float) -> list[bytes]:
+        c, v = cmd.command, cmd.value
+        if c in (Cmd.PULSE, Cmd.OPEN, Cmd.POLLING, Cmd.BATTERYINFO):
+            return []
+        if c == Cmd.CLOSE:
+            self.close_connection()
+            return []
+        if c == Cmd.ENABLE:
+            if v is not None:
+                self._motors = v != 0
+            return []
+        if c == Cmd.SETA and v:
+            if v > 0:
+                self._trans_accel = min(float(v), TRANS_ACC_TOP_MM_S2)
+            else:
+                self._trans_decel = min(float(-v), TRANS_ACC_TOP_MM_S2)
+            return []
+        if c == Cmd.SETRA and v:
+            if v > 0:
+                self._rot_accel = min(float(v), ROT_ACC_TOP_DEG_S2)
+            else:
+                self._rot_decel = min(float(-v), ROT_ACC_TOP_DEG_S2)
+            return []
+        if c == Cmd.SETV and v is not None:
+            self._trans_vel_max = float(min(abs(v), TRANS_VEL_TOP_MM_S))
+            return []
+        if c == Cmd.SETRV and v is not None:
+            self._rot_vel_max = float(min(abs(v), ROT_VEL_TOP_DEG_S))
+            return []
+        if c == Cmd.SETO:
+            self._ox = self._oy = self._oth = 0.0
+            if self._trans_mode == "move":
+                self._trans_mode, self._v_set = "vel", 0.0
+            if self._rot_mode == "head":
+                self._rot_mode, self._w_set = "vel", 0.0
+            return []
+        if c == Cmd.MOVE and v is not None:
+            self._wheel_mode = False
+            self._trans_mode = "move"
+            self._move_target = self._odo_path + v
+            return []
+        if c in (Cmd.VEL,) and v is not None:
+            self._leave_wheel_mode()
+            self._trans_mode = "vel"
+            self._v_set = float(v)
+            return []
+        if c in (Cmd.RVEL, Cmd.ROTATE) and v is not None:
+            self._leave_wheel_mode()
+            self._rot_mode = "vel"
+            self._w_set = float(v)
+            return []
+        if c == Cmd.HEAD and v is not None:
+            self._leave_wheel_mode()
+            self._rot_mode = "head"
+            self._head_target = _wrap_rad(math.radians(v))
+            return []
+        if c == Cmd.DHEAD and v is not None:
+            self._leave_wheel_mode()
+            self._rot_mode = "head"
+            self._head_target = _wrap_rad(self._oth + math.radians(v))
+            return []
+        if c == Cmd.STOP:
+            self._stop_setpoints()
+            return []
+        if c == Cmd.E_STOP:
+            self._stop_setpoints()
+            self._v_cmd = self._w_cmd = self._vl_cmd = self._vr_cmd = 0.0
+            return []
+        if c == Cmd.VEL2 and v is not None:
+            u = cmd.u16()
+            right = _sign8(u & 0xFF)
+            left = _sign8(((u - right) & 0xFFFF) >> 8)
+            if not self._wheel_mode:
+                self._vl_cmd, self._vr_cmd = self._wheel_cmd()
+            self._wheel_mode = True
+            self._vl_set = float(left * VEL2_DIVISOR_MM_S)
+            self._vr_set = float(right * VEL2_DIVISOR_MM_S)
+            return []
+        if c == Cmd.ENCODER and v is not None:
+            self._encoder_mode = max(0, v)
+            return []
+        if c == Cmd.GYRO and v is not None:
+            if v in (0, 1) and self.has_gyro:
+                self._gyro_stream = v == 1
+                self._gyro_readings = []
+            else:
+                self.ignored_commands[c] += 1
+            return []
+        if c == Cmd.SONAR and v is not None:
+            self._sonar_on = v != 0
+            return []
+        if c == Cmd.TICKSMM and v is not None and v > 0:
+            self.ticks_mm = v
+            return []
+        if c == Cmd.REVCOUNT and v is not None and v > 0:
+            self.rev_count = v
+            return []
+        if c == Cmd.DRIFTFACTOR and v is not None:
+            self.drift_factor = v
+            return []
+        if c == Cmd.GYROCALCW and v is not None:
+            self.gyro_cw = abs(v)
+            return []
+        if c == Cmd.GYROCALCCW and v is not None:
+            self.gyro_ccw = abs(v)
+            return []
+        self.ignored_commands[c] += 1
+        return []
+
+    def _sim_or_config(self, cmd: CommandPacket, now_s: float) -> list[bytes]:
+        c = cmd.command
+        if c == Cmd.CONFIG:
+            return [encode_config(self.config())]
+        if c == Cmd.SIM_SET_POSE:
+            if len(cmd.data) >= 12 and cmd.arg_type not in (None,):
+                x, y, th = (int.from_bytes(cmd.data[i : i + 4], "little", signed=True)
+                            for i in (0, 4, 8))
+                self.set_true_pose(x, y, th)
+            else:
+                self.ignored_commands[c] += 1
+            return []
+        if c == Cmd.SIM_RESET:
+            self._reset_pose_state()
+            self._stop_setpoints()
+            self._v_cmd = self._w_cmd = self._vl_cmd = self._vr_cmd = 0.0
+            return []
+        if c == Cmd.SIM_STAT:
+            mode = cmd.int_or(1)
+            if mode == 1:
+                return [self._simstat_frame(now_s)]
+            if mode in (0, 2):
+                self._simstat_mode = mode
+            return []
+        if c == Cmd.SIM_EXIT:
+            self.exit_code = cmd.int_or(0)
+            return []
+        return []  # pragma: no cover
+
+    # ------------------------------------------------------------------ time
+
+    def next_due_s(self) -> float | None:
+        """Model time of the next periodic frame (None when no session is open)."""
+        if self._conn == "open":
+            return self._next_sip_s
+        if self._conn in ("sync", "synced"):
+            return self._hs_start_s + HANDSHAKE_LIMIT_S
+        return None
+
+    def step(self, now_s: float) -> list[bytes]:
+        """Advance the physics to ``now_s``; returns the frames that fell due (GYROpac, SIP,
+        ENCODERpac, SIMSTAT every 100 ms while open)."""
+        if self._t is None:
+            self._t = now_s
+            self._next_gyro_s = now_s + GYRO_SAMPLE_S
+            return []
+        out: list[bytes] = []
+        if self._conn in ("sync", "synced") and now_s - self._hs_start_s > HANDSHAKE_LIMIT_S:
+            self._drop(now_s)
+        dt = self.dt
+        if now_s - self._t > dt and self._at_rest() and self._conn != "open" \
+                and not self._gyro_stream:
+            # Nothing moves and nobody listens: jump ahead on the physics grid.
+            n = int((now_s - self._t) / dt)
+            self._t += n * dt
+            self._next_gyro_s = self._t + GYRO_SAMPLE_S
+        while self._t + dt <= now_s + 1e-12:
+            self._t += dt
+            self._physics(dt)
+            if self._t + 1e-9 >= self._next_gyro_s:
+                self._gyro_sample()
+                self._next_gyro_s += GYRO_SAMPLE_S
+            if self._conn == "open":
+                if self._t - self._last_cmd_s > WATCHDOG_S and not self._watchdog:
+                    self._watchdog = True
+                if self._t + 1e-9 >= self._next_sip_s:
+                    out += self._cycle_frames(self._t)
+                    self._next_sip_s += SIP_CYCLE_S
+                    if self._next_sip_s <= self._t:  # far behind (time jump): do not burst
+                        self._next_sip_s = self._t + SIP_CYCLE_S
+        return out
+
+    # ------------------------------------------------------------------ physics
+
+    def _reset_pose_state(self) -> None:
+        self._x, self._y = self.start_pose[0], self.start_pose[1]
+        self._th = math.radians(self.start_pose[2])
+        self._ox = self._oy = self._oth = 0.0
+        self._odo_path = 0.0
+        self._tl = self._tr = 0.0
+        self._il = self._ir = 0
+        self._gyro_dth = 0.0
+        self._bias_walk = 0.0
+
+    def _reset_controller(self) -> None:
+        self._motors = False
+        self._watchdog = False
+        self._trans_vel_max = 750.0
+        self._rot_vel_max = 100.0
+        self._trans_accel = self._trans_decel = 300.0
+        self._rot_accel = self._rot_decel = 100.0
+        self._stop_setpoints()
+        self._v_cmd = self._w_cmd = self._vl_cmd = self._vr_cmd = 0.0
+        self._sonar_on = False
+        self._encoder_mode = 0
+        self._gyro_stream = False
+        self._gyro_readings: list[tuple[int, int]] = []
+        self._simstat_mode = 0
+        self._next_sip_s = 0.0
+        self._last_sip_s = 0.0
+        self._last_cmd_s = 0.0
+        self._next_gyro_s = 0.0
+        self._sip_dl = self._sip_dr = 0.0
+
+    def _stop_setpoints(self) -> None:
+        self._trans_mode = "vel"
+        self._rot_mode = "vel"
+        self._wheel_mode = False
+        self._v_set = self._w_set = 0.0
+        self._vl_set = self._vr_set = 0.0
+        self._move_target = 0.0
+        self._head_target = 0.0
+
+    def _leave_wheel_mode(self) -> None:
+        if self._wheel_mode:
+            vl, vr = self._vl_cmd, self._vr_cmd
+            self._v_cmd = (vl + vr) / 2
+            self._w_cmd = math.degrees((vr - vl) / self._odo_track())
+            self._wheel_mode = False
+            self._v_set = self._w_set = 0.0
+
+    def _odo_track(self) -> float:
+        return NOMINAL_TRACK_MM * self.rev_count / REV_COUNT_REF
+
+    def _drift_mult(self) -> float:
+        return 1.0 + self.drift_factor / 8192.0
+
+    def _at_rest(self) -> bool:
+        return (self._v_cmd == 0.0 and self._w_cmd == 0.0 and self._vl_cmd == 0.0
+                and self._vr_cmd == 0.0)
+
+    def _wheel_cmd(self) -> tuple[float, float]:
+        if self._wheel_mode:
+            return (self._vl_cmd, self._vr_cmd)
+        half = math.radians(self._w_cmd) * self._odo_track() / 2
+        return (self._v_cmd - half, self._v_cmd + half)
+
+    def _control(self, dt: float) -> None:
+        driving = self._motors and not self._watchdog
+        if self._wheel_mode:
+            tl = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vl_set))
+            tr = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vr_set))
+            if not driving:
+                tl = tr = 0.0
+            self._vl_cmd = _approach(self._vl_cmd, tl, self._trans_accel, self._trans_decel, dt)
+            self._vr_cmd = _approach(self._vr_cmd, tr, self._trans_accel, self._trans_decel, dt)
+            return
+        # translation
+        if self._trans_mode == "move":
+            remaining = self._move_target - self._odo_path
+            if abs(remaining) <= MOVE_TOLERANCE_MM and abs(self._v_cmd) < 20.0:
+                self._trans_mode, self._v_set = "vel", 0.0
+                target = 0.0
+            else:
+                speed = min(self._trans_vel_max, math.sqrt(2 * self._trans_decel * abs(remaining)))
+                target = math.copysign(speed, remaining)
+        else:
+            top = self._trans_vel_top()
+            target = max(-top, min(top, self._v_set))
+        if not driving:
+            target = 0.0
+        self._v_cmd = _approach(self._v_cmd, target, self._trans_accel, self._trans_decel, dt)
+        # rotation (°/s)
+        if self._rot_mode == "head":
+            err = math.degrees(_wrap_rad(self._head_target - self._oth))
+            if abs(err) <= HEAD_TOLERANCE_DEG and abs(self._w_cmd) < 5.0:
+                self._rot_mode, self._w_set = "vel", 0.0
+                wt = 0.0
+            else:
+                speed = min(self._rot_vel_max, math.sqrt(2 * self._rot_decel * abs(err)))
+                wt = math.copysign(speed, err)
+        else:
+            wt = max(-ROT_VEL_TOP_DEG_S, min(ROT_VEL_TOP_DEG_S, self._w_set))
+        if not driving:
+            wt = 0.0
+        self._w_cmd = _approach(self._w_cmd, wt, self._rot_accel, self._rot_decel, dt)
+
+    @staticmethod
+    def _trans_vel_top() -> float:
+        return float(TRANS_VEL_TOP_MM_S)
+
+    def _physics(self, dt: float) -> None:
+        self._control(dt)
+        vl, vr = self._wheel_cmd()  # what the controller makes the encoders read, mm/s
+        if vl == 0.0 and vr == 0.0:
+            return
+        e = self.errors
+        ticks_working = float(self.ticks_mm)
+        phys = self._physical_ticks_mm
+        drift = self._drift_mult()
+        # The controller servoes the encoder-derived speeds: wheel surface speed follows.
+        kl = phys / (ticks_working * e.left_wheel_scale) * drift
+        kr = phys / (ticks_working * e.right_wheel_scale)
+        sl = vl / kl * dt  # wheel surface travel, mm
+        sr = vr / kr * dt
+        # encoders
+        dtl = sl / e.left_wheel_scale * phys
+        dtr = sr / e.right_wheel_scale * phys
+        if e.encoder_noise_ticks:
+            g = self._rng.gauss
+            dtl += g(0.0, e.encoder_noise_ticks * math.sqrt(abs(sl) / 100.0))
+            dtr += g(0.0, e.encoder_noise_ticks * math.sqrt(abs(sr) / 100.0))
+        self._tl += dtl
+        self._tr += dtr
+        il, ir = math.floor(self._tl), math.floor(self._tr)
+        dl = (il - self._il) / ticks_working * drift
+        dr = (ir - self._ir) / ticks_working
+        self._il, self._ir = il, ir
+        self._sip_dl += dl
+        self._sip_dr += dr
+        # odometry (the controller's dead reckoning)
+        dth = (dr - dl) / self._odo_track()
+        d = (dl + dr) / 2
+        mid = self._oth + dth / 2
+        self._ox += d * math.cos(mid)
+        self._oy += d * math.sin(mid)
+        self._oth = _wrap_rad(self._oth + dth)
+        self._odo_path += d
+        # true motion (skid-steer as differential drive on the effective track)
+        gl, gr = sl, sr
+        if e.slip_fraction:
+            gl *= 1.0 + self._rng.gauss(0.0, e.slip_fraction)
+            gr *= 1.0 + self._rng.gauss(0.0, e.slip_fraction)
+        tdth = (gr - gl) / (NOMINAL_TRACK_MM * e.wheelbase_scale)
+        if e.turn_skid_fraction and tdth:
+            tdth *= 1.0 + self._rng.gauss(0.0, e.turn_skid_fraction)
+        td = (gl + gr) / 2
+        tmid = self._th + tdth / 2
+        self._x += td * math.cos(tmid)
+        self._y += td * math.sin(tmid)
+        self._th = _wrap_rad(self._th + tdth)
+        self._gyro_dth += tdth
+
+    def _gyro_sample(self) -> None:
+        dth, self._gyro_dth = self._gyro_dth, 0.0
+        if not (self.has_gyro and self._gyro_stream and self._conn == "open"):
+            return
+        e = self.errors
+        rate = math.degrees(dth) / GYRO_SAMPLE_S  # true mean rate over the reading, °/s CCW+
+        scale = e.gyro_scale_ccw if rate > 0 else e.gyro_scale_cw
+        temp = self.temperature_c
+        if e.gyro_bias_walk_deg_s_per_sqrt_s:
+            self._bias_walk += self._rng.gauss(
+                0.0, e.gyro_bias_walk_deg_s_per_sqrt_s * math.sqrt(GYRO_SAMPLE_S))
+        offset = e.gyro_bias_deg_s + self._bias_walk + e.gyro_temp_coeff_deg_s_per_c * (temp - 25.0)
+        if e.gyro_noise_deg_s:
+            offset += self._rng.gauss(0.0, e.gyro_noise_deg_s)
+        # ARIA: rate = −(c − centre)·LSB·scaler, so counts above the centre are CW.
+        counts = GYRO_CENTRE - rate / (GYRO_LSB_DEG_S * scale) - offset / GYRO_LSB_DEG_S
+        c = max(0, min(1023, round(counts)))
+        t_raw = max(0, min(255, round(temp)))
+        if len(self._gyro_readings) < 80:
+            self._gyro_readings.append((c, t_raw))
+
+    # ------------------------------------------------------------------ frames
+
+    def _cycle_frames(self, now_s: float) -> list[bytes]:
+        out: list[bytes] = []
+        if self._gyro_stream and self._gyro_readings:
+            out.append(encode_gyro(self._gyro_readings))
+            self._gyro_readings = []
+        out.append(encode_sip(self._sip(now_s)))
+        self.sips_sent += 1
+        if self._encoder_mode:
+            out.append(encode_encoder(self._il, self._ir))
+            if self._encoder_mode == 1:
+                self._encoder_mode = 0
+        if self._simstat_mode == 2:
+            out.append(self._simstat_frame(now_s))
+        return out
+
+    def _sip(self, now_s: float) -> Sip:
+        elapsed = max(now_s - self._last_sip_s, 1e-9)
+        lv = self._sip_dl / elapsed
+        rv = self._sip_dr / elapsed
+        self._sip_dl = self._sip_dr = 0.0
+        self._interval_ms = round(elapsed * 1000)
+        self._last_sip_s = now_s
+        mask = 0xFFFF if self.signed_positions else 0x7FFF
+        moving = not self._at_rest() or round(lv) != 0 or round(rv) != 0
+        flags = (0x01 if self._motors else 0) | (0x1E if self._sonar_on else 0)
+        rotvel = math.degrees((rv - lv) / self._odo_track())
+        sonar = tuple((i, SONAR_MAX_RANGE_MM) for i in range(SONAR_COUNT)) if self._sonar_on \
+            else ()
+        return Sip(
+            packet_type=0x33 if moving else 0x32,
+            x_raw=round(self._ox / self.dist_conv) & mask,
+            y_raw=round(self._oy / self.dist_conv) & mask,
+            th_raw=deg_to_th_raw(math.degrees(self._oth)),
+            left_vel_mm_s=round(lv),
+            right_vel_mm_s=round(rv),
+            battery_v=13.0,
+            stall_bumpers=0,
+            control=0,
+            flags=flags,
+            compass_deg=0,
+            sonar=sonar,
+            grip_state=0,
+            anport=0,
+            analog=0,
+            digin=0xFF,
+            digout=0xFF,
+            battery_x10_v=13.0,
+            charge_state=0,
+            rotvel_deg_s=round(rotvel, 1),
+            fault_flags=0,
+            latvel_mm_s=0,
+            temperature_c=-127,
+            state_of_charge_pct=0,
+        )
+
+    def _simstat_frame(self, now_s: float) -> bytes:
+        x, y, th = self.true_pose
+        interval = getattr(self, "_interval_ms", round(SIP_CYCLE_S * 1000))
+        return encode_simstat(SimStatPacket(
+            flags=0x04 if self.errors.any_systematic() else 0,
+            sim_interval_ms=round(self.dt * 1000),
+            real_interval_ms=interval,
+            last_interval_ms=interval,
+            true_x_mm=round(x),
+            true_y_mm=round(y),
+            true_z_mm=0,
+            true_th_deg=round(th),
+        ))
+
+
+class PioneerWire:
+    """Adapts a PioneerModel to the byte-model server: P2OS framing in, frames out."""
+
+    def __init__(self, model: PioneerModel, *, time_scale: float = 1.0) -> None:
+        self.model = model
+        self.time_scale = time_scale
+        self.decoder = CommandDecoder()
+
+    @property
+    def exit_code(self) -> int | None:
+        return self.model.exit_code
+
+    @property
+    def drop_client(self) -> bool:
+        return self.model.drop_client
+
+    def on_connect(self, now_s: float, *, persistent_link: bool) -> list[bytes]:
+        self.decoder.frames.reset()
+        return self.model.step(now_s)
+
+    def on_disconnect(self, now_s: float, *, persistent_link: bool) -> None:
+        self.model.step(now_s)
+        self.decoder.frames.reset()
+        self.model.drop_client = False
+        if not persistent_link:
+            self.model.close_connection()
+
+    def on_bytes(self, data: bytes, now_s: float) -> list[bytes]:
+        out: list[bytes] = []
+        # The inter-byte timeout is a property of the link: measure it in real seconds.
+        for cmd in self.decoder.feed(data, now_s / self.time_scale):
+            out += self.model.handle(cmd, now_s)
+        if not out:
+            out = self.model.step(now_s)
+        return out
+
+    def poll(self, now_s: float) -> list[bytes]:
+        return self.model.step(now_s)
+
+    def next_due_s(self) -> float | None:
+        return self.model.next_due_s()
+
+
+class PioneerSimServer:
+    """Serve one PioneerModel on TCP or a pty; a new client may connect after the previous one
+    leaves (TCP), and on a pty the robot state survives a client closing the port."""
+
+    def __init__(self, model: PioneerModel, *, clock: Clock | None = None) -> None:
+        self.model = model
+        self.clock: Clock = clock if clock is not None else RealClock()
+        self.wire = PioneerWire(model, time_scale=self.clock.time_scale)
+        self._server = ByteModelServer(self.wire, clock=self.clock, name="pioneer-sim")
+
+    @property
+    def lock(self) -> Any:
+        """Hold while reading model state from another thread."""
+        return self._server.lock
+
+    @property
+    def clients_served(self) -> int:
+        return self._server.clients_served
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._server.error
+
+    def serve_tcp(self, host: str = "127.0.0.1", port: int = 0) -> tuple[str, int]:
+        """Listen in a background thread; returns the bound (host, port)."""
+        return self._server.serve_tcp(host, port)
+
+    def serve_pty(self) -> str:
+        """Serve on a new pseudo-terminal in a background thread; returns the slave path."""
+        return self._server.serve_pty()
+
+    def url(self) -> str:
+        """The transport URL of the running server (socket://host:port or the pty path)."""
+        if self._server.address is not None:
+            host, port = self._server.address
+            return f"socket://{host}:{port}"
+        if self._server.pty_path is not None:
+            return self._server.pty_path
+        raise RuntimeError("the simulator is not serving yet: call serve_tcp() or serve_pty()")
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until the server stops (SIM_EXIT or stop()); True if it stopped."""
+        return self._server.wait(timeout_s)
+
+    def stop(self) -> None:
+        self._server.stop()
+
+    def snapshot(self) -> dict[str, Any]:
+        """Consistent copy of the model state: poses, ticks, connection, watchdog."""
+        with self.lock:
+            m = self.model
+            return {
+                "true_pose": m.true_pose,
+                "odometry_pose": m.odometry_pose,
+                "encoder_ticks": m.encoder_ticks,
+                "connected": m.connected,
+                "motors_enabled": m.motors_enabled,
+                "watchdog_tripped": m.watchdog_tripped,
+                "wheel_velocities_mm_s": m.wheel_velocities_mm_s,
+                "time_s": m.time_s,
+            }
+
+    def __enter__(self) -> PioneerSimServer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
