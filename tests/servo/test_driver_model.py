@@ -1,0 +1,171 @@
+"""daq.devices.servo against the Python node model over a real pty (clock at 10× real time)."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common  # noqa: E402
+
+from daq.devices.servo import (  # noqa: E402
+    LinkLost,
+    NoHeartbeat,
+    ServoCalibration,
+    ServoController,
+    ServoDenied,
+    WrongDevice,
+)
+from daq.transport import open_pty_pair, open_transport  # noqa: E402
+
+
+def _controller(served, **kwargs) -> ServoController:  # type: ignore[no-untyped-def]
+    return ServoController(open_transport(served.url), clock=served.clock, **kwargs)
+
+
+def test_nothing_sent_before_the_first_heartbeat_then_set_1800(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model) as node:
+        status = node.connect()
+        assert status.system_status == common.MAV_STATE_STANDBY
+        assert node.set_pulse_us(1800) == 1800
+        assert node.status.output_us == 1800
+    model = served_model.model
+    assert model.first_heartbeat_s is not None and model.received
+    assert model.received[0][0] >= model.first_heartbeat_s
+
+
+def test_resume_commands_the_last_recorded_pulse_first(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model, last_pulse_us=1234) as node:
+        node.connect()
+        node.wait_settled(1234)
+        assert served_model.model.logic.current_us == 1234
+        node.set_pulse_us(1300)
+        assert node.status.output_us == 1300
+
+
+def test_denied_pulse_raises_and_nothing_moves(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model) as node:
+        node.connect(resume=False)
+        with pytest.raises(ServoDenied, match="3000"):
+            node.set_pulse_us(3000)
+        assert not served_model.model.logic.enabled
+
+
+def test_clamped_pulse_settles_at_the_limit(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model) as node:
+        node.connect()
+        assert node.set_pulse_us(2400) == 2250
+
+
+def test_angle_through_the_calibration(served_model) -> None:  # type: ignore[no-untyped-def]
+    cal = ServoCalibration(((900.0, -50.0), (1500.0, 0.0), (2100.0, 45.0)))
+    with _controller(served_model, calibration=cal) as node:
+        node.connect()
+        assert node.set_angle_deg(22.5) == 1800
+        assert node.output_angle_deg() == pytest.approx(22.5)
+        assert node.set_angle_deg(-25) == 1200
+
+
+def test_stopped_heartbeat_makes_the_node_critical_then_recover(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model) as node:
+        node.connect()
+        node.set_pulse_us(1600)
+        node.pause_heartbeat()
+        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_CRITICAL, 6.0)
+        assert node.status.failsafe and served_model.model.logic.current_us == 1600
+        node.resume_heartbeat()
+        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 3.0)
+
+
+def test_node_reset_is_detected_and_the_last_position_resent(served_model) -> None:  # type: ignore[no-untyped-def]
+    events = []
+    with _controller(served_model) as node:
+        node.on_reset = events.append
+        node.connect()
+        node.set_pulse_us(1700)
+        with served_model.server.lock:
+            served_model.model.reset(served_model.clock.now(), reset_cause=0x08)
+        assert node._wait(lambda: bool(node.resets), 3.0)
+        assert events and "back" in events[0].reason or "STANDBY" in events[0].reason
+        model = served_model.model
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and model.logic.current_us != 1700:
+            time.sleep(0.01)
+        assert model.logic.current_us == 1700  # re-sent, soft start from there
+
+
+def test_link_lost_when_node_heartbeats_stop(served_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(served_model) as node:
+        node.connect()
+        served_model.server.stop()
+        time.sleep(0.5)  # 5 s of model time
+        with pytest.raises(LinkLost):
+            node.set_pulse_us(1500)
+
+
+def test_no_heartbeat_on_a_silent_port() -> None:
+    master, slave = open_pty_pair()
+    try:
+        with pytest.raises(NoHeartbeat, match="no HEARTBEAT"):
+            ServoController(open_transport(slave)).connect(timeout_s=0.3)
+    finally:
+        master.close()
+
+
+def test_no_heartbeat_on_a_port_full_of_other_bytes() -> None:
+    master, slave = open_pty_pair()
+    stop = threading.Event()
+
+    def chatter() -> None:
+        while not stop.is_set():
+            master.write(b"\xfa\xfb\x06\x00\x01\x02\x03\x04" * 4)  # P2OS-like, not MAVLink
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=chatter, daemon=True)
+    thread.start()
+    try:
+        with pytest.raises(NoHeartbeat, match="wrong device or baud"):
+            ServoController(open_transport(slave)).connect(timeout_s=0.3)
+    finally:
+        stop.set()
+        thread.join()
+        master.close()
+
+
+def test_wrong_device_is_named() -> None:
+    master, slave = open_pty_pair()
+    stop = threading.Event()
+    autopilot = common.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def heartbeats() -> None:
+        while not stop.is_set():
+            master.write(autopilot.heartbeat_encode(common.MAV_TYPE_QUADROTOR,
+                                                    common.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0,
+                                                    4).pack(autopilot))
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=heartbeats, daemon=True)
+    thread.start()
+    try:
+        with pytest.raises(WrongDevice, match="sys 1 comp 1 type 2"):
+            ServoController(open_transport(slave)).connect(timeout_s=0.4)
+    finally:
+        stop.set()
+        thread.join()
+        master.close()
+
+
+def test_node_address_with_the_wrong_identity_is_refused() -> None:
+    master, slave = open_pty_pair()
+    imposter = common.MAVLink(None, srcSystem=1, srcComponent=140)
+    node = ServoController(open_transport(slave))
+    master.write(imposter.heartbeat_encode(common.MAV_TYPE_GCS, common.MAV_AUTOPILOT_INVALID, 0, 0,
+                                           4).pack(imposter))
+    try:
+        with pytest.raises(WrongDevice, match="not an antenna servo node"):
+            node.connect(timeout_s=0.5)
+    finally:
+        master.close()
