@@ -1,0 +1,247 @@
+"""Bayesian compressive sensing with an exponential spatial-correlation prior and EM ([GR] §5.3).
+
+Prior α ~ N(0, R), R = diag(σ)·S·diag(σ), S_ij = exp(−‖ξ_i − ξ_j‖/ζ) (ξ: cell centres, m).
+Posterior Σ = (ΨᵀΨ/σ0² + R⁻¹)⁻¹, α̂ = ΣΨᵀỹ/σ0², computed in the measurement space (Woodbury):
+C = ΨRΨᵀ + σ0²I = LLᵀ, α̂ = RΨᵀC⁻¹ỹ, diag Σ = σ² − colsum((L⁻¹ΨR)²), so the cost per iteration is
+O(nnz(Ψ)·n + M²·n + M³) and no n×n inverse is formed. EM (Eqs. 5.17–5.19):
+σ0² ← (tr(ΨΣΨᵀ) + ‖ỹ − Ψα̂‖²)/M,  σ_k² ← Σ_kk + α̂_k².
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft as sfft
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from daq.mapping.grid import Grid
+
+DENSE_LIMIT_CELLS = 8000
+
+
+class ExpCorrelation:
+    """S on a subset of grid cells: dense up to 8000 cells, else applied by FFT convolution."""
+
+    def __init__(self, grid: Grid, zeta_m: float, cells: np.ndarray | None = None) -> None:
+        if not zeta_m > 0:
+            raise ValueError(f"correlation length zeta_m must be > 0 m, got {zeta_m}")
+        self.grid = grid
+        self.zeta_m = float(zeta_m)
+        self.cells = np.arange(grid.n_cells) if cells is None else np.asarray(cells, dtype=np.int64)
+        self.n = self.cells.size
+        self.dense: np.ndarray | None = None
+        if self.n <= DENSE_LIMIT_CELLS:
+            xy = grid.cell_centres_m()[self.cells]
+            d = np.sqrt(((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=-1))
+            self.dense = np.exp(-d / self.zeta_m)
+        else:
+            ny, nx = grid.shape
+            py, px = 2 * ny, 2 * nx
+            iy = np.minimum(np.arange(py), py - np.arange(py))
+            ix = np.minimum(np.arange(px), px - np.arange(px))
+            dist = grid.cell_m * np.hypot(iy[:, None], ix[None, :])
+            self._kernel_hat = sfft.rfft2(np.exp(-dist / self.zeta_m))
+            self._pad = (py, px)
+
+    def matmat_rows(self, rows: np.ndarray) -> np.ndarray:
+        """X·S for X of shape (k, n) (S is symmetric), dense result."""
+        rows = np.asarray(rows, dtype=float)
+        if self.dense is not None:
+            return rows @ self.dense
+        ny, nx = self.grid.shape
+        out = np.empty_like(rows)
+        chunk = 64
+        for start in range(0, rows.shape[0], chunk):
+            block = rows[start : start + chunk]
+            full = np.zeros((block.shape[0], ny * nx))
+            full[:, self.cells] = block
+            img = np.zeros((block.shape[0],) + self._pad)
+            img[:, :ny, :nx] = full.reshape(-1, ny, nx)
+            conv = sfft.irfft2(sfft.rfft2(img, workers=-1) * self._kernel_hat, s=self._pad, workers=-1)
+            out[start : start + chunk] = conv[:, :ny, :nx].reshape(block.shape[0], -1)[:, self.cells]
+        return out
+
+    def sparse_rows_times_s(self, p: sp.csr_matrix) -> np.ndarray:
+        """P·S for sparse P (M × n): cost nnz(P)·n when dense."""
+        if self.dense is not None:
+            return np.asarray(p @ self.dense)
+        return self.matmat_rows(p.toarray())
+
+    def to_dense(self) -> np.ndarray:
+        if self.dense is not None:
+            return self.dense
+        return self.matmat_rows(np.eye(self.n))
+
+
+@dataclass
+class Posterior:
+    """Posterior mean, per-cell variance and the EM terms."""
+
+    mean: np.ndarray
+    variance: np.ndarray
+    trace_term: float  # tr(ΨΣΨᵀ)
+    residual: np.ndarray  # ỹ − Ψα̂
+
+
+def posterior_woodbury(psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, corr: ExpCorrelation, noise_var: float) -> Posterior:
+    """Posterior of α given ỹ, prior std `sigma` per cell, correlation `corr`, σ0² = `noise_var`."""
+    m = psi.shape[0]
+    p = sp.csr_matrix(psi @ sp.diags(sigma))
+    b = corr.sparse_rows_times_s(p) * sigma[None, :]  # B = ΨR (M × n)
+    g = np.asarray((psi @ b.T)).T  # G = ΨRΨᵀ
+    g = 0.5 * (g + g.T)
+    jitter = 1e-10 * max(float(np.trace(g)) / max(m, 1), 1e-300)
+    c = g + (noise_var + jitter) * np.eye(m)
+    lower = sla.cholesky(c, lower=True)
+    cinv_y = sla.cho_solve((lower, True), y)
+    mean = b.T @ cinv_y
+    lb = sla.solve_triangular(lower, b, lower=True)
+    variance = np.maximum(sigma**2 - np.einsum("ij,ij->j", lb, lb), 0.0)
+    linv = sla.solve_triangular(lower, np.eye(m), lower=True)
+    tr_cinv = float(np.einsum("ij,ij->", linv, linv))
+    s = noise_var
+    trace_term = s * m - s * s * tr_cinv
+    residual = s * cinv_y
+    return Posterior(mean, variance, float(max(trace_term, 0.0)), residual)
+
+
+def posterior_direct(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float) -> Posterior:
+    """Eq. 5.15 directly (n × n inverse): for tests on small problems only."""
+    psi = np.asarray(psi.toarray() if sp.issparse(psi) else psi)
+    r = sigma[:, None] * s_dense * sigma[None, :]
+    cov = np.linalg.inv(psi.T @ psi / noise_var + np.linalg.inv(r))
+    mean = cov @ psi.T @ y / noise_var
+    return Posterior(mean, np.diag(cov).copy(), float(np.trace(psi @ cov @ psi.T)), y - psi @ mean)
+
+
+@dataclass
+class BCSResult:
+    alpha: np.ndarray
+    variance: np.ndarray
+    sigma0_db: float
+    sigma_cells: np.ndarray
+    converged: bool
+    iterations: int
+    info: dict = field(default_factory=dict)
+
+
+def bcs_reconstruct(
+    psi: sp.spmatrix,
+    y: np.ndarray,
+    grid: Grid,
+    *,
+    zeta_m: float,
+    sigma0_init: float,
+    sigma_cell_init: float = 1.0,
+    unknown: np.ndarray | None = None,
+    max_iter: int = 150,
+    tol: float = 1e-3,
+    update: str = "em",
+    estimate_noise: bool = True,
+) -> BCSResult:
+    """BCS with EM hyperparameters ([GR] Algorithm 1 without the laser part).
+
+    `unknown` (bool mask or cell indices) restricts the unknowns to I_o ∪ I_u; other cells are 0
+    with zero variance. `update="mackay"` uses the sparse-Bayesian fixed point γ ← α̂²/(1 − Σ/γ).
+    σ0 = 0 runs stay noise-free. Returns the posterior mean (may be negative) and diag Σ.
+    """
+    t0 = time.perf_counter()
+    if update not in ("em", "mackay"):
+        raise ValueError(f"update must be 'em' or 'mackay', got {update!r}")
+    psi = sp.csr_matrix(psi)
+    y = np.asarray(y, dtype=float).ravel()
+    n = grid.n_cells
+    if unknown is None:
+        cells = np.arange(n)
+    else:
+        u = np.asarray(unknown)
+        cells = np.flatnonzero(u.ravel()) if u.dtype == bool else np.sort(u.astype(np.int64))
+    psi_u = sp.csr_matrix(psi[:, cells])
+    corr = ExpCorrelation(grid, zeta_m, cells)
+    sigma = np.full(cells.size, float(sigma_cell_init))
+    noise_var = float(sigma0_init) ** 2
+    m = y.size
+    converged = False
+    it = 0
+    post = posterior_woodbury(psi_u, y, sigma, corr, noise_var)
+    for it in range(1, max_iter + 1):
+        if update == "em":
+            new_sigma = np.sqrt(post.variance + post.mean**2)
+        else:
+            gamma = sigma**2
+            denom = np.maximum(1.0 - post.variance / np.maximum(gamma, 1e-300), 1e-12)
+            new_sigma = np.sqrt(post.mean**2 / denom)
+        floor = 1e-6 * float(new_sigma.max()) if new_sigma.size else 0.0
+        floored = new_sigma <= floor
+        new_sigma = np.maximum(new_sigma, max(floor, 1e-300))
+        if estimate_noise and noise_var > 0:
+            noise_var = float((post.trace_term + post.residual @ post.residual) / m)
+        active = ~floored & (sigma > floor)
+        change = float(np.max(np.abs(np.log(new_sigma[active] / sigma[active])))) if active.any() else 0.0
+        sigma = new_sigma
+        post = posterior_woodbury(psi_u, y, sigma, corr, noise_var)
+        if change < tol:
+            converged = True
+            break
+    alpha = np.zeros(n)
+    variance = np.zeros(n)
+    alpha[cells] = post.mean
+    variance[cells] = post.variance
+    sigma_full = np.zeros(n)
+    sigma_full[cells] = sigma
+    info = {
+        "method": "bcs", "update": update, "iterations": it, "converged": converged, "zeta_m": zeta_m,
+        "sigma0_db": float(np.sqrt(noise_var)), "n_unknown": int(cells.size),
+        "s_dense": corr.dense is not None, "solve_s": time.perf_counter() - t0,
+    }
+    return BCSResult(alpha, variance, float(np.sqrt(noise_var)), sigma_full, converged, it, info)
+
+
+def agreement_curve(maps: list[np.ndarray], cell_m: float, max_lag_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """γ(d): fraction of cell pairs at distance d whose binary values agree (XNOR), pooled over maps.
+
+    Distances are the integer-offset lags (dy, dx) with 0 < |d| ≤ max_lag_cells, binned to unique
+    lengths; returns (d_m, γ).
+    """
+    sums: dict[float, list[float]] = {}
+    for binmap in maps:
+        b = np.asarray(binmap) > 0
+        ny, nx = b.shape
+        for dy in range(0, max_lag_cells + 1):
+            for dx in range(-max_lag_cells, max_lag_cells + 1):
+                if (dy == 0 and dx <= 0) or dy * dy + dx * dx > max_lag_cells**2:
+                    continue
+                a1 = b[dy:, max(dx, 0) : nx + min(dx, 0)]
+                a2 = b[: ny - dy, max(-dx, 0) : nx - max(dx, 0)]
+                d = round(float(np.hypot(dy, dx)) * cell_m, 9)
+                s = sums.setdefault(d, [0.0, 0.0])
+                s[0] += float(np.sum(a1 == a2))
+                s[1] += float(a1.size)
+    dists = np.array(sorted(sums))
+    gamma = np.array([sums[d][0] / sums[d][1] for d in dists])
+    return dists, gamma
+
+
+def fit_correlation_length(distance_m: np.ndarray, gamma: np.ndarray) -> float:
+    """ζ̂ from γ(d) ≈ exp(−d/ζ): least squares on Γ = ln γ gives 1/ζ̂ = −DᵀΓ/DᵀD, so ζ̂ = −DᵀD/DᵀΓ.
+
+    (The formula printed in [GR] Eq. 5.16 is the reciprocal of this.)
+    """
+    d = np.asarray(distance_m, dtype=float)
+    g = np.asarray(gamma, dtype=float)
+    keep = g > 0
+    big_gamma = np.log(g[keep])
+    d = d[keep]
+    denom = float(d @ big_gamma)
+    if denom >= 0:
+        raise ValueError("γ(d) does not decay over the given distances: cannot fit a correlation length")
+    return float(-(d @ d) / denom)
+
+
+def correlation_length_from_maps(maps: list[np.ndarray], cell_m: float, max_lag_cells: int = 3) -> float:
+    """ζ̂ (m) from example binary maps, over lags up to `max_lag_cells` where γ still decays."""
+    d, g = agreement_curve(maps, cell_m, max_lag_cells)
+    return fit_correlation_length(d, g)

@@ -1,0 +1,73 @@
+"""Operators shared by the solvers: forward differences, norm estimates, bounds handling."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import LinearOperator, aslinearoperator
+
+
+def difference_operator(shape: tuple[int, int], *, padded: bool = False) -> sp.csr_matrix:
+    """D = [D_x; D_y], forward differences with no wrap-around ([GR] Eq. 3.9).
+
+    Unpadded: ny(nx−1) + nx(ny−1) rows. Padded: 2·n rows, zero rows at the last column (D_x) and
+    last row (D_y), so that row k of D_x and row k of D_y belong to cell k (isotropic TV groups).
+    """
+    ny, nx = shape
+
+    def diff1(n: int) -> sp.csr_matrix:
+        if n == 1:
+            return sp.csr_matrix((1 if padded else 0, 1))
+        d = sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n))
+        if padded:
+            d = sp.vstack([d, sp.csr_matrix((1, n))])
+        return sp.csr_matrix(d)
+
+    dx = sp.kron(sp.identity(ny), diff1(nx))
+    dy = sp.kron(diff1(ny), sp.identity(nx))
+    return sp.csr_matrix(sp.vstack([dx, dy]))
+
+
+def operator_norm(op: sp.spmatrix | LinearOperator, *, seed: int = 0, iterations: int = 30) -> float:
+    """Estimate of ‖op‖₂ by power iteration on opᵀop, times 1.01 (an upper bound in practice)."""
+    lin = aslinearoperator(op)
+    rng = np.random.default_rng(seed)
+    v = rng.standard_normal(lin.shape[1])
+    v /= np.linalg.norm(v)
+    s = 0.0
+    for _ in range(iterations):
+        w = lin.rmatvec(lin.matvec(v))
+        s = float(np.linalg.norm(w))
+        if s == 0.0:
+            return 0.0
+        v = w / s
+    return 1.01 * float(np.sqrt(s))
+
+
+def bounds_arrays(
+    n: int, lower: float | np.ndarray, upper: float | np.ndarray | None, known_free: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell (lower, upper) arrays; `known_free` (bool mask or indices) sets upper = 0 there."""
+    lo = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).astype(float, copy=True)
+    hi = np.full(n, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, dtype=float), (n,)).astype(float, copy=True)
+    if known_free is not None:
+        kf = np.asarray(known_free)
+        if kf.dtype == bool:
+            if kf.size != n:
+                raise ValueError(f"known_free mask has {kf.size} cells, the grid has {n}")
+            kf = kf.ravel()
+        hi[kf] = 0.0
+        lo[kf] = np.minimum(lo[kf], 0.0)
+    if np.any(lo > hi):
+        k = int(np.flatnonzero(lo > hi)[0])
+        raise ValueError(f"lower bound exceeds upper bound at cell {k}: {lo[k]} > {hi[k]}")
+    return lo, hi
+
+
+def as_matrix_pair(psi: sp.spmatrix | LinearOperator) -> tuple[LinearOperator, LinearOperator]:
+    """(forward, adjoint) operators; sparse Ψ gets a CSR transpose for fast adjoint products."""
+    if sp.issparse(psi):
+        csr = sp.csr_matrix(psi)
+        return aslinearoperator(csr), aslinearoperator(csr.T.tocsr())
+    lin = aslinearoperator(psi)
+    return lin, lin.H

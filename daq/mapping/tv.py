@@ -1,0 +1,254 @@
+"""Total-variation reconstruction by PDHG (Chambolle–Pock), with bounds and a noise ball.
+
+TV-ε:  min ‖Dα‖₁  s.t. ‖Ψα − ỹ‖₂ ≤ ε, lower ≤ α ≤ upper   (default)
+TV-λ:  min ½‖Ψα − ỹ‖² + λ‖Dα‖₁  s.t. the same bounds
+Operator K = [Ψ/a; R/b] with a ≥ ‖Ψ‖, b ≥ ‖R‖, τ = σ = 0.99/‖K‖ (A. Chambolle, T. Pock, J. Math.
+Imaging Vis. 40, 2011). The same iteration solves basis pursuit with R = W (Haar, b = 1).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import lsq_linear
+from scipy.sparse.linalg import LinearOperator, aslinearoperator
+
+from daq.mapping.operators import as_matrix_pair, bounds_arrays, difference_operator, operator_norm
+
+
+class InfeasibleError(ValueError):
+    """No α within the bounds fits the data to within ε."""
+
+
+@dataclass
+class SolverResult:
+    """A reconstruction: `alpha` (n,) in the units of ỹ per metre, plus how it was obtained."""
+
+    alpha: np.ndarray
+    converged: bool
+    iterations: int
+    residual: float
+    eps: float | None
+    objective: float
+    info: dict = field(default_factory=dict)
+    dual: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def _l1_groups(r: np.ndarray, isotropic: bool) -> float:
+    if not isotropic:
+        return float(np.abs(r).sum())
+    n = r.size // 2
+    return float(np.hypot(r[:n], r[n:]).sum())
+
+
+def pdhg_l1(
+    psi: sp.spmatrix | LinearOperator,
+    y: np.ndarray,
+    reg: sp.spmatrix | LinearOperator,
+    *,
+    reg_norm: float | None = None,
+    eps: float | None = None,
+    lam: float | None = None,
+    lower: float | np.ndarray = 0.0,
+    upper: float | np.ndarray | None = None,
+    known_free: np.ndarray | None = None,
+    isotropic: bool = False,
+    max_iter: int = 5000,
+    tol: float = 1e-4,
+    check_every: int = 25,
+    x0: np.ndarray | None = None,
+    dual0: tuple[np.ndarray, np.ndarray] | None = None,
+    psi_norm: float | None = None,
+    seed: int = 0,
+    step_ratio: float = 3.0,
+) -> SolverResult:
+    """min ‖Rα‖₁ s.t. ‖Ψα − y‖ ≤ ε (or ½‖Ψα − y‖² + λ‖Rα‖₁), lower ≤ α ≤ upper, by PDHG.
+
+    `isotropic` groups R's rows in halves (R = [R_x; R_y], padded). Warm start with `x0` (and
+    `dual0` from a previous result). Stops when residual/ε ≤ 1.01 and ‖Δα‖/‖α‖ ≤ `tol` (checked
+    every `check_every` iterations). `step_ratio` = √(σ/τ) on the normalised problem.
+    """
+    t_start = time.perf_counter()
+    y = np.asarray(y, dtype=float).ravel()
+    fwd, adj = as_matrix_pair(psi)
+    m, n = fwd.shape
+    if y.size != m:
+        raise ValueError(f"y has {y.size} entries but Ψ has {m} rows")
+    if (eps is None) == (lam is None):
+        raise ValueError("give exactly one of eps (noise-ball radius, dB) or lam (penalty weight)")
+    if eps is not None and eps < 0:
+        raise ValueError(f"eps must be ≥ 0, got {eps}")
+    regop = aslinearoperator(reg)
+    rfwd, radj = (aslinearoperator(sp.csr_matrix(reg)), aslinearoperator(sp.csr_matrix(reg).T.tocsr())) if sp.issparse(reg) else (regop, regop.H)
+    lo, hi = bounds_arrays(n, lower, upper, known_free)
+    a = psi_norm if psi_norm is not None else operator_norm(psi, seed=seed)
+    a = max(a, 1e-12)
+    b = reg_norm if reg_norm is not None else operator_norm(reg, seed=seed + 1)
+    b = max(b, 1e-12)
+    step = 0.99 / np.sqrt(2.0)
+    tau, sigma = step / step_ratio, step * step_ratio
+    t_setup = time.perf_counter() - t_start
+
+    # solve for α/s with s = ‖y‖/(‖Ψ‖·√n), a typical cell value, so that one step ratio suits
+    # every problem (PDHG is not scale invariant: the dual of ‖Rα‖₁ is bounded by b)
+    ynorm = float(np.linalg.norm(y))
+    scale = ynorm / (a * np.sqrt(n)) if ynorm > 0 else 1.0
+    y = y / scale
+    eps = None if eps is None else eps / scale
+    lam = None if lam is None else lam / scale
+    lo, hi = lo / scale, hi / scale
+    alpha = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel() / scale, lo, hi)
+    z1, z2 = (np.zeros(m), np.zeros(rfwd.shape[0])) if dual0 is None else (dual0[0].copy(), dual0[1].copy())
+    psi_alpha = fwd.matvec(alpha)
+    reg_alpha = rfwd.matvec(alpha)
+    psi_bar, reg_bar = psi_alpha, reg_alpha
+    c = y / a
+    radius = (eps / a) if eps is not None else 0.0
+    bound = b * (lam if lam is not None else 1.0)
+    half = rfwd.shape[0] // 2
+    converged = False
+    it = 0
+    rel_change = np.inf
+    for it in range(1, max_iter + 1):
+        v = z1 + sigma * psi_bar / a
+        if eps is not None:
+            w = v / sigma - c
+            nw = np.linalg.norm(w)
+            if nw > radius:
+                w *= radius / nw
+            z1 = v - sigma * (c + w)
+        else:
+            z1 = (v - sigma * c) / (1.0 + sigma / a**2)
+        z2 = z2 + sigma * reg_bar / b
+        if isotropic:
+            mag = np.hypot(z2[:half], z2[half:])
+            shrink = np.maximum(1.0, mag / bound)
+            z2[:half] /= shrink
+            z2[half:] /= shrink
+        else:
+            np.clip(z2, -bound, bound, out=z2)
+        grad = adj.matvec(z1) / a + radj.matvec(z2) / b
+        new = np.clip(alpha - tau * grad, lo, hi)
+        psi_new = fwd.matvec(new)
+        reg_new = rfwd.matvec(new)
+        psi_bar = 2.0 * psi_new - psi_alpha
+        reg_bar = 2.0 * reg_new - reg_alpha
+        if it % check_every == 0:
+            norm_new = np.linalg.norm(new)
+            rel_change = np.linalg.norm(new - alpha) / max(norm_new, 1e-300)
+            fit_ok = True
+            if eps is not None:
+                fit_ok = np.linalg.norm(psi_new - y) <= 1.01 * eps + 1e-300
+            if fit_ok and (rel_change <= tol or norm_new == 0.0):
+                alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
+                converged = True
+                break
+        alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
+    alpha, psi_alpha, reg_alpha, y = alpha * scale, psi_alpha * scale, reg_alpha * scale, y * scale
+    eps = None if eps is None else eps * scale
+    lam = None if lam is None else lam * scale
+    residual = float(np.linalg.norm(psi_alpha - y))
+    objective = _l1_groups(reg_alpha, isotropic)
+    if lam is not None:
+        objective = 0.5 * residual**2 + lam * objective
+    info = {
+        "iterations": it,
+        "converged": converged,
+        "residual": residual,
+        "eps": eps,
+        "lam": lam,
+        "residual_over_eps": (residual / eps) if eps else None,
+        "relative_change": float(rel_change),
+        "psi_norm": a,
+        "reg_norm": b,
+        "step_ratio": float(np.sqrt(sigma / tau)),
+        "problem_scale": scale,
+        "setup_s": t_setup,
+        "solve_s": time.perf_counter() - t_start - t_setup,
+    }
+    return SolverResult(alpha, converged, it, residual, eps, objective, info, (z1, z2))
+
+
+def bounded_least_squares_residual(
+    psi: sp.spmatrix, y: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> float:
+    """min ‖Ψα − y‖ over lower ≤ α ≤ upper: the smallest ε for which TV-ε is feasible."""
+    res = lsq_linear(sp.csr_matrix(psi), y, bounds=(lower, upper), lsmr_tol="auto", tol=1e-12, max_iter=5000)
+    return float(np.linalg.norm(res.fun))
+
+
+def tv_reconstruct(
+    psi: sp.spmatrix | LinearOperator,
+    y: np.ndarray,
+    shape: tuple[int, int],
+    *,
+    eps: float | None = None,
+    lam: float | None = None,
+    equality: bool = False,
+    isotropic: bool = False,
+    lower: float | np.ndarray = 0.0,
+    upper: float | np.ndarray | None = None,
+    known_free: np.ndarray | None = None,
+    max_iter: int = 5000,
+    tol: float = 1e-4,
+    x0: np.ndarray | None = None,
+    dual0: tuple[np.ndarray, np.ndarray] | None = None,
+    check_feasibility: bool = False,
+    seed: int = 0,
+) -> SolverResult:
+    """TV reconstruction on a (ny, nx) map: TV-ε (default), TV-λ (`lam`), or TV-eq (`equality`).
+
+    TV-eq is TV-ε with ε = 1e-6·‖y‖, for noise-free data; an infeasible TV-eq raises
+    `InfeasibleError` (it is never silently relaxed). With `check_feasibility`, an unconverged
+    TV-ε whose ball is out of reach within the bounds is flagged `info["infeasible"] = True`.
+    """
+    y = np.asarray(y, dtype=float).ravel()
+    if equality:
+        eps = 1e-6 * float(np.linalg.norm(y))
+        lam = None
+    d = difference_operator(shape, padded=True)
+    n = shape[0] * shape[1]
+    result = pdhg_l1(
+        psi, y, d, reg_norm=np.sqrt(8.0), eps=eps, lam=lam, lower=lower, upper=upper,
+        known_free=known_free, isotropic=isotropic, max_iter=max_iter, tol=tol, x0=x0, dual0=dual0, seed=seed,
+    )
+    result.info["method"] = "tv-eq" if equality else ("tv-lambda" if lam is not None else "tv-eps")
+    result.info["isotropic"] = isotropic
+    result.info["infeasible"] = False
+    if eps is not None and (equality or check_feasibility) and not result.converged and result.residual > 1.01 * eps:
+        lo, hi = bounds_arrays(n, lower, upper, known_free)
+        best = bounded_least_squares_residual(sp.csr_matrix(psi), y, lo, hi)
+        result.info["min_residual_within_bounds"] = best
+        if best > eps:
+            result.info["infeasible"] = True
+            if equality:
+                raise InfeasibleError(
+                    f"TV-eq is infeasible: no α within the bounds gives Ψα = y (smallest residual "
+                    f"{best:.4g} against ε = {eps:.3g}); with noisy data use TV-ε with eps ≈ σ0·√M"
+                )
+    return result
+
+
+def tv_discrepancy(
+    psi: sp.spmatrix, y: np.ndarray, shape: tuple[int, int], eps: float, *, lam_range: tuple[float, float] = (1e-4, 1e3), steps: int = 12, **kwargs: object
+) -> SolverResult:
+    """TV-λ with λ chosen by the discrepancy principle: bisection on log λ until ‖Ψα̂ − y‖ ≈ ε."""
+    lo, hi = np.log(lam_range[0]), np.log(lam_range[1])
+    best: SolverResult | None = None
+    warm = None
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        res = tv_reconstruct(psi, y, shape, lam=float(np.exp(mid)), x0=warm, **kwargs)  # type: ignore[arg-type]
+        warm = res.alpha
+        if best is None or abs(res.residual - eps) < abs(best.residual - eps):
+            best = res
+        if res.residual > eps:
+            hi = mid
+        else:
+            lo = mid
+    assert best is not None
+    best.info["method"] = "tv-lambda-discrepancy"
+    return best
