@@ -391,6 +391,108 @@ def _plan_path(spec: CampaignSpec, step: Step) -> tuple[str | int, ...]:
     return ("plan", "perimeter_m")
 
 
+def transit_path(spec: CampaignSpec, from_xy: tuple[float, float],
+                 to_xy: tuple[float, float]) -> list[tuple[float, float]]:
+    """Waypoints (metres) a robot drives through from `from_xy` before reaching `to_xy`.
+
+    survey: straight (routes are ordered so that transits are short); sweep: around the
+    structure on a circle `standoff_m` clear of its corners when the straight line would cross
+    it; random: along the perimeter, the way round that avoids the forbidden segments.
+    """
+    plan = spec.plan
+    if isinstance(plan, SweepPlan):
+        return _around_structure(plan, from_xy, to_xy)
+    if isinstance(plan, RandomPlan):
+        return _along_perimeter(plan, from_xy, to_xy)
+    return []
+
+
+def _around_structure(plan: SweepPlan, a: tuple[float, float], b: tuple[float, float]
+                      ) -> list[tuple[float, float]]:
+    x0, y0, x1, y1 = plan.structure_m
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    keep_out = math.hypot(x1 - x0, y1 - y0) / 2 + 0.5 * plan.standoff_m
+    pa, pb = np.array(a, float), np.array(b, float)
+    seg = pb - pa
+    length2 = float(seg @ seg)
+    f = 0.0 if length2 == 0 else float(np.clip((centre - pa) @ seg / length2, 0.0, 1.0))
+    if np.linalg.norm(pa + f * seg - centre) >= keep_out:
+        return []
+    radius = max(keep_out + 0.05, min(np.linalg.norm(pa - centre), np.linalg.norm(pb - centre)))
+    start = math.atan2(pa[1] - centre[1], pa[0] - centre[0])
+    sweep = math.atan2(pb[1] - centre[1], pb[0] - centre[0]) - start
+    sweep = (sweep + math.pi) % (2 * math.pi) - math.pi
+    n = max(1, int(abs(sweep) / math.radians(30.0)))
+    return [(round(float(centre[0] + radius * math.cos(start + sweep * k / n)), 4),
+             round(float(centre[1] + radius * math.sin(start + sweep * k / n)), 4))
+            for k in range(0 if np.linalg.norm(pa - centre) < radius - 1e-6 else 1, n)]
+
+
+def _perimeter_s(rect: tuple[float, float, float, float], xy: tuple[float, float]
+                 ) -> float:
+    """Arc length (m) of the point of the rectangle's boundary nearest to `xy`, CCW from SW."""
+    x0, y0, x1, y1 = rect
+    w, h = x1 - x0, y1 - y0
+    x = min(max(xy[0], x0), x1)
+    y = min(max(xy[1], y0), y1)
+    d = {"south": abs(y - y0), "east": abs(x1 - x), "north": abs(y1 - y), "west": abs(x - x0)}
+    side = min(d, key=d.get)  # type: ignore[arg-type]
+    if side == "south":
+        return x - x0
+    if side == "east":
+        return w + (y - y0)
+    if side == "north":
+        return w + h + (x1 - x)
+    return 2 * w + h + (y1 - y)
+
+
+def _perimeter_xy(rect: tuple[float, float, float, float], s: float) -> tuple[float, float]:
+    x0, y0, x1, y1 = rect
+    w, h = x1 - x0, y1 - y0
+    s %= 2 * (w + h)
+    if s <= w:
+        return (x0 + s, y0)
+    if s <= w + h:
+        return (x1, y0 + s - w)
+    if s <= 2 * w + h:
+        return (x1 - (s - w - h), y1)
+    return (x0, y1 - (s - 2 * w - h))
+
+
+def _along_perimeter(plan: RandomPlan, a: tuple[float, float], b: tuple[float, float]
+                     ) -> list[tuple[float, float]]:
+    rect = plan.perimeter_m
+    x0, y0, x1, y1 = rect
+    total = 2 * ((x1 - x0) + (y1 - y0))
+    corners = [0.0, x1 - x0, (x1 - x0) + (y1 - y0), 2 * (x1 - x0) + (y1 - y0)]
+    sa, sb = _perimeter_s(rect, a), _perimeter_s(rect, b)
+    blocked = []
+    for p, q in plan.forbidden_m:
+        sp, sq = sorted((_perimeter_s(rect, p), _perimeter_s(rect, q)))
+        blocked.append((sp, sq))
+
+    def walk(direction: int) -> tuple[float, list[float]]:
+        length = (sb - sa) % total if direction > 0 else (sa - sb) % total
+        penalty = 0.0
+        for lo, hi in blocked:  # a blocked stretch strictly inside the walk is to be avoided
+            for mid in ((lo + hi) / 2,):
+                offset = (mid - sa) % total if direction > 0 else (sa - mid) % total
+                if 0 < offset < length:
+                    penalty += 1e6
+        passed = sorted(((c - sa) % total if direction > 0 else (sa - c) % total, c)
+                        for c in corners)
+        return length + penalty, [c for off, c in passed if 1e-9 < off < length - 1e-9]
+
+    ccw, cw = walk(+1), walk(-1)
+    _, via = ccw if ccw[0] <= cw[0] else cw
+    path = []
+    entry = _perimeter_xy(rect, sa)
+    if math.dist(entry, a) > 1e-6:
+        path.append((round(entry[0], 4), round(entry[1], 4)))
+    path.extend(_perimeter_xy(rect, c) for c in via)
+    return path
+
+
 def summarize(spec: CampaignSpec, steps: list[Step]) -> PlanSummary:
     """Distance per robot (transits + legs, metres) and a duration estimate (seconds)."""
     speed = spec.plan.speed_m_s
@@ -402,12 +504,17 @@ def summarize(spec: CampaignSpec, steps: list[Step]) -> PlanSummary:
     for step in steps:
         step_time = 0.0
         for t in step.targets:
-            transit = math.dist(position[t.robot], t.start_xy_m)
+            waypoints = [*transit_path(spec, position[t.robot], t.start_xy_m), t.start_xy_m]
+            transit = 0.0
             turn = 0.0
-            if transit > 1e-6:
-                turn += abs(wrap_deg(bearing_deg(position[t.robot], t.start_xy_m)
-                                     - heading[t.robot]))
-                heading[t.robot] = bearing_deg(position[t.robot], t.start_xy_m)
+            for point in waypoints:
+                hop = math.dist(position[t.robot], point)
+                if hop > 1e-6:
+                    turn += abs(wrap_deg(bearing_deg(position[t.robot], point)
+                                         - heading[t.robot]))
+                    heading[t.robot] = bearing_deg(position[t.robot], point)
+                transit += hop
+                position[t.robot] = point
             turn += abs(wrap_deg(t.heading_deg - heading[t.robot]))
             heading[t.robot] = t.heading_deg
             robot_time = transit / speed + turn / TURN_RATE_DEG_S
@@ -424,4 +531,4 @@ def summarize(spec: CampaignSpec, steps: list[Step]) -> PlanSummary:
 
 
 __all__ = ["PlanSummary", "RobotTarget", "SpecError", "Step", "bearing_deg", "expand",
-           "perimeter_sides", "summarize", "sweep_geometry", "wrap_deg"]
+           "perimeter_sides", "summarize", "sweep_geometry", "transit_path", "wrap_deg"]

@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from daq import __version__
-from daq.campaign.plans import Step, expand, summarize
+from daq.campaign.plans import Step, expand, summarize, transit_path
 from daq.campaign.progress import RunProgress
 from daq.campaign.robot import Robot, RobotError, RobotPose, RssiSample
 from daq.campaign.spec import CampaignSpec
@@ -499,9 +499,10 @@ class RunEngine:
             robot = self.robots[t.robot]
             self.progress.robot_status(t.robot, f"to ({t.start_xy_m[0]:.2f}, "
                                        f"{t.start_xy_m[1]:.2f}) m")
-            self._track(t.robot)
-            moves[t.robot] = (lambda r=robot, xy=t.start_xy_m:
-                              r.move_to(xy, speed, interrupt=self._interrupt))
+            here = self._track(t.robot)
+            path = [*transit_path(self.spec, here.xy_m, t.start_xy_m), t.start_xy_m]
+            moves[t.robot] = (lambda r=robot, p=path: all(
+                r.move_to(xy, speed, interrupt=self._interrupt) for xy in p))
         self._parallel(moves)
         # 2. face the measuring heading, align the antennas
         turns = {}

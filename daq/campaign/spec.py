@@ -576,6 +576,12 @@ def _sim(ctx: _Ctx, value: Any, path: Path_) -> SimSpec:
     channel = m.get("channel", {})
     if not isinstance(channel, dict):
         raise ctx.error(path + ("channel",), f"expected a mapping, got {_describe(channel)}")
+    from daq.sim.channel import ChannelConfigError, ChannelParams
+
+    try:
+        ChannelParams.from_mapping(channel, source=f"{ctx.source}:{ctx.line(path + ('channel',))}")
+    except ChannelConfigError as exc:
+        raise SpecError(str(exc)) from exc
     return SimSpec(seed=ctx.integer(m.get("seed", 0), path + ("seed",)), channel=dict(channel))
 
 

@@ -223,3 +223,35 @@ def test_stop_mode_survey_points() -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match="cannot read the campaign file"):
         load_campaign(tmp_path / "none.yaml")
+
+
+def test_random_transits_follow_perimeter_around_blocked_stretches() -> None:
+    from daq.campaign.plans import transit_path
+
+    spec = parse_campaign(RANDOM)
+    # south (4, 1) to west (1, 2): the short way round is the SW corner
+    assert transit_path(spec, (4.0, 1.0), (1.0, 2.0)) == [(1.0, 1.0)]
+    # south (6, 1) to east (9, 8): via the SE corner
+    assert transit_path(spec, (6.0, 1.0), (9.0, 8.0)) == [(9.0, 1.0)]
+    # east (9, 3) to west (1, 2.5): round by the south, clear of both blocked stretches
+    path = transit_path(spec, (9.0, 3.0), (1.0, 2.5))
+    assert path == [(9.0, 1.0), (1.0, 1.0)]
+    # a start pose off the perimeter first joins it at the nearest point
+    assert transit_path(spec, (1.2, 5.0), (1.0, 2.0))[0] == (1.0, 5.0)
+    for s_ in expand(spec):
+        target = s_.target("tx1").start_xy_m
+        for a, b in zip([(5.0, 1.0), *transit_path(spec, (5.0, 1.0), target)],
+                        [*transit_path(spec, (5.0, 1.0), target), target]):
+            assert abs(a[0] - b[0]) < 1e-6 or abs(a[1] - b[1]) < 1e-6  # along one side
+
+
+def test_sweep_transit_goes_around_structure() -> None:
+    from daq.campaign.plans import transit_path
+
+    spec = parse_campaign(SWEEP)
+    path = [(2.0, 5.5), *transit_path(spec, (2.0, 5.5), (10.0, 5.5)), (10.0, 5.5)]
+    assert len(path) > 2
+    pts = np.concatenate([np.linspace(a, b, 50) for a, b in zip(path, path[1:])])
+    inside = (pts[:, 0] >= 5) & (pts[:, 0] <= 7) & (pts[:, 1] >= 5) & (pts[:, 1] <= 6)
+    assert not inside.any()
+    assert transit_path(spec, (2.0, 1.0), (2.0, 3.0)) == []

@@ -1,0 +1,132 @@
+"""`daq campaign plan|run|resume`: expand, execute and continue campaign files."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from daq.campaign.plans import expand, summarize
+from daq.campaign.robot import RobotError
+from daq.campaign.spec import SpecError, load_campaign
+from daq.store.journal import JournalError
+
+
+def _duration(seconds: float) -> str:
+    minutes, s = divmod(int(round(seconds)), 60)
+    hours, m = divmod(minutes, 60)
+    return f"{hours}h{m:02d}m{s:02d}s" if hours else f"{m}m{s:02d}s"
+
+
+@click.group("campaign")
+def campaign() -> None:
+    """Plan, run and resume measurement campaigns (YAML files, see README 'Campaign files')."""
+
+
+@campaign.command("plan")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print every step as JSON.")
+@click.option("--limit", type=int, default=40, show_default=True,
+              help="Steps to list in the table (0: all).")
+def plan(file: str, as_json: bool, limit: int) -> None:
+    """Validate FILE and print its steps, total distance and estimated duration.
+
+    Touches no hardware.
+    """
+    try:
+        spec = load_campaign(file)
+        steps = expand(spec)
+    except SpecError as exc:
+        raise click.ClickException(str(exc)) from exc
+    summary = summarize(spec, steps)
+    if as_json:
+        click.echo(json.dumps({
+            "campaign": spec.name, "plan": spec.plan.kind, "n_steps": summary.n_steps,
+            "distance_m": summary.distance_m, "total_distance_m": summary.total_distance_m,
+            "estimated_duration_s": summary.duration_s,
+            "steps": [s.to_dict() for s in steps]}, indent=2))
+        return
+    console = Console()
+    table = Table("#", "step", "robot", "from (m)", "to (m)", "heading", "servo", "sampling")
+    shown = steps if limit <= 0 else steps[:limit]
+    for step in shown:
+        for i, t in enumerate(step.targets):
+            end = f"({t.end_xy_m[0]:.2f}, {t.end_xy_m[1]:.2f})" if t.end_xy_m else "-"
+            table.add_row(str(step.index) if i == 0 else "", step.step_id if i == 0 else "",
+                          t.robot, f"({t.start_xy_m[0]:.2f}, {t.start_xy_m[1]:.2f})", end,
+                          f"{t.heading_deg:.1f}°",
+                          "-" if t.servo_deg is None else f"{t.servo_deg:.1f}°", step.sampling)
+    console.print(table)
+    if len(shown) < len(steps):
+        console.print(f"... {len(steps) - len(shown)} more steps (--limit 0 lists all)")
+    distance = ", ".join(f"{k} {v:.1f} m" for k, v in summary.distance_m.items())
+    console.print(f"[bold]{spec.name}[/]: {spec.plan.kind} plan, {summary.n_steps} steps, "
+                  f"distance {summary.total_distance_m:.1f} m ({distance}), estimated "
+                  f"{_duration(summary.duration_s)} at {spec.plan.speed_m_s:g} m/s")
+
+
+def _report(result: object) -> None:
+    from daq.campaign.runner import RunResult
+
+    assert isinstance(result, RunResult)
+    click.echo(json.dumps({
+        "uid": result.uid, "run_dir": str(result.run_dir), "exit_status": result.exit_status,
+        "reason": result.reason, "steps_planned": result.steps_planned,
+        "steps_done": result.steps_done, "steps_skipped": result.steps_skipped,
+        "rssi_samples": result.n_rssi, "disk_full": result.disk_full,
+        "problems": result.problems}))
+    if result.disk_full:
+        click.echo(f"disk full: robots stopped, journal closed at {result.run_dir}; "
+                   f"free space, then `daq campaign resume {result.run_dir}`", err=True)
+        sys.exit(3)
+    if result.exit_status != "success":
+        sys.exit(1)
+
+
+@campaign.command("run")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False),
+              help="Runs folder: the run is written to OUT/<uid>/journal.jsonl.")
+@click.option("--sim", is_flag=True,
+              help="Start simulated devices (separate processes) and drive them instead of the "
+                   "URLs in FILE.")
+@click.option("--time-scale", type=float, default=1.0, show_default=True,
+              help="Simulated seconds per real second (with --sim).")
+@click.option("--seed", type=int, default=None, help="Seed of the simulators (default: sim.seed).")
+@click.option("--no-progress", is_flag=True, help="No live progress display.")
+@click.option("--notes", default="", help="Operator notes for the start document.")
+def run(file: str, out: str, sim: bool, time_scale: float, seed: int | None, no_progress: bool,
+        notes: str) -> None:
+    """Run campaign FILE on its robots (or on simulators with --sim)."""
+    from daq.campaign.launch import run_campaign
+
+    if time_scale <= 0:
+        raise click.BadParameter(f"must be > 0, got {time_scale}", param_hint="--time-scale")
+    try:
+        result = run_campaign(file, out, sim=sim, time_scale=time_scale, seed=seed,
+                              progress=not no_progress, notes=notes)
+    except (SpecError, RobotError, JournalError, OSError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    _report(result)
+
+
+@campaign.command("resume")
+@click.argument("run_dir", type=click.Path(file_okay=False, exists=True))
+@click.option("--sim/--no-sim", default=None,
+              help="Use simulators (default: as the interrupted run did).")
+@click.option("--time-scale", type=float, default=None,
+              help="Simulated seconds per real second (default: as the interrupted run).")
+@click.option("--no-progress", is_flag=True, help="No live progress display.")
+def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress: bool) -> None:
+    """Continue the interrupted run in RUN_DIR: a new run that redoes the steps not done."""
+    from daq.campaign.launch import resume_campaign
+
+    try:
+        result = resume_campaign(run_dir, sim=sim, time_scale=time_scale,
+                                 progress=not no_progress)
+    except (SpecError, RobotError, JournalError, OSError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    _report(result)
