@@ -1,0 +1,187 @@
+"""RSSI readers: one sample record for every source, and `open_reader(spec)` to pick a backend.
+
+Sources (SPEC): `iw:IFACE`, `nl80211:IFACE`, `procfs:IFACE`, `radiotap:IFACE`, `pcap:FILE`,
+`serial:DEVICE[?baud=&fmt=line|multispin|esp-csi&n=]`. Options follow `?` as in URLs, e.g.
+`nl80211:wlan0?peer=02:00:00:00:00:02&hz=20`, `radiotap:mon0?ta=02:00:00:00:00:02`. The
+simulated source (`sim:CONFIG.yaml`) is a simulated serial sensor on a pty
+(`daq.sim.rssi_sensor`) read by the serial backend; the command line wires the two.
+
+Every backend yields `RssiSample` records with both host clocks and the raw line/frame; a
+live source that cannot open (no interface, no privileges, no tool) raises `RssiSourceError`
+with a one-line message naming the source and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Iterable, Iterator, Protocol
+from urllib.parse import parse_qs
+
+from daq.clock import Clock, RealClock
+
+
+class RssiSourceError(OSError):
+    """An RSSI source that cannot be opened or read; the message names the source and why."""
+
+
+@dataclass(frozen=True)
+class RssiSample:
+    """One received-signal reading (dBm, MHz, ns/µs/ms as named; None where the source lacks it)."""
+
+    t_s: float  # seconds since the epoch: capture time (pcap/radiotap) or host read time
+    rssi_dbm: int | None  # combined signal; None for a frame without a signal field
+    source: str  # "nl80211" | "iw_text" | "procfs" | "radiotap" | "pcap" | "serial:<fmt>" | "sim"
+    t_host_ns: int = 0  # CLOCK_REALTIME on the receiver at read/capture
+    t_mono_ns: int = 0  # CLOCK_MONOTONIC on the receiver at read
+    chain_rssi_dbm: tuple[int, ...] = ()
+    antenna: int | None = None
+    noise_dbm: int | None = None
+    rssi_avg_dbm: int | None = None
+    channel_mhz: int | None = None
+    rate_mbps: float | None = None
+    iface: str | None = None
+    tx_mac: str | None = None
+    tx_id: int | None = None
+    seq: int | None = None
+    wlan_seq: int | None = None
+    rx_packets: int | None = None
+    inactive_ms: int | None = None
+    t_dev_us: int | None = None
+    flags: tuple[str, ...] = ()
+    raw: bytes | str = field(default=b"", repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping (raw bytes as hex, tuples as lists)."""
+        d = asdict(self)
+        d["chain_rssi_dbm"] = list(self.chain_rssi_dbm)
+        d["flags"] = list(self.flags)
+        d["raw"] = self.raw.hex() if isinstance(self.raw, bytes) else self.raw
+        return d
+
+
+CSV_COLUMNS = ("t_s", "rssi_dbm", "source", "iface", "tx_mac", "tx_id", "seq", "wlan_seq", "channel_mhz",
+               "noise_dbm", "antenna", "chain_rssi_dbm", "rssi_avg_dbm", "rx_packets", "t_dev_us", "flags")
+
+
+class RssiReader(Protocol):
+    """What every backend offers."""
+
+    spec: str
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def samples(self) -> Iterator[RssiSample]: ...
+
+    def describe(self) -> dict[str, Any]: ...
+
+
+def host_times(clock: Clock) -> tuple[float, int, int]:
+    """(t_s, t_host_ns, t_mono_ns) from the injected clock."""
+    wall = clock.wall_time()
+    return wall, int(wall * 1e9), int(clock.now() * 1e9)
+
+
+def parse_spec(spec: str) -> tuple[str, str, dict[str, str]]:
+    """`kind:target?k=v&...` -> (kind, target, options)."""
+    kind, sep, rest = spec.partition(":")
+    if not sep or not rest:
+        raise RssiSourceError(
+            f"bad RSSI source {spec!r}: expected KIND:TARGET with KIND one of "
+            "iw, nl80211, procfs, radiotap, pcap, serial, sim")
+    target, _, query = rest.partition("?")
+    options = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
+    return kind, target, options
+
+
+def _option(options: dict[str, str], key: str, spec: str, cast: type, default: Any) -> Any:
+    if key not in options:
+        return default
+    try:
+        return cast(options[key])
+    except ValueError:
+        raise RssiSourceError(f"{spec}: option {key}={options[key]!r} is not a {cast.__name__}") from None
+
+
+def open_reader(spec: str, *, clock: Clock | None = None) -> RssiReader:
+    """Create (not yet opened) the reader a SPEC names."""
+    clock = clock or RealClock()
+    kind, target, opt = parse_spec(spec)
+    allowed = {
+        "iw": {"peer", "hz", "mode"}, "nl80211": {"peer", "hz"}, "procfs": {"hz", "path"},
+        "radiotap": {"ta", "port", "save"}, "pcap": {"ta", "port"},
+        "serial": {"baud", "fmt", "n", "corr", "header", "mac"},
+    }
+    if kind not in allowed:
+        if kind == "sim":
+            raise RssiSourceError(f"{spec}: the simulated source is served by `daq rssi read` "
+                                  "(daq.sim.rssi_sensor); open its pty with serial:")
+        raise RssiSourceError(f"{spec}: unknown RSSI source kind {kind!r} "
+                              "(iw, nl80211, procfs, radiotap, pcap, serial, sim)")
+    unknown = set(opt) - allowed[kind]
+    if unknown:
+        raise RssiSourceError(f"{spec}: unknown option(s) {sorted(unknown)} for {kind} "
+                              f"(allowed: {sorted(allowed[kind])})")
+    hz = _option(opt, "hz", spec, float, 20.0)
+    if hz <= 0:
+        raise RssiSourceError(f"{spec}: hz must be > 0")
+    peer = opt.get("peer", opt.get("ta"))
+    peer = peer.lower() if peer else None
+    if kind == "procfs":
+        from daq.devices.rssi_procfs import ProcWirelessReader
+
+        return ProcWirelessReader(spec, target, hz=hz, path=opt.get("path", "/proc/net/wireless"), clock=clock)
+    if kind == "iw":
+        from daq.devices.rssi_iw import IwTextReader
+
+        return IwTextReader(spec, target, mode=opt.get("mode", "station"), peer=peer, hz=hz, clock=clock)
+    if kind == "nl80211":
+        from daq.devices.rssi_nl80211 import Nl80211Reader
+
+        return Nl80211Reader(spec, target, peer=peer, hz=hz, clock=clock)
+    if kind in ("radiotap", "pcap"):
+        port = _option(opt, "port", spec, int, None)
+        if kind == "pcap":
+            from daq.devices.rssi_radiotap import PcapReader
+
+            return PcapReader(spec, target, ta=peer, port=port)
+        from daq.devices.rssi_radiotap import RadiotapLiveReader
+
+        return RadiotapLiveReader(spec, target, ta=peer, port=port, save=opt.get("save"), clock=clock)
+    from daq.devices.rssi_serial import SerialReader
+
+    return SerialReader(spec, target, fmt=opt.get("fmt", "line"), baud=_option(opt, "baud", spec, int, None),
+                        n_nodes=_option(opt, "n", spec, int, None), with_corr=opt.get("corr", "1") != "0",
+                        header=opt.get("header"), clock=clock)
+
+
+# ---- aggregates ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StopStats:
+    """Per-stop aggregates: count, loss, dB mean, mW mean (as dBm), median, sd (dB)."""
+
+    count: int
+    expected: int
+    loss_ratio: float
+    mean_db: float
+    mean_mw_dbm: float
+    median_db: float
+    sd_db: float
+
+
+def stop_stats(rssi_dbm: Iterable[float | int | None], expected: int | None = None) -> StopStats:
+    """Aggregate the samples of one stop; `expected` = packets sent (default: samples given)."""
+    vals = [float(v) for v in rssi_dbm if v is not None and not math.isnan(float(v))]
+    exp = len(vals) if expected is None else expected
+    if not vals:
+        nan = float("nan")
+        return StopStats(0, exp, 1.0 if exp else nan, nan, nan, nan, nan)
+    n = len(vals)
+    mean = sum(vals) / n
+    mw = 10 * math.log10(sum(10 ** (v / 10) for v in vals) / n)
+    srt = sorted(vals)
+    med = srt[n // 2] if n % 2 else 0.5 * (srt[n // 2 - 1] + srt[n // 2])
+    sd = math.sqrt(sum((v - mean) ** 2 for v in vals) / (n - 1)) if n > 1 else 0.0
+    return StopStats(n, exp, 1 - n / exp if exp else float("nan"), mean, mw, med, sd)

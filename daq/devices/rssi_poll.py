@@ -1,0 +1,49 @@
+"""Shared loop of the poll backends (procfs, iw, nl80211): poll at `hz`, stop on close."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Iterator
+
+from daq.clock import Clock
+from daq.devices.rssi import RssiSample
+
+
+class PollReader:
+    """Subclasses implement `_check()` (raise RssiSourceError) and `_poll() -> list[RssiSample]`."""
+
+    source = "poll"
+
+    def __init__(self, spec: str, iface: str, *, hz: float, clock: Clock) -> None:
+        self.spec = spec
+        self.iface = iface
+        self.hz = hz
+        self.clock = clock
+        self._stop = threading.Event()
+        self.polls = 0
+        self.duplicates = 0
+
+    def open(self) -> None:
+        self._stop.clear()
+        self._check()
+
+    def close(self) -> None:
+        self._stop.set()
+
+    def samples(self) -> Iterator[RssiSample]:
+        period = 1.0 / self.hz
+        next_t = self.clock.now()
+        while not self._stop.is_set():
+            self.polls += 1
+            yield from self._poll()
+            next_t += period
+            self.clock.sleep(max(0.0, next_t - self.clock.now()))
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": self.source, "iface": self.iface, "hz": self.hz}
+
+    def _check(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _poll(self) -> list[RssiSample]:  # pragma: no cover - overridden
+        raise NotImplementedError
