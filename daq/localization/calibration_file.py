@@ -92,8 +92,8 @@ class OdometryCalibration:
 
     def to_mapping(self) -> dict[str, Any]:
         """Plain YAML-safe mapping of the section."""
-        data = dataclasses.asdict(self)
-        return {k: v for k, v in data.items() if v is not None and v != {} and v != []}
+        data = _plain(dataclasses.asdict(self))
+        return {k: v for k, v in data.items() if not (v is None or (isinstance(v, (dict, list)) and not v))}
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any], *, source: str = "<calibration>") -> OdometryCalibration:

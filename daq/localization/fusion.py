@@ -39,6 +39,9 @@ class FusionConfig:
     turning: commanded |ω| above `command_turn_deg_s` or gyro |ω| above `gyro_turn_deg_s`; then only
     the gyro counts. On straights Δθ = w·Δθ_g + (1 − w)·Δθ_e with w = `gyro_weight`; a sample with
     |Δθ_g − Δθ_e| > `slip_threshold_deg` is flagged (bump or slip) and takes the gyro alone.
+    Bias at stops: each rest's mean is combined with the earlier estimate weighted by reading
+    counts; the calibrated bias starts with `bias_prior_readings`, the memory is capped at
+    `bias_memory_readings` (10 s at 40 Hz) so a drifting bias is followed.
     """
 
     command_turn_deg_s: float = 2.0
@@ -50,6 +53,8 @@ class FusionConfig:
     residual_bias_deg_s: float = 0.05
     residual_scale_error: float = 0.002
     reset_heading_limit_deg: float = 1.0
+    bias_prior_readings: float = 200.0
+    bias_memory_readings: float = 400.0
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,9 @@ class FusionFilter:
         self.encoder = EncoderOdometry(calibration.geometry, start)
         self.gyro_heading_deg = start.th_deg
         self.bias_counts = calibration.gyro_bias_counts
+        self._prior_bias = calibration.gyro_bias_counts
+        self._prior_n = config.bias_prior_readings
+        self._rest_stats: tuple[float, int] | None = None
         self._bias_temperature_raw = calibration.gyro_temp_ref_raw
         self._bias_estimator = AtRestBiasEstimator(
             max_velocity_mm_s=config.at_rest_velocity_mm_s, max_rot_velocity_deg_s=config.at_rest_rot_velocity_deg_s
@@ -235,21 +243,43 @@ class FusionFilter:
         for i, (counts, temp) in enumerate(readings):
             t_i = t_s - (len(readings) - 1 - i) * GYRO_SAMPLE_PERIOD_S
             self._bias_estimator.add(counts, t_i, self.velocity_mm_s, self.rot_velocity_deg_s, temp)
+            if self._rest_stats is not None and self._bias_estimator.n_readings <= 1:
+                self._fold_rest()
             bias = self._bias_now(temp)
             delta = -(counts - bias)
             if self.at_rest and abs(delta) < DEADBAND_COUNTS:
                 continue
             k = self.calibration.gyro_scale_ccw if delta >= 0 else self.calibration.gyro_scale_cw
             total += delta * DEG_S_PER_COUNT_PER_SCALER * k * GYRO_SAMPLE_PERIOD_S
-        if self._bias_estimator.ready:
-            self.bias_counts = self._bias_estimator.bias_counts
-            self._bias_temperature_raw = self._bias_estimator.mean_temperature_raw
+        est = self._bias_estimator
+        if est.ready:
+            self._rest_stats = (est.bias_counts, est.n_readings)
+            n_c = est.n_readings
+            self.bias_counts = (self._prior_n * self._prior_bias + n_c * est.bias_counts) / (self._prior_n + n_c)
+            self._bias_temperature_raw = est.mean_temperature_raw
             if not self.bias_updates or self.bias_updates[-1].t_s < t_s - 0.5:
                 self.bias_updates.append(
                     BiasUpdate(t_s, self.bias_counts, self._bias_estimator.n_readings, self._bias_temperature_raw)
                 )
         self.gyro_heading_deg += total
         return total
+
+    def _fold_rest(self) -> None:
+        """A rest ended: its mean joins the prior (weights capped at the memory length)."""
+        assert self._rest_stats is not None
+        mean, n = self._rest_stats
+        self._rest_stats = None
+        self._prior_bias = (self._prior_n * self._prior_bias + n * mean) / (self._prior_n + n)
+        self._prior_n = min(self._prior_n + n, self.config.bias_memory_readings)
+        self.bias_counts = self._prior_bias
+
+    def set_bias(self, bias_counts: float, n_readings: float) -> None:
+        """Adopt a bias measured elsewhere (a calibration rest) with the weight of `n_readings`."""
+        self._rest_stats = None
+        self._prior_bias = bias_counts
+        self._prior_n = min(float(n_readings), self.config.bias_memory_readings)
+        self.bias_counts = bias_counts
+        self._bias_estimator.restart()
 
     # --- resets --------------------------------------------------------------------------
 
@@ -263,6 +293,13 @@ class FusionFilter:
             self._fw_anchor = (self._fw_last_pose, pose)
         self._budget = _MotionBudget()
         self.resets.append(event)
+        return event
+
+    def reset_position(self, x_mm: float, y_mm: float, t_s: float, reason: str = "position checkpoint") -> ResetEvent:
+        """Re-anchor the position only: heading and the heading drift budget are kept."""
+        budget = self._budget
+        event = self.reset_pose(Pose2D(x_mm, y_mm, self.pose.th_deg), t_s, reason)
+        self._budget = budget
         return event
 
     def reset_heading(self, th_deg: float, t_s: float, reason: str = "heading checkpoint") -> ResetEvent:

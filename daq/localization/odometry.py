@@ -98,6 +98,13 @@ class EncoderOdometry:
         self._last: tuple[int, int] | None = None
         self.distance_mm = 0.0
 
+    def with_geometry(self, geometry: WheelGeometry) -> EncoderOdometry:
+        """A copy using new wheel factors, same pose, distance and tick baseline."""
+        other = EncoderOdometry(geometry, self.pose)
+        other._last = self._last
+        other.distance_mm = self.distance_mm
+        return other
+
     def reset(self, pose: Pose2D = Pose2D()) -> None:
         """Re-anchor the pose; the tick baseline is kept."""
         self.pose = pose

@@ -97,7 +97,11 @@ def test_bias_is_re_estimated_at_every_stop() -> None:
     s.straight(500.0)
     s.rest(3.0)
     assert f.bias_updates, "a 3 s stop must update the bias"
-    assert f.bias_counts == pytest.approx(513.4, abs=0.2)
+    assert 512.2 < f.bias_counts < 513.4  # moved towards the truth, weighed against the calibrated prior
+    for _ in range(12):  # every stop adds its mean: the estimate converges
+        s.straight(250.0)
+        s.rest(3.0)
+    assert f.bias_counts == pytest.approx(513.4, abs=0.15)
     th_before = f.pose.th_deg
     s.rest(10.0)  # with the bias known and the deadband, heading stays put at rest
     assert f.pose.th_deg == pytest.approx(th_before, abs=0.2)

@@ -1,0 +1,148 @@
+"""Feeds a FusionFilter from a connected Pioneer driver's packet stream and wakes waiting pilots.
+
+Mode A (GyroType 1): ENCODER 2 and GYRO 1 are requested; every ENCODERpac (after each SIP) is one
+filter update. Mode B (GyroType 2): every SIP pose (firmware-fused) is one update; encoder packets,
+if the controller sends them, still feed the encoder-only pose.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from daq.clock import Clock
+from daq.localization.calibration_file import OdometryCalibration
+from daq.localization.fusion import MODE_CLIENT, MODE_FIRMWARE, FusionConfig, FusionFilter, mode_for_gyro_type
+from daq.localization.odometry import Pose2D
+from daq.protocols.p2os import EncoderPacket, GyroPacket, Sip
+
+
+class TrackerTimeout(RuntimeError):
+    """No odometry update arrived in time."""
+
+
+class RobotTracker:
+    """Pose of a robot from its packets; thread-safe; `wait_update` blocks until the next update."""
+
+    def __init__(
+        self,
+        robot: Any,
+        calibration: OdometryCalibration,
+        *,
+        config: FusionConfig = FusionConfig(),
+        mode: str | None = None,
+        clock: Clock | None = None,
+        update_timeout_s: float = 2.0,
+    ) -> None:
+        self.robot = robot
+        self.clock: Clock = clock or robot.clock
+        cfg = getattr(robot, "config", None)
+        self.gyro_type = getattr(cfg, "gyro_type", None)
+        self.mode = mode or mode_for_gyro_type(self.gyro_type)
+        self.filter = FusionFilter(calibration, config, self.mode)
+        self.update_timeout_s = update_timeout_s
+        self._cond = threading.Condition()
+        self._seq = 0
+        self._unsubscribe = [
+            robot.subscribe(EncoderPacket, self._on_encoder),
+            robot.subscribe(GyroPacket, self._on_gyro),
+            robot.subscribe(Sip, self._on_sip),
+        ]
+        robot.request_encoder_packets(True)
+        if self.mode == MODE_CLIENT:
+            robot.request_gyro_packets(True)
+
+    def close(self) -> None:
+        """Stop listening (packet requests are left as they are)."""
+        for unsubscribe in self._unsubscribe:
+            unsubscribe()
+        self._unsubscribe = []
+
+    # --- packet callbacks (reader thread) --------------------------------------------------
+
+    def _on_encoder(self, packet: EncoderPacket, t_s: float) -> None:
+        with self._cond:
+            self.filter.on_encoder(packet.left_ticks, packet.right_ticks, t_s)
+            if self.mode == MODE_CLIENT:
+                self._seq += 1
+                self._cond.notify_all()
+
+    def _on_gyro(self, packet: GyroPacket, t_s: float) -> None:
+        with self._cond:
+            self.filter.on_gyro(packet.readings, t_s)
+
+    def _on_sip(self, _packet: Sip, t_s: float) -> None:
+        if self.mode != MODE_FIRMWARE:
+            return
+        pose = self.robot.pose
+        with self._cond:
+            self.filter.on_firmware_pose(pose.x_mm, pose.y_mm, pose.th_deg, t_s)
+            self._seq += 1
+            self._cond.notify_all()
+
+    # --- queries ---------------------------------------------------------------------------
+
+    def wait_update(self, timeout_s: float | None = None) -> int:
+        """Block until the next odometry update (clock seconds); returns its sequence number."""
+        timeout = self.update_timeout_s if timeout_s is None else timeout_s
+        deadline = self.clock.now() + timeout
+        with self._cond:
+            start = self._seq
+            while self._seq == start:
+                remaining = deadline - self.clock.now()
+                if remaining <= 0:
+                    what = "ENCODERpac (ENCODER #19)" if self.mode == MODE_CLIENT else "SIP"
+                    raise TrackerTimeout(
+                        f"no {what} from the robot on {getattr(self.robot.transport, 'url', '?')} "
+                        f"within {timeout:.1f} s: is the link up and does the controller send them?"
+                    )
+                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+            return self._seq
+
+    def pose(self, source: str = "fused") -> Pose2D:
+        """Fused pose, or `source="encoder"` for encoder-only odometry (mm, continuous degrees)."""
+        with self._cond:
+            if source == "encoder" and self.mode == MODE_CLIENT:
+                return self.filter.encoder.pose
+            return self.filter.pose
+
+    @property
+    def at_rest(self) -> bool:
+        with self._cond:
+            return self.filter.at_rest
+
+    def set_command(self, velocity_mm_s: float, rot_velocity_deg_s: float) -> None:
+        with self._cond:
+            self.filter.set_command(velocity_mm_s, rot_velocity_deg_s)
+
+    def reset_pose(self, pose: Pose2D = Pose2D(), reason: str = "checkpoint") -> None:
+        """Re-anchor fused and encoder pose (the campaign runner's checkpoint hook)."""
+        with self._cond:
+            self.filter.reset_pose(pose, self.clock.now(), reason)
+
+    def reset_position(self, x_mm: float, y_mm: float, reason: str = "position checkpoint") -> None:
+        """Re-anchor the position only; heading and its drift budget are kept."""
+        with self._cond:
+            self.filter.reset_position(x_mm, y_mm, self.clock.now(), reason)
+
+    def set_calibration(self, calibration: OdometryCalibration) -> None:
+        """Switch to new calibration values; pose and tick baseline are kept."""
+        with self._cond:
+            self.filter.calibration = calibration
+            self.filter.encoder = self.filter.encoder.with_geometry(calibration.geometry)
+
+    def set_bias(self, bias_counts: float, n_readings: float = 1200.0) -> None:
+        """Adopt a bias (counts) measured over `n_readings` at rest."""
+        with self._cond:
+            self.filter.set_bias(bias_counts, n_readings)
+
+    def start_gyro_log(self) -> int:
+        """Start (or continue) logging raw gyro readings; returns the current log position."""
+        with self._cond:
+            self.filter.log_gyro = True
+            return len(self.filter.gyro_log)
+
+    def gyro_log(self, start: int = 0) -> list[tuple[float, int, int]]:
+        """(t_s, counts, temperature) since log position `start`."""
+        with self._cond:
+            return list(self.filter.gyro_log[start:])
