@@ -209,12 +209,54 @@ def point_in_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(hits, axis=1) % 2) == 1
 
 
+def is_convex(poly: np.ndarray) -> bool:
+    """True for a convex polygon (either orientation, collinear vertices allowed)."""
+    e = np.roll(poly, -1, axis=0) - poly
+    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
+
+
 def chord_length_m(poly: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Length (m) of each segment a→b (N, 2) inside a closed, possibly non-convex polygon.
 
-    Crossings of the segment with the polygon edges are sorted along the segment; the parity
-    toggles at each, starting from whether `a` is inside.
+    Segments whose bounding box misses the polygon's are skipped. Convex polygons are clipped
+    with Cyrus–Beck (entry = max, exit = min of the edge-crossing parameters); others sort the
+    edge crossings along the segment and toggle inside/outside parity at each, starting from
+    whether `a` is inside.
     """
+    out = np.zeros(len(a))
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    hit = ((np.maximum(a[:, 0], b[:, 0]) >= lo[0]) & (np.minimum(a[:, 0], b[:, 0]) <= hi[0])
+           & (np.maximum(a[:, 1], b[:, 1]) >= lo[1]) & (np.minimum(a[:, 1], b[:, 1]) <= hi[1]))
+    if not hit.any():
+        return out
+    aa, bb = a[hit], b[hit]
+    out[hit] = _clip_convex(poly, aa, bb) if is_convex(poly) else _chord_parity(poly, aa, bb)
+    return out
+
+
+def _clip_convex(poly: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    if _signed_area(poly) < 0:
+        poly = poly[::-1]
+    e = np.roll(poly, -1, axis=0) - poly
+    normal = np.column_stack([e[:, 1], -e[:, 0]])  # outward for a counter-clockwise polygon
+    d = b - a
+    t_in = np.zeros(len(a))
+    t_out = np.ones(len(a))
+    for p, n in zip(poly, normal):
+        num = (p[0] - a[:, 0]) * n[0] + (p[1] - a[:, 1]) * n[1]  # > 0: a is inside this edge
+        den = d[:, 0] * n[0] + d[:, 1] * n[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        entering = den < 0
+        exiting = den > 0
+        t_in = np.where(entering, np.maximum(t_in, t), t_in)
+        t_out = np.where(exiting, np.minimum(t_out, t), t_out)
+        t_out = np.where((den == 0) & (num < 0), -1.0, t_out)  # parallel and outside
+    return np.maximum(t_out - t_in, 0.0) * np.hypot(d[:, 0], d[:, 1])
+
+
+def _chord_parity(poly: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = b - a  # (N, 2)
     seg_len = np.hypot(d[:, 0], d[:, 1])
     p = poly

@@ -105,3 +105,16 @@ def test_chord_through_square_matches_brute_force(angle: float, fx: float, fy: f
     p = a + t[:, None] * (b - a)
     inside = (p[:, 0] >= 0) & (p[:, 0] <= 1) & (p[:, 1] >= 0) & (p[:, 1] <= 1)
     assert exact == pytest.approx(inside.mean() * 6.0, abs=1e-3)
+
+
+def test_convex_clipping_agrees_with_parity_crossings() -> None:
+    from daq.floorplan import _chord_parity, _clip_convex
+
+    rng = np.random.default_rng(0)
+    quad = np.array([[0, 0], [2, 0.5], [2.5, 2], [0.5, 2.5]], float)
+    a = rng.uniform(-2, 4, (20000, 2))
+    b = rng.uniform(-2, 4, (20000, 2))
+    ref = _chord_parity(quad, a, b)
+    assert (ref > 0).mean() > 0.2
+    np.testing.assert_allclose(_clip_convex(quad, a, b), ref, atol=1e-9)
+    np.testing.assert_allclose(_clip_convex(quad[::-1].copy(), a, b), ref, atol=1e-9)
