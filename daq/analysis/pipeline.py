@@ -1,0 +1,531 @@
+"""Run every channel fit on a measurement table, per group and pooled, collecting per-fit errors
+so that one failed fit never hides the others. Units as in the fit modules (m, dB, dBm)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, TypeVar
+
+import numpy as np
+import pandas as pd
+
+from daq.analysis.antennas import AntennaFit, compare_antennas
+from daq.analysis.errors import AnalysisError
+from daq.analysis.fading import FadingFit, fit_fading, stationary_sections
+from daq.analysis.geometry import (
+    heights_known,
+    link_distance_m,
+    route_distance_m,
+    table_carrier_mhz,
+    wavelength_m,
+)
+from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson
+from daq.analysis.local_mean import LocalMean, local_mean
+from daq.analysis.pathloss import (
+    DualSlopeFit,
+    PathLossFit,
+    bootstrap_path_loss,
+    fit_dual_slope,
+    fit_path_loss,
+    fit_path_loss_tobit,
+    route_blocks,
+)
+from daq.analysis.shadowing import ShadowingFit, fit_shadowing
+
+REQUIRED = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
+POSITION_COLUMNS = ("rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
+LINK_COLUMNS = ("tx_id", "rx_id")
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """Every knob of the analysis; all of it is printed in the report header and the JSON."""
+
+    windows_lambda: tuple[float, ...] = (0.4, 1.0, 10.0)
+    carrier_mhz: float | None = None  # None: median `channel_mhz`, else 2400 MHz
+    d0_m: float = 1.0
+    d_min_m: float = 1.0
+    min_decades: float = 0.7
+    weights: str | None = None
+    censoring: str = "none"  # "none" | "tobit"
+    sensitivity_dbm: float | None = None  # None with tobit: inferred as the lowest RSSI seen
+    loss_model: str = "missing"  # "missing" | "censored" (lost packets = below sensitivity)
+    dual_slope: bool = True
+    n_boot: int = 1000
+    block_m: float | None = None  # None: max(5·Xc, 2 m)
+    seed: int = 0
+    xc_window_lambda: float = 10.0
+    bin_m: float = 0.1
+    h_max_m: float | None = None
+    min_pairs: int = 100
+    rho_min: float = 0.3
+    xc_boot: int = 200
+    fading_window_lambda: float = 10.0
+    max_heading_change_deg: float | None = 15.0
+    min_section_samples: int = 50
+    gof_boot: int = 200
+    gof_boot_max_n: int = 20_000
+    min_samples: int = 10
+    tx_z_m: float | None = None
+    rx_z_m: float | None = None
+    by: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.censoring not in ("none", "tobit"):
+            raise ValueError(f"censoring must be 'none' or 'tobit', got {self.censoring!r}")
+        if self.loss_model not in ("missing", "censored"):
+            raise ValueError(f"loss_model must be 'missing' or 'censored', got {self.loss_model!r}")
+        if not self.windows_lambda or any(not w > 0 for w in self.windows_lambda):
+            raise ValueError(f"windows_lambda must be positive, got {self.windows_lambda!r}")
+
+
+@dataclass(frozen=True)
+class GroupResult:
+    """All fits of one group of rows (a link, a route, or everything pooled)."""
+
+    label: dict[str, str]
+    n_rows: int
+    path_loss: PathLossFit | None
+    dual_slope: DualSlopeFit | None
+    shadowing: tuple[ShadowingFit, ...]
+    gudmundson: GudmundsonFit | None
+    fading: tuple[FadingFit, ...]
+    fading_all: FadingFit | None
+    antennas: tuple[AntennaFit, ...]
+    errors: dict[str, str]
+    warnings: tuple[str, ...]
+    wavelength_m: float
+    frame: pd.DataFrame = field(repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "group": dict(self.label),
+            "n_rows": self.n_rows,
+            "wavelength_m": self.wavelength_m,
+            "path_loss": self.path_loss.to_dict() if self.path_loss else None,
+            "dual_slope": asdict(self.dual_slope) if self.dual_slope else None,
+            "shadowing": [s.to_dict() for s in self.shadowing],
+            "gudmundson": self.gudmundson.to_dict() if self.gudmundson else None,
+            "fading": [f.to_dict() for f in self.fading],
+            "fading_all": self.fading_all.to_dict() if self.fading_all else None,
+            "antennas": [a.to_dict() for a in self.antennas],
+            "errors": dict(self.errors),
+            "warnings": list(self.warnings),
+        }
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    """The pooled result (top level), one result per group, the configuration and provenance."""
+
+    pooled: GroupResult
+    groups: tuple[GroupResult, ...]
+    config: AnalysisConfig
+    data: dict[str, Any]
+    provenance: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        out = self.pooled.to_dict()
+        out.pop("group")
+        out["groups"] = [g.to_dict() for g in self.groups]
+        out["config"] = asdict(self.config)
+        out["data"] = dict(self.data)
+        out["provenance"] = dict(self.provenance)
+        return json_safe(out)
+
+
+def json_safe(value: Any) -> Any:
+    """Plain JSON types: NaN/inf become None, numpy scalars and arrays become Python values."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [json_safe(v) for v in value.tolist()]
+    if isinstance(value, np.bool_ | bool):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    return value
+
+
+def _attempt(errors: dict[str, str], name: str, fn: Callable[[], T]) -> T | None:
+    try:
+        return fn()
+    except AnalysisError as exc:
+        errors[name] = str(exc)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        errors[name] = f"{name} failed: {type(exc).__name__}: {exc}"
+    return None
+
+
+def prepare_table(
+    df: pd.DataFrame, config: AnalysisConfig
+) -> tuple[pd.DataFrame, dict[str, Any], list[str]]:
+    """Clean and annotate a measurement table for the fits.
+
+    Drops duplicate rows and rows with NaN positions (counted), orders rows by `t_s` within
+    each route and link, and adds `distance_m` (3-D), `route_s_m`, `power_db` (NaN where lost
+    or censored), `censored`, `_route`, `_link` and `_group` codes.
+    """
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise AnalysisError(
+            f"measurement table is missing column(s) {missing}; needs {list(REQUIRED)}"
+        )
+    for column in config.by:
+        if column not in df.columns:
+            raise AnalysisError(f"--by {column!r}: no such column (have {list(df.columns)})")
+    warnings: list[str] = []
+    data: dict[str, Any] = {"n_rows_in": int(len(df))}
+    frame = df.copy()
+    for column in REQUIRED:
+        frame[column] = pd.to_numeric(frame[column], errors="coerce").astype(float)
+    n_dup = int(frame.duplicated().sum())
+    if n_dup:
+        frame = frame.drop_duplicates()
+        warnings.append(f"{n_dup} duplicate rows dropped")
+    bad_pos = ~np.isfinite(frame[list(POSITION_COLUMNS) + ["t_s"]].to_numpy()).all(axis=1)
+    if bad_pos.any():
+        warnings.append(f"{int(bad_pos.sum())} rows with NaN/inf time or position dropped")
+        frame = frame[~bad_pos]
+    data["n_duplicates_dropped"] = n_dup
+    data["n_bad_position_dropped"] = int(bad_pos.sum())
+    route_cols = [c for c in ("route",) if c in frame.columns]
+    link_cols = [c for c in LINK_COLUMNS if c in frame.columns]
+    for c in route_cols + link_cols + [c for c in config.by if c not in route_cols + link_cols]:
+        frame[c] = frame[c].astype(str)
+    keys = route_cols + link_cols
+    frame = frame.reset_index(drop=True)
+    frame["_route"] = frame.groupby(route_cols, sort=True).ngroup() if route_cols else 0
+    frame["_link"] = frame.groupby(link_cols, sort=True).ngroup() if link_cols else 0
+    unsorted = 0
+    if len(frame):
+        order_key = frame.groupby(keys, sort=False).ngroup() if keys else pd.Series(0, frame.index)
+        t = frame["t_s"].to_numpy()
+        same = order_key.to_numpy()[1:] == order_key.to_numpy()[:-1]
+        unsorted = int(np.count_nonzero(same & (np.diff(t) < 0)))
+        frame = frame.sort_values(["_route", "_link", "t_s"], kind="stable").reset_index(drop=True)
+    if unsorted:
+        warnings.append(f"rows were not in time order ({unsorted} steps back in t_s): sorted by t_s")
+    data["n_time_reversals"] = unsorted
+    carrier = config.carrier_mhz if config.carrier_mhz else table_carrier_mhz(frame)
+    lam = wavelength_m(carrier)
+    data["carrier_mhz"] = carrier
+    data["wavelength_m"] = lam
+    if not heights_known(frame, config.tx_z_m, config.rx_z_m):
+        warnings.append("antenna heights unknown (no tx_z_m/rx_z_m): planar distance used")
+    frame["distance_m"] = link_distance_m(frame, tx_z_m=config.tx_z_m, rx_z_m=config.rx_z_m)
+    frame["route_s_m"] = route_distance_m(frame, ["_route", "_link"])
+    rssi = frame["rssi_dbm"].to_numpy(dtype=float)
+    censored = np.zeros(len(frame), dtype=bool)
+    sensitivity = None
+    if config.censoring == "tobit":
+        sensitivity = config.sensitivity_dbm
+        if sensitivity is None and np.isfinite(rssi).any():
+            sensitivity = float(np.nanmin(rssi))
+            warnings.append(f"receiver sensitivity inferred from the data: {sensitivity:.1f} dBm")
+        if sensitivity is not None:
+            censored = np.isfinite(rssi) & (rssi <= sensitivity)
+            if config.loss_model == "censored":
+                censored |= ~np.isfinite(rssi)
+    frame["censored"] = censored
+    frame["_limit_dbm"] = np.nan if sensitivity is None else float(sensitivity)
+    frame["power_db"] = np.where(censored, np.nan, rssi)
+    data["sensitivity_dbm"] = sensitivity
+    data["n_censored"] = int(censored.sum())
+    data["n_lost"] = int(np.count_nonzero(~np.isfinite(rssi)))
+    data["loss_model"] = config.loss_model
+    data["n_rows"] = int(len(frame))
+    data["n_routes"] = int(frame["_route"].nunique()) if len(frame) else 0
+    data["n_links"] = int(frame["_link"].nunique()) if len(frame) else 0
+    return frame, data, warnings
+
+
+def _separate_links(frame: pd.DataFrame, h_gap_m: float) -> np.ndarray:
+    """x offsets that put every link far from the others, so pairs only form within a link."""
+    span = float(np.ptp(frame["rx_x_m"].to_numpy())) if len(frame) else 0.0
+    return frame["_link"].to_numpy() * (span + 2.0 * h_gap_m + 10.0)
+
+
+def analyze_group(
+    frame: pd.DataFrame, config: AnalysisConfig, lam: float, label: dict[str, str]
+) -> GroupResult:
+    """All fits on one group of prepared rows (see `prepare_table`)."""
+    errors: dict[str, str] = {}
+    warnings: list[str] = []
+    d = frame["distance_m"].to_numpy()
+    p = frame["power_db"].to_numpy()
+    s = frame["route_s_m"].to_numpy()
+    cens = frame["censored"].to_numpy()
+    n_links = int(frame["_link"].nunique()) if len(frame) else 0
+    if n_links > 1:
+        warnings.append(f"pooled over {n_links} links with one β (β differs between devices)")
+    stream = frame["_route"].to_numpy() * 100_000 + frame["_link"].to_numpy()
+
+    def path_loss() -> PathLossFit:
+        if config.censoring == "tobit" and cens.any():
+            limit = float(frame["_limit_dbm"].iloc[0])
+            return fit_path_loss_tobit(
+                d, p, cens, limit, d0_m=config.d0_m, d_min_m=config.d_min_m,
+                min_decades=config.min_decades,
+            )
+        return fit_path_loss(
+            d, p, d0_m=config.d0_m, d_min_m=config.d_min_m, min_decades=config.min_decades,
+            weights=config.weights,
+        )
+
+    pl = _attempt(errors, "path_loss", path_loss)
+    dual = None
+    if config.dual_slope:
+        dual = _attempt(errors, "dual_slope", lambda: fit_dual_slope(d, p, d_min_m=config.d_min_m))
+
+    locals_: dict[float, LocalMean] = {}
+    windows = sorted(set(config.windows_lambda) | {config.xc_window_lambda,
+                                                    config.fading_window_lambda})
+    for w in windows:
+        lm = _attempt(
+            errors, f"local_mean[{w:g}λ]",
+            lambda w=w: local_mean(
+                s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
+                min_samples=config.min_samples,
+            ),
+        )
+        if lm is not None:
+            locals_[w] = lm
+    shadowing: list[ShadowingFit] = []
+    shadow_by_w: dict[float, ShadowingFit] = {}
+    for w in windows:
+        if w not in locals_:
+            continue
+        sh = _attempt(
+            errors, f"shadowing[{w:g}λ]",
+            lambda w=w: fit_shadowing(d, locals_[w], d0_m=config.d0_m, d_min_m=config.d_min_m),
+        )
+        if sh is not None:
+            shadow_by_w[w] = sh
+            if w in config.windows_lambda:
+                shadowing.append(sh)
+
+    def gudmundson() -> GudmundsonFit:
+        sh = shadow_by_w.get(config.xc_window_lambda)
+        if sh is None:
+            reason = errors.get(f"shadowing[{config.xc_window_lambda:g}λ]", "no shadowing fit")
+            raise AnalysisError(f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}")
+        gap = config.h_max_m or 3.0
+        return fit_gudmundson(
+            frame["rx_x_m"].to_numpy() + _separate_links(frame, gap),
+            frame["rx_y_m"].to_numpy(),
+            sh.residual_db,
+            route_s_m=s,
+            route_codes=stream,
+            bin_m=config.bin_m,
+            h_max_m=config.h_max_m,
+            min_pairs=config.min_pairs,
+            rho_min=config.rho_min,
+            window_m=config.xc_window_lambda * lam,
+            n_boot=config.xc_boot,
+            seed=config.seed,
+        )
+
+    gud = _attempt(errors, "gudmundson", gudmundson)
+    if gud is not None:
+        shadowing = [
+            replace(sh, warnings=sh.warnings + (f"Xc/W = {gud.xc_m / sh.window_m:.2f}",))
+            for sh in shadowing
+        ]
+    block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
+    blocks = route_blocks(stream, s, block_m)
+    if pl is not None and config.n_boot > 0:
+        pl = _attempt(errors, "path_loss.ci", lambda: _path_loss_ci(pl, frame, blocks, block_m,
+                                                                      config)) or pl
+
+    fading: list[FadingFit] = []
+    fading_all: FadingFit | None = None
+    lm_f = locals_.get(config.fading_window_lambda)
+    if lm_f is None:
+        errors["fading"] = f"no local mean at {config.fading_window_lambda:g}λ"
+    else:
+        fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
+
+    antennas: tuple[AntennaFit, ...] = ()
+    labels = frame["antenna"].astype(str).to_numpy() if "antenna" in frame else np.full(
+        len(frame), "unspecified", dtype=object)
+
+    def antenna_fits() -> tuple[AntennaFit, ...]:
+        fits, errs = compare_antennas(
+            d, p, labels, blocks=blocks, block_m=block_m, d0_m=config.d0_m,
+            d_min_m=config.d_min_m, n_boot=config.n_boot, seed=config.seed,
+        )
+        errors.update(errs)
+        return tuple(fits)
+
+    antennas = _attempt(errors, "antennas", antenna_fits) or ()
+    return GroupResult(
+        label=label,
+        n_rows=int(len(frame)),
+        path_loss=pl,
+        dual_slope=dual,
+        shadowing=tuple(shadowing),
+        gudmundson=gud,
+        fading=tuple(fading),
+        fading_all=fading_all,
+        antennas=antennas,
+        errors=errors,
+        warnings=tuple(warnings),
+        wavelength_m=lam,
+        frame=_figure_frame(frame, locals_),
+    )
+
+
+def _figure_frame(frame: pd.DataFrame, locals_: dict[float, LocalMean]) -> pd.DataFrame:
+    cols = ["t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm", "distance_m",
+            "route_s_m", "power_db", "censored", "_route", "_link"]
+    out = frame[[c for c in cols + ["route", "tx_id", "antenna"] if c in frame.columns]].copy()
+    for w, lm in locals_.items():
+        out[f"local_mean_{w:g}_db"] = lm.mean_db
+    return out
+
+
+def _path_loss_ci(
+    pl: PathLossFit, frame: pd.DataFrame, blocks: np.ndarray, block_m: float,
+    config: AnalysisConfig,
+) -> PathLossFit:
+    d = frame["distance_m"].to_numpy()
+    p = frame["power_db"].to_numpy()
+    if pl.method == "ols":
+        return bootstrap_path_loss(pl, d, p, blocks, block_m=block_m, n_boot=config.n_boot,
+                                   seed=config.seed)
+    # Tobit: refit on resampled blocks (fewer resamples: each is an optimisation).
+    cens = frame["censored"].to_numpy()
+    rng = np.random.default_rng(config.seed)
+    ids = np.unique(blocks)
+    if ids.size < 5:
+        return replace(pl, warnings=pl.warnings + ("too few route blocks for a tobit CI",))
+    members = [np.flatnonzero(blocks == b) for b in ids]
+    n_boot = min(config.n_boot, 200)
+    est = []
+    for _ in range(n_boot):
+        idx = np.concatenate([members[k] for k in rng.integers(0, ids.size, ids.size)])
+        try:
+            f = fit_path_loss_tobit(d[idx], p[idx], cens[idx], pl.sensitivity_dbm or -math.inf,
+                                    d0_m=pl.d0_m, d_min_m=pl.d_min_m, min_decades=0.0)
+        except AnalysisError:
+            continue
+        est.append((f.beta_db, f.eta, f.sigma_db))
+    if len(est) < n_boot // 2:
+        return replace(pl, warnings=pl.warnings + ("tobit bootstrap failed on most resamples",))
+    arr = np.array(est)
+    ci = {k: tuple(float(v) for v in np.percentile(arr[:, i], [2.5, 97.5]))
+          for i, k in enumerate(("beta_db", "eta", "sigma_db"))}
+    return replace(pl, ci=ci, ci_method=f"route-block bootstrap (tobit refits), {n_boot} resamples",
+                   block_m=block_m, n_blocks=int(ids.size))
+
+
+def _fading(
+    frame: pd.DataFrame, lm: LocalMean, lam: float, stream: np.ndarray, config: AnalysisConfig,
+    errors: dict[str, str], warnings: list[str],
+) -> tuple[list[FadingFit], FadingFit | None]:
+    p_db = frame["power_db"].to_numpy()
+    pn = 10.0 ** ((p_db - lm.mean_db) / 10.0)
+    s = frame["route_s_m"].to_numpy()
+    ok = np.isfinite(pn) & (pn > 0)
+    change = stream.astype(np.int64)
+    if "antenna" in frame:
+        change = change * 1000 + pd.factorize(frame["antenna"])[0]
+    heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
+    sections = stationary_sections(heading, change,
+                                   max_heading_change_deg=config.max_heading_change_deg)
+    half = lam / 2.0
+    fits: list[FadingFit] = []
+    small = 0
+    if ok.any():
+        codes = sections[ok]
+        values = pn[ok]
+        s_ok = s[ok]
+        boundaries = np.flatnonzero(np.diff(codes)) + 1
+        for k, (a, b) in enumerate(zip(np.r_[0, boundaries], np.r_[boundaries, codes.size],
+                                       strict=True)):
+            if b - a < config.min_section_samples:
+                small += 1
+                continue
+            length = float(s_ok[b - 1] - s_ok[a])
+            fit = _attempt(
+                errors, f"fading[section {k}]",
+                lambda a=a, b=b, length=length, k=k: fit_fading(
+                    values[a:b], section=f"section {k}", n_eff=max(length / half, 1.0),
+                    window_lambda=lm.window_lambda, start_s_m=float(s_ok[a]),
+                    end_s_m=float(s_ok[b - 1]),
+                ),
+            )
+            if fit is not None:
+                fits.append(fit)
+    if small:
+        warnings.append(f"{small} stationary sections shorter than {config.min_section_samples} "
+                        "samples were not fitted")
+    if not fits and ok.any():
+        errors.setdefault("fading", f"no stationary section holds {config.min_section_samples} "
+                          "samples")
+    route_length = float(sum(np.ptp(s[stream == c]) for c in np.unique(stream))) if s.size else 0.0
+    n_ok = int(ok.sum())
+    n_boot = config.gof_boot if n_ok <= config.gof_boot_max_n else 0
+    fading_all = _attempt(
+        errors, "fading_all",
+        lambda: fit_fading(pn[ok], section="all", n_eff=max(route_length / half, 1.0),
+                           window_lambda=lm.window_lambda, n_boot=n_boot, seed=config.seed),
+    )
+    if fading_all is not None and n_boot == 0 and config.gof_boot > 0:
+        warnings.append(f"no bootstrap p-value: {n_ok} samples > {config.gof_boot_max_n}")
+    return fits, fading_all
+
+
+def analyze_table(
+    df: pd.DataFrame,
+    config: AnalysisConfig | None = None,
+    *,
+    provenance: dict[str, Any] | None = None,
+) -> AnalysisResult:
+    """Every fit on a measurement table: pooled over all rows, and per group.
+
+    Groups are the distinct values of `config.by` columns, and always distinct links
+    (`tx_id`, `rx_id`) when there is more than one. Fit failures land in `errors`.
+    """
+    config = config or AnalysisConfig()
+    frame, data, warnings = prepare_table(df, config)
+    lam = float(data["wavelength_m"])
+    if len(frame) == 0:
+        raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
+    pooled = analyze_group(frame, config, lam, {"pooled": "all"})
+    pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
+    keys = list(config.by) + [c for c in LINK_COLUMNS if c in frame.columns
+                              and frame[c].nunique() > 1 and c not in config.by]
+    groups: list[GroupResult] = []
+    if keys:
+        for values, sub in frame.groupby(keys, sort=True):
+            vals = values if isinstance(values, tuple) else (values,)
+            label = {k: str(v) for k, v in zip(keys, vals, strict=True)}
+            groups.append(analyze_group(sub.reset_index(drop=True), config, lam, label))
+    prov = dict(provenance or {})
+    prov.setdefault("package_version", _version())
+    for column, key in (("run_uid", "run_ids"), ("campaign", "campaigns")):
+        if column in df.columns:
+            prov.setdefault(key, sorted(str(v) for v in pd.unique(df[column].dropna())))
+    return AnalysisResult(pooled=pooled, groups=tuple(groups), config=config, data=data,
+                          provenance=prov)
+
+
+def _version() -> str:
+    from daq import __version__
+
+    return __version__
+
+
+def group_labels(result: AnalysisResult) -> Sequence[str]:
+    """Human-readable labels of the groups, e.g. "tx_id=3"."""
+    return [", ".join(f"{k}={v}" for k, v in g.label.items()) for g in result.groups]

@@ -1,0 +1,138 @@
+"""`daq analyze`: channel characterisation of a run directory or a measurement table."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from daq.analysis.errors import AnalysisError
+from daq.analysis.pipeline import AnalysisConfig, AnalysisResult, analyze_table
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as stream:
+        for chunk in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _provenance(path: Path) -> dict[str, Any]:
+    prov: dict[str, Any] = {"input": str(path)}
+    if path.is_dir() or path.name.endswith(".jsonl"):
+        from daq.store.export import run_chain
+        from daq.store.journal import journal_path
+
+        runs = []
+        runs_root = journal_path(path).parent.parent
+        for journal in run_chain(path):
+            start, stop = journal.start, journal.stop or {}
+            campaign = start.get("campaign")
+            runs.append({
+                "uid": journal.uid,
+                "campaign": campaign.get("name") if isinstance(campaign, dict) else campaign,
+                "exit_status": stop.get("exit_status"),
+                "calibration": sorted(start.get("calibration", {}) or {}),
+                "version": start.get("version") or None,
+                "journal_sha256": _sha256(journal_path(runs_root / journal.uid)),
+            })
+        prov["runs"] = runs
+    else:
+        prov["sha256"] = _sha256(path)
+    return prov
+
+
+def _summary(result: AnalysisResult) -> str:
+    lines = []
+    for name, g in [("pooled", result.pooled)] + [
+        (", ".join(f"{k}={v}" for k, v in grp.label.items()), grp) for grp in result.groups
+    ]:
+        pl = g.path_loss
+        head = f"[{name}] "
+        if pl is not None:
+            ci = pl.ci.get("eta")
+            ci_text = f" (95% CI {ci[0]:.2f}–{ci[1]:.2f})" if ci else ""
+            head += (f"β = {pl.beta_db:.2f} dBm, η = {pl.eta:.3f}{ci_text}, σ = {pl.sigma_db:.2f} dB,"
+                     f" n = {pl.n}")
+        shadows = ", ".join(f"σ_{s.window_lambda:g}λ = {s.sigma_db:.2f} dB" for s in g.shadowing)
+        if shadows:
+            head += f"; {shadows}"
+        if g.gudmundson is not None:
+            head += f"; Xc = {g.gudmundson.xc_m:.2f} m"
+        if g.fading_all is not None:
+            head += f"; m = {g.fading_all.m:.2f}"
+        lines.append(head)
+        lines.extend(f"  could not fit {k}: {v}" for k, v in g.errors.items())
+    return "\n".join(lines)
+
+
+@click.command()
+@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
+@click.option("--json", "json_out", type=click.Path(path_type=Path, allow_dash=True),
+              help="Write every number to this JSON file ('-' for stdout).")
+@click.option("--report", "report_out", type=click.Path(path_type=Path),
+              help="Write the self-contained HTML report here.")
+@click.option("--by", "by", multiple=True, help="Also fit per value of this column (repeatable), "
+              "e.g. --by route.")
+@click.option("--window-lambda", "windows", multiple=True, type=float,
+              help="Local-mean windows in wavelengths (repeatable; default 0.4, 1, 10).")
+@click.option("--d-min-m", type=float, default=1.0, show_default=True,
+              help="Exclude samples closer than this 3-D distance (m).")
+@click.option("--censoring", type=click.Choice(["none", "tobit"]), default="none",
+              show_default=True, help="Fit samples at the receiver floor as censored (Tobit).")
+@click.option("--sensitivity-dbm", type=float, help="Receiver floor for --censoring tobit "
+              "(default: inferred from the data, and the report says so).")
+@click.option("--loss-model", type=click.Choice(["missing", "censored"]), default="missing",
+              show_default=True, help="Whether lost packets count as below sensitivity.")
+@click.option("--n-boot", type=int, default=1000, show_default=True,
+              help="Route-block bootstrap resamples for path-loss CIs.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--floor-plan", "floor_plan_path", type=click.Path(exists=True, path_type=Path),
+              help="Floor-plan YAML to draw under the power map.")
+def analyze(
+    input_path: Path, json_out: Path | None, report_out: Path | None, by: tuple[str, ...],
+    windows: tuple[float, ...], d_min_m: float, censoring: str, sensitivity_dbm: float | None,
+    loss_model: str, n_boot: int, seed: int, floor_plan_path: Path | None,
+) -> None:
+    """Fit path loss, shadowing, Xc, fading and antennas; write a JSON file and an HTML report.
+
+    INPUT is a run directory (or its journal.jsonl) or a measurement table (.csv, .parquet).
+    """
+    from daq.store.table import TableError, read_measurement_table
+
+    try:
+        table = read_measurement_table(input_path)
+    except (TableError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except Exception as exc:  # a journal that cannot be read: say which file and why
+        raise click.ClickException(f"{input_path}: cannot read: {exc}") from exc
+    config = AnalysisConfig(
+        windows_lambda=tuple(windows) or AnalysisConfig.windows_lambda,
+        d_min_m=d_min_m, censoring=censoring, sensitivity_dbm=sensitivity_dbm,
+        loss_model=loss_model, n_boot=n_boot, seed=seed, by=tuple(by),
+    )
+    try:
+        result = analyze_table(table, config, provenance=_provenance(input_path))
+    except AnalysisError as exc:
+        raise click.ClickException(f"{input_path}: {exc}") from exc
+    plan = None
+    if floor_plan_path is not None:
+        from daq.floorplan import FloorPlan
+
+        plan = FloorPlan.from_yaml(floor_plan_path)
+    from daq.report import write_report
+
+    if json_out is not None and str(json_out) == "-":
+        click.echo(json.dumps(result.to_dict(), indent=1, allow_nan=False))
+        json_out = None
+    else:
+        click.echo(_summary(result), file=sys.stdout)
+    write_report(result, report_out, json_out, floor_plan=plan)
+    for label, path in (("json", json_out), ("report", report_out)):
+        if path is not None:
+            click.echo(f"{label}: {path}", err=True)
