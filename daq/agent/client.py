@@ -10,15 +10,16 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
-from daq.agent.backend import AgentSample
 from daq.agent.dialect import load_dialect
 from daq.agent.link import LinkAddress, LinkError, MavLink
-from daq.agent.server import INT16_NONE, UINT32_NONE, Signer
+from daq.agent.server import INT16_NONE, NO_VALUE, UINT32_NONE, Signer
 from daq.agent.signing import SignatureVerifier, Verdict
+from daq.campaign.robot import RssiSample
 from daq.clock import Clock, RealClock
 
 log = logging.getLogger(__name__)
@@ -51,16 +52,18 @@ class AgentClient:
         self.link_timeout_s = link_timeout_s
         self.link = MavLink(self.dialect, LinkAddress.parse(url), server=False)
         self.signer = Signer(self.dialect, key, system_id=system_id,
-                             component_id=self.dialect.MAV_COMP_ID_MISSIONPLANNER, clock=self.clock)
+                             component_id=self.dialect.MAV_COMP_ID_MISSIONPLANNER)
         self.verifier = SignatureVerifier(key)
         self.counts: Counter[str] = Counter()
         self.target_system: int | None = None
         self._pose: tuple[float, float, float] | None = None
         self._battery_v: float | None = None
         self._armed = False
+        self._system_status: int | None = None
+        self._status_text = ""
         self._last_heard_s: float | None = None
-        self._pending: _Pending | None = None
-        self._samples: dict[int, list[AgentSample]] = {}
+        self._pending: dict[int, _Pending] = {}
+        self._samples: list[tuple[int, RssiSample]] = []
         self._step_done: dict[int, int] = {}
         self._lock = threading.Lock()
         self._heard = threading.Condition(self._lock)
@@ -104,38 +107,60 @@ class AgentClient:
 
     # ---- commands --------------------------------------------------------------------------
     def go_to(self, x_m: float, y_m: float, heading_deg: float | None = None, speed_m_s: float = 0.0,
-              *, step: int = 0, timeout_s: float = 120.0) -> None:
+              *, step: int = 0, timeout_s: float = 300.0, interrupt: Callable[[], bool] | None = None) -> bool:
+        """Drive to (x_m, y_m) [then turn to heading_deg]; False when interrupted (then stopped).
+
+        x_m = y_m = NaN turns in place.
+        """
         heading = math.nan if heading_deg is None else heading_deg
-        self.command(self.dialect.MAV_CMD_DAQ_GOTO, (x_m, y_m, heading, speed_m_s, step, 0, 0), timeout_s=timeout_s)
+        value = self.command(self.dialect.MAV_CMD_DAQ_GOTO, (x_m, y_m, heading, speed_m_s, step, 0, 0),
+                             timeout_s=timeout_s, interrupt=interrupt)
+        return value == 1
 
     def stop(self) -> None:
         self.command(self.dialect.MAV_CMD_DO_PAUSE_CONTINUE, (0, 0, 0, 0, 0, 0, 0), timeout_s=3.0)
 
-    def set_antenna_deg(self, azimuth_deg: float, *, timeout_s: float = 10.0) -> float:
+    def set_antenna_deg(self, azimuth_deg: float, *, timeout_s: float = 10.0) -> float | None:
+        """Turn the antenna; the settled azimuth, or None when the robot reports no servo."""
         value = self.command(self.dialect.MAV_CMD_DAQ_ANTENNA, (azimuth_deg, 0, 0, 0, 0, 0, 0), timeout_s=timeout_s)
-        return value / 100.0
+        return None if value == NO_VALUE else value / 100.0
 
-    def measure(self, step: int, packets: int, dwell_s: float, *, timeout_s: float | None = None) -> list[AgentSample]:
-        """Run one measurement step on the robot and return its samples."""
+    def measure(self, step: int, packets: int, dwell_s: float, *, timeout_s: float | None = None) -> int:
+        """Run one measurement step on the robot; returns the sample count the agent reported.
+
+        The samples themselves arrive on the stream (`take_samples()`).
+        """
         with self._lock:
-            self._samples[step] = []
             self._step_done.pop(step, None)
-        self.command(self.dialect.MAV_CMD_DAQ_MEASURE, (step, packets, dwell_s, 0, 0, 0, 0),
-                     timeout_s=timeout_s or dwell_s + 10.0)
-        deadline = self.clock.now() + 2.0
-        with self._heard:
-            while step not in self._step_done and self.clock.now() < deadline:
-                self._heard.wait(timeout=0.05)
-            return list(self._samples.pop(step, []))
+        return self.command(self.dialect.MAV_CMD_DAQ_MEASURE, (step, packets, dwell_s, 0, 0, 0, 0),
+                            timeout_s=timeout_s or dwell_s + 10.0)
 
-    def command(self, command: int, params: tuple[float, ...], *, timeout_s: float = 30.0) -> int:
-        """Send a COMMAND_LONG until acknowledged; wait for the final result; return result_param2."""
+    def take_samples(self) -> list[tuple[int, RssiSample]]:
+        """(step, sample) pairs streamed since the last call, sample times on this client's clock."""
+        with self._lock:
+            out, self._samples = self._samples, []
+        return out
+
+    @property
+    def robot_status(self) -> tuple[int | None, str]:
+        """The agent's HEARTBEAT system_status and its last STATUSTEXT."""
+        with self._lock:
+            return self._system_status, self._status_text
+
+    def command(self, command: int, params: tuple[float, ...], *, timeout_s: float = 30.0,
+                interrupt: Callable[[], bool] | None = None) -> int:
+        """Send a COMMAND_LONG until acknowledged; wait for the final result; return result_param2.
+
+        When `interrupt()` turns true the robot is told to stop and 0 is returned.
+        """
         d = self.dialect
         if self.target_system is None:
             self.wait_connected()
         pending = _Pending(command, threading.Event(), last_progress_s=self.clock.now())
         with self._lock:
-            self._pending = pending
+            if command in self._pending:
+                raise AgentError(f"command {command} to {self.url} is already waiting for an answer")
+            self._pending[command] = pending
         deadline = self.clock.now() + timeout_s
         confirmation = 0
         try:
@@ -149,11 +174,17 @@ class AgentClient:
                 pending.event.clear()
                 if pending.result is not None and pending.result != d.MAV_RESULT_IN_PROGRESS:
                     break
+                if interrupt is not None and interrupt():
+                    with self._lock:
+                        self._pending.pop(command, None)
+                    self.stop()
+                    return 0
                 if self.clock.now() > deadline:
                     raise AgentError(f"command {command} to {self.url} timed out after {timeout_s:.0f} s")
         finally:
             with self._lock:
-                self._pending = None
+                if self._pending.get(command) is pending:
+                    del self._pending[command]
         if pending.result != d.MAV_RESULT_ACCEPTED:
             name = d.enums["MAV_RESULT"][pending.result].name if pending.result in d.enums["MAV_RESULT"] else pending.result
             raise AgentError(f"agent at {self.url} answered command {command} with {name}")
@@ -180,7 +211,7 @@ class AgentClient:
             except LinkError:
                 return
             for message, _peer in received:
-                verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=self.clock.wall_time())
+                verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=time.time())
                 if verdict is not Verdict.OK:
                     self.counts[f"rejected_{verdict.value}"] += 1
                     continue
@@ -193,6 +224,9 @@ class AgentClient:
             if kind == "HEARTBEAT":
                 self.target_system = m.get_srcSystem()
                 self._armed = bool(m.base_mode & self.dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+                self._system_status = m.system_status
+            elif kind == "STATUSTEXT":
+                self._status_text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
             elif kind == "LOCAL_POSITION_NED":
                 heading = self._pose[2] if self._pose else 0.0
                 self._pose = (m.y, m.x, heading)
@@ -203,17 +237,33 @@ class AgentClient:
             elif kind == "SYS_STATUS":
                 self._battery_v = None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0
             elif kind == "COMMAND_ACK":
-                pending = self._pending
-                if pending is not None and m.command == pending.command:
+                pending = self._pending.get(m.command)
+                if pending is not None:
                     pending.result = m.result
                     pending.value = m.result_param2
                     pending.last_progress_s = self.clock.now()
                     pending.event.set()
             elif kind == "DAQ_RSSI_SAMPLE":
-                self._samples.setdefault(m.step, []).append(_sample_from(m))
+                self._samples.append((m.step, self._sample_from(m)))
             elif kind == "DAQ_STEP_STATUS" and m.state == self.dialect.DAQ_STEP_STATE_DONE:
                 self._step_done[m.step] = m.samples
             self._heard.notify_all()
+
+    def _sample_from(self, m: Any) -> RssiSample:
+        """A streamed sample, stamped on this client's clock from its UNIX time."""
+        def centi(v: int) -> float | None:
+            return None if v == INT16_NONE else v / 100.0
+
+        age_s = max(0.0, time.time() - m.time_usec / 1e6)
+        rssi = centi(m.rssi_cdbm)
+        return RssiSample(
+            t_s=self.clock.now() - age_s * self.clock.time_scale,
+            rssi_dbm=math.nan if rssi is None else rssi,
+            seq=None if m.seq == UINT32_NONE else m.seq,
+            channel_mhz=float(m.channel_mhz) if m.channel_mhz else None,
+            noise_dbm=centi(m.noise_cdbm),
+            source=f"agent:{self.url}",
+        )
 
     def close(self) -> None:
         self._stop.set()
@@ -228,13 +278,3 @@ class AgentClient:
         self.close()
 
 
-def _sample_from(m: Any) -> AgentSample:
-    def centi(v: int) -> float | None:
-        return None if v == INT16_NONE else v / 100.0
-
-    return AgentSample(
-        t_unix_s=m.time_usec / 1e6, step=m.step, rssi_dbm=centi(m.rssi_cdbm), noise_dbm=centi(m.noise_cdbm),
-        seq=None if m.seq == UINT32_NONE else m.seq, tx_id=m.tx_id, channel_mhz=m.channel_mhz or None,
-        x_m=m.x_mm / 1000.0, y_m=m.y_mm / 1000.0, heading_deg=(m.heading_cdeg / 100.0),
-        antenna_deg=centi(m.antenna_cdeg) or 0.0,
-    )

@@ -6,6 +6,11 @@ signed with the shared key and fresh; anything else is rejected, counted, logged
 command, answered with COMMAND_ACK DENIED. The robot stops when no authentic message arrived
 for `watchdog_s` (2 s) while it was moving or busy.
 
+RSSI samples the robot reads are streamed to the supervisor as DAQ_RSSI_SAMPLE, tagged with the
+current step (param 5 of the last MAV_CMD_DAQ_GOTO, or param 1 of MAV_CMD_DAQ_MEASURE), stamped in
+UNIX time. The robot's health shows in HEARTBEAT.system_status: CRITICAL while a device link is
+lost (STATUSTEXT says which), EMERGENCY while the stop button is pressed.
+
 Frames: the map frame is x east, y north, heading CCW from +x (degrees). MAVLink's local frame is
 NED, so north = y_m, east = x_m, and yaw (rad, clockwise from north) = radians(90 - heading_deg).
 """
@@ -21,8 +26,8 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any, Callable
 
-from daq.agent.backend import AgentSample, RobotBackend
 from daq.agent.link import LinkError, MavLink, Peer
+from daq.campaign.robot import Robot, RssiSample
 from daq.agent.signing import SignatureVerifier, Verdict, signing_timestamp
 from daq.clock import Clock, RealClock
 
@@ -34,25 +39,27 @@ MAX_PACKETS = 1_000_000
 MAX_DWELL_S = 3600.0
 PEER_TIMEOUT_S = 10.0
 RETRANSMIT_WINDOW_S = 3.0
+SAMPLE_POLL_S = 0.05
+NO_VALUE = 0x7FFFFFFF  # COMMAND_ACK.result_param2 when there is nothing to report
 INT16_NONE = 32767
 UINT32_NONE = 0xFFFFFFFF
 
 
 class Signer:
-    """Packs and signs outgoing frames with a timestamp that never lags the clock."""
+    """Packs and signs outgoing frames with a timestamp that never lags real time."""
 
     def __init__(self, dialect: ModuleType, key: bytes, *, system_id: int, component_id: int,
-                 clock: Clock, link_id: int = 0) -> None:
+                 link_id: int = 0, time_source: Callable[[], float] = time.time) -> None:
         self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.signing.secret_key = key
         self.mav.signing.sign_outgoing = True
         self.mav.signing.link_id = link_id
-        self.clock = clock
+        self.time_source = time_source
         self._lock = threading.Lock()
 
     def pack(self, message: Any) -> bytes:
         with self._lock:
-            now_ticks = signing_timestamp(self.clock.wall_time())
+            now_ticks = signing_timestamp(self.time_source())
             self.mav.signing.timestamp = max(self.mav.signing.timestamp + 1, now_ticks)
             return bytes(message.pack(self.mav))
 
@@ -62,16 +69,22 @@ class _Job:
     key: tuple[Any, ...]
     command: int
     peer: Peer
+    moves: bool
     cancel: threading.Event = field(default_factory=threading.Event)
     thread: threading.Thread | None = None
 
 
+def _unix_now() -> float:
+    """Real UNIX time: signing and sample stamps use it whatever the run's time scale."""
+    return time.time()
+
+
 class Agent:
-    """Serve `backend` on `link`; call `serve()` (blocking) and `shutdown()` from another thread."""
+    """Serve `robot` on `link`; call `serve()` (blocking) and `shutdown()` from another thread."""
 
     def __init__(
         self,
-        backend: RobotBackend,
+        robot: Robot,
         link: MavLink,
         key: bytes,
         *,
@@ -80,8 +93,9 @@ class Agent:
         watchdog_s: float = 2.0,
         telemetry_hz: float = 5.0,
         default_speed_m_s: float = 0.3,
+        antenna_limits_deg: tuple[float, float] | None = None,
     ) -> None:
-        self.backend = backend
+        self.robot = robot
         self.link = link
         self.dialect = link.dialect
         self.clock = clock or RealClock()
@@ -89,9 +103,13 @@ class Agent:
         self.watchdog_s = watchdog_s
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.default_speed_m_s = default_speed_m_s
+        if antenna_limits_deg is None:
+            servo = getattr(getattr(robot, "spec", None), "servo", None)
+            antenna_limits_deg = (servo.min_deg, servo.max_deg) if servo is not None else (-180.0, 180.0)
+        self.antenna_limits_deg = antenna_limits_deg
         self.verifier = SignatureVerifier(key)
         self.signer = Signer(self.dialect, key, system_id=system_id,
-                             component_id=self.dialect.MAV_COMP_ID_ONBOARD_COMPUTER, clock=self.clock)
+                             component_id=self.dialect.MAV_COMP_ID_ONBOARD_COMPUTER)
         self.counts: Counter[str] = Counter()
         self._peers_heard: dict[Peer, float] = {}
         self._supervisor: Peer | None = None
@@ -99,6 +117,10 @@ class Agent:
         self._watchdog_tripped = False
         self._job: _Job | None = None
         self._done: dict[tuple[Any, ...], tuple[int, int, float]] = {}
+        self._step = 0
+        self._streamed = 0
+        self._antenna_deg = 0.0
+        self._health_detail = ""
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._boot_s = self.clock.now()
@@ -106,8 +128,10 @@ class Agent:
     # ---- main loop -------------------------------------------------------------------------
     def serve(self) -> None:
         """Receive, authenticate and dispatch until `shutdown()`; always stops the robot on exit."""
-        telemetry = threading.Thread(target=self._telemetry_loop, name="agent-telemetry", daemon=True)
-        telemetry.start()
+        loops = [threading.Thread(target=self._telemetry_loop, name="agent-telemetry", daemon=True),
+                 threading.Thread(target=self._sampler_loop, name="agent-sampler", daemon=True)]
+        for thread in loops:
+            thread.start()
         try:
             while not self._stop.is_set():
                 try:
@@ -120,8 +144,9 @@ class Agent:
         finally:
             self._stop.set()
             self._cancel_job()
-            self.backend.stop()
-            telemetry.join(timeout=2.0)
+            self.robot.stop()
+            for thread in loops:
+                thread.join(timeout=2.0)
 
     def shutdown(self) -> None:
         self._stop.set()
@@ -131,7 +156,7 @@ class Agent:
         now = self.clock.now()
         with self._lock:
             self._peers_heard[peer] = now
-        verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=self.clock.wall_time())
+        verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=_unix_now())
         kind = message.get_type()
         if verdict is not Verdict.OK:
             self.counts[f"rejected_{verdict.value}"] += 1
@@ -147,28 +172,24 @@ class Agent:
             if self._watchdog_tripped:
                 log.info("supervisor link restored")
                 self._watchdog_tripped = False
-        if kind == "COMMAND_LONG":
-            target = message.target_system
-            if target not in (0, self.system_id):
-                return
+        if kind == "COMMAND_LONG" and message.target_system in (0, self.system_id):
             self._command(message, peer)
 
     def _check_watchdog(self) -> None:
         with self._lock:
             last = self._last_authentic_s
-            busy = self._job is not None
             if last is None or self._watchdog_tripped:
                 return
             silent_s = self.clock.now() - last
             if silent_s <= self.watchdog_s:
                 return
-            moving = busy or self.backend.motors_enabled()
             self._watchdog_tripped = True
-        if moving:
-            log.warning("no signed message from the supervisor for %.1f s: stopping the robot", silent_s)
+            busy = self._job is not None
+        log.warning("no signed message from the supervisor for %.1f s: stopping the robot", silent_s)
+        if busy:
             self.counts["watchdog_stops"] += 1
-            self._cancel_job()
-            self.backend.stop()
+        self._cancel_job()
+        self.robot.stop()
 
     # ---- commands --------------------------------------------------------------------------
     def _command(self, msg: Any, peer: Peer) -> None:
@@ -178,17 +199,17 @@ class Agent:
         if cmd == d.MAV_CMD_DO_PAUSE_CONTINUE:
             if params[0] == 0:
                 self._cancel_job()
-                self.backend.stop()
+                self.robot.stop()
                 self._ack(peer, cmd, d.MAV_RESULT_ACCEPTED)
             else:
                 self._ack(peer, cmd, d.MAV_RESULT_DENIED)
             return
-        handlers: dict[int, Callable[[tuple[float, ...]], Callable[[_Job], int] | None]] = {
+        prepare: dict[int, Callable[[tuple[float, ...]], Callable[[_Job], int] | None]] = {
             d.MAV_CMD_DAQ_GOTO: self._prepare_goto,
             d.MAV_CMD_DAQ_ANTENNA: self._prepare_antenna,
             d.MAV_CMD_DAQ_MEASURE: self._prepare_measure,
         }
-        if cmd not in handlers:
+        if cmd not in prepare:
             self.counts["unsupported"] += 1
             log.info("unsupported command %d", cmd)
             self._ack(peer, cmd, d.MAV_RESULT_UNSUPPORTED)
@@ -201,17 +222,16 @@ class Agent:
                 self._ack(peer, cmd, done[0], done[1])
                 return
             if self._job is not None:
-                if self._job.key == key:
-                    self._ack(peer, cmd, d.MAV_RESULT_IN_PROGRESS)
-                    return
-                self._ack(peer, cmd, d.MAV_RESULT_TEMPORARILY_REJECTED)
+                same = self._job.key == key
+                self._ack(peer, cmd, d.MAV_RESULT_IN_PROGRESS if same else d.MAV_RESULT_TEMPORARILY_REJECTED)
                 return
-        work = handlers[cmd](params)
+        work = prepare[cmd](params)
         if work is None:
             self.counts["out_of_range"] += 1
+            log.warning("command %d out of range: %s", cmd, params)
             self._ack(peer, cmd, d.MAV_RESULT_DENIED)
             return
-        job = _Job(key=key, command=cmd, peer=peer)
+        job = _Job(key=key, command=cmd, peer=peer, moves=cmd == d.MAV_CMD_DAQ_GOTO)
         with self._lock:
             self._job = job
         self._ack(peer, cmd, d.MAV_RESULT_IN_PROGRESS)
@@ -221,16 +241,18 @@ class Agent:
     def _run_job(self, job: _Job, work: Callable[[_Job], int]) -> None:
         d = self.dialect
         try:
+            # a cancelled job still ends ACCEPTED: its value says what was done (a GOTO's 0 = not reached)
             value = work(job)
-            result = d.MAV_RESULT_CANCELLED if job.cancel.is_set() else d.MAV_RESULT_ACCEPTED
+            result = d.MAV_RESULT_ACCEPTED
         except Exception as exc:  # a device error must reach the supervisor, not kill the agent
             log.error("command %d failed: %s", job.command, exc)
-            self.backend.stop()
+            self.robot.stop()
+            self._status_text(d.MAV_SEVERITY_ERROR, f"command {job.command} failed: {exc}")
             result, value = d.MAV_RESULT_FAILED, 0
         with self._lock:
             if self._job is job:
                 self._job = None
-            if result == d.MAV_RESULT_ACCEPTED:
+            if result == d.MAV_RESULT_ACCEPTED and not job.cancel.is_set():
                 self._done[job.key] = (result, value, self.clock.now())
                 if len(self._done) > 256:
                     self._done.pop(next(iter(self._done)))
@@ -245,29 +267,41 @@ class Agent:
                 job.thread.join(timeout=5.0)
 
     def _prepare_goto(self, p: tuple[float, ...]) -> Callable[[_Job], int] | None:
-        x_m, y_m, heading_deg, speed_m_s = p[0], p[1], p[2], p[3]
-        if not (math.isfinite(x_m) and math.isfinite(y_m)) or max(abs(x_m), abs(y_m)) > MAX_COORD_M:
+        x_m, y_m, heading_deg, speed_m_s, step = p[0], p[1], p[2], p[3], p[4]
+        turn_only = math.isnan(x_m) and math.isnan(y_m)
+        if not turn_only and (not (math.isfinite(x_m) and math.isfinite(y_m))
+                              or max(abs(x_m), abs(y_m)) > MAX_COORD_M):
             return None
-        if math.isinf(heading_deg) or not (0.0 <= speed_m_s <= MAX_SPEED_M_S):
+        if math.isinf(heading_deg) or (turn_only and math.isnan(heading_deg)):
+            return None
+        if not (0.0 <= speed_m_s <= MAX_SPEED_M_S) or not (math.isfinite(step) and step >= 0):
             return None
         heading = None if math.isnan(heading_deg) else heading_deg
         speed = speed_m_s or self.default_speed_m_s
 
         def work(job: _Job) -> int:
-            self.backend.go_to(x_m, y_m, heading, speed, job.cancel)
-            return 0
+            with self._lock:
+                self._step = int(step)
+            reached = True
+            if not turn_only:
+                reached = self.robot.move_to((x_m, y_m), speed, interrupt=job.cancel.is_set)
+            if reached and heading is not None:
+                reached = self.robot.turn_to(heading, interrupt=job.cancel.is_set)
+            return int(reached)
 
         return work
 
     def _prepare_antenna(self, p: tuple[float, ...]) -> Callable[[_Job], int] | None:
         azimuth = p[0]
-        low, high = self.backend.antenna_limits_deg()
+        low, high = self.antenna_limits_deg
         if not math.isfinite(azimuth) or not (low <= azimuth <= high):
             return None
 
         def work(job: _Job) -> int:
-            settled = self.backend.set_antenna_deg(azimuth)
-            return int(round(settled * 100))
+            reported = self.robot.point_antenna(azimuth)
+            with self._lock:
+                self._antenna_deg = azimuth if reported is None else reported
+            return NO_VALUE if reported is None else int(round(reported * 100))
 
         return work
 
@@ -279,33 +313,61 @@ class Agent:
             return None
 
         def work(job: _Job) -> int:
-            sent = 0
-
-            def on_sample(sample: AgentSample) -> None:
-                nonlocal sent
-                sent += 1
-                self._send_to(job.peer, self._sample_message(sample))
-
-            self._send_to(job.peer, self.dialect.MAVLink_daq_step_status_message(
-                int(step), self.dialect.DAQ_STEP_STATE_STARTED, 0))
-            count = self.backend.measure(int(step), int(packets), float(dwell_s), on_sample, job.cancel)
-            state = self.dialect.DAQ_STEP_STATE_DONE if not job.cancel.is_set() else self.dialect.DAQ_STEP_STATE_FAILED
-            self._send_to(job.peer, self.dialect.MAVLink_daq_step_status_message(int(step), state, sent))
+            d = self.dialect
+            with self._lock:
+                self._step = int(step)
+                first = self._streamed
+            self._send_to(job.peer, d.MAVLink_daq_step_status_message(int(step), d.DAQ_STEP_STATE_STARTED, 0))
+            deadline = self.clock.now() + dwell_s
+            while not job.cancel.is_set() and self.clock.now() < deadline:
+                with self._lock:
+                    count = self._streamed - first
+                if packets and count >= packets:
+                    break
+                self.clock.sleep(0.02)
+            with self._lock:
+                count = self._streamed - first
+            state = d.DAQ_STEP_STATE_FAILED if job.cancel.is_set() else d.DAQ_STEP_STATE_DONE
+            self._send_to(job.peer, d.MAVLink_daq_step_status_message(int(step), state, count))
             return count
 
         return work
 
-    def _sample_message(self, s: AgentSample) -> Any:
+    # ---- streams ---------------------------------------------------------------------------
+    def _sampler_loop(self) -> None:
+        """Stream every RSSI sample the robot reads to the supervisor."""
+        while not self._stop.is_set():
+            try:
+                samples = self.robot.read_rssi()
+            except Exception as exc:  # a failing reader shows in health; keep serving
+                log.info("RSSI read failed: %s", exc)
+                samples = []
+            with self._lock:
+                peer = self._supervisor
+            if samples and peer is not None:
+                x_m, y_m, heading_deg = self._pose()
+                for sample in samples:
+                    self._send_to(peer, self._sample_message(sample, x_m, y_m, heading_deg))
+                with self._lock:
+                    self._streamed += len(samples)
+            elif samples:
+                self.counts["samples_without_supervisor"] += len(samples)
+            self.clock.sleep(SAMPLE_POLL_S)
+
+    def _sample_message(self, s: RssiSample, x_m: float, y_m: float, heading_deg: float) -> Any:
         def centi(value: float | None) -> int:
             if value is None or not math.isfinite(value):
                 return INT16_NONE
             return max(-32768, min(32766, int(round(value * 100))))
 
-        heading = (s.heading_deg + 180.0) % 360.0 - 180.0
+        age_s = (self.clock.now() - s.t_s) / self.clock.time_scale
+        with self._lock:
+            step, antenna = self._step, self._antenna_deg
+        heading = (heading_deg + 180.0) % 360.0 - 180.0
         return self.dialect.MAVLink_daq_rssi_sample_message(
-            int(s.t_unix_s * 1e6), s.step, UINT32_NONE if s.seq is None else s.seq & 0xFFFFFFFF,
-            int(round(s.x_m * 1000)), int(round(s.y_m * 1000)), centi(heading),
-            centi(s.rssi_dbm), centi(s.noise_dbm), s.tx_id & 0xFFFF, s.channel_mhz or 0, centi(s.antenna_deg),
+            int((_unix_now() - age_s) * 1e6), step, UINT32_NONE if s.seq is None else s.seq & 0xFFFFFFFF,
+            int(round(x_m * 1000)), int(round(y_m * 1000)), centi(heading),
+            centi(s.rssi_dbm), centi(s.noise_dbm), 0, int(s.channel_mhz or 0), centi(antenna),
         )
 
     # ---- sending ---------------------------------------------------------------------------
@@ -319,27 +381,42 @@ class Agent:
             self.counts["send_failed"] += 1
             log.info("send to %s failed: %s", peer, exc)
 
+    def _status_text(self, severity: int, text: str) -> None:
+        message = self.dialect.MAVLink_statustext_message(severity, text[:50].encode())
+        for peer in self._live_peers():
+            self._send_to(peer, message)
+
+    def _live_peers(self) -> list[Peer]:
+        now = self.clock.now()
+        with self._lock:
+            return [p for p, t in self._peers_heard.items() if now - t < PEER_TIMEOUT_S]
+
+    def _pose(self) -> tuple[float, float, float]:
+        try:
+            pose = self.robot.pose()
+        except Exception:  # a lost base shows in health; telemetry goes on
+            return (math.nan, math.nan, math.nan)
+        return (pose.x_m, pose.y_m, pose.heading_deg)
+
     def _telemetry_loop(self) -> None:
-        d = self.dialect
-        next_heartbeat = 0.0
+        next_status = 0.0
         while not self._stop.is_set():
             now = self.clock.now()
-            with self._lock:
-                peers = [p for p, t in self._peers_heard.items() if now - t < PEER_TIMEOUT_S]
-                busy = self._job is not None
+            peers = self._live_peers()
             if peers:
                 messages = self._pose_messages(now)
-                if now >= next_heartbeat:
-                    next_heartbeat = now + 1.0
-                    messages.extend(self._status_messages(busy))
+                if now >= next_status:
+                    next_status = now + 1.0
+                    messages.extend(self._status_messages())
                 for peer in peers:
                     for message in messages:
                         self._send_to(peer, message)
             self.clock.sleep(self.telemetry_period_s)
-        del d
 
     def _pose_messages(self, now_s: float) -> list[Any]:
-        x_m, y_m, heading_deg = self.backend.pose()
+        x_m, y_m, heading_deg = self._pose()
+        if math.isnan(x_m):
+            return []
         boot_ms = int((now_s - self._boot_s) * 1000) & 0xFFFFFFFF
         yaw = math.radians(90.0 - heading_deg)
         yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
@@ -348,23 +425,43 @@ class Agent:
             self.dialect.MAVLink_attitude_message(boot_ms, 0.0, 0.0, yaw, 0.0, 0.0, 0.0),
         ]
 
-    def _status_messages(self, busy: bool) -> list[Any]:
+    def _status_messages(self) -> list[Any]:
         d = self.dialect
-        armed = self.backend.motors_enabled()
+        health = self.robot.health()
+        if not health.link_ok:
+            try:
+                self.robot.recover()
+            except Exception as exc:  # recovery is best effort; the next status tries again
+                log.info("recover failed: %s", exc)
+        with self._lock:
+            busy = self._job is not None
+            moving = busy and self._job is not None and self._job.moves
+        messages: list[Any] = []
+        detail = health.detail if not health.link_ok else ""
+        if detail != self._health_detail:
+            self._health_detail = detail
+            text = detail or "all devices answering"
+            severity = d.MAV_SEVERITY_CRITICAL if detail else d.MAV_SEVERITY_INFO
+            messages.append(d.MAVLink_statustext_message(severity, text[:50].encode()))
         base_mode = d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | d.MAV_MODE_FLAG_GUIDED_ENABLED
-        if armed:
+        if moving:
             base_mode |= d.MAV_MODE_FLAG_SAFETY_ARMED
-        status = d.MAV_STATE_ACTIVE if busy else d.MAV_STATE_STANDBY
-        battery = self.backend.battery_v()
-        voltage_mv = 0xFFFF if battery is None else int(round(battery * 1000))
-        return [
+        if health.stop_button:
+            status = d.MAV_STATE_EMERGENCY
+        elif not health.link_ok:
+            status = d.MAV_STATE_CRITICAL
+        else:
+            status = d.MAV_STATE_ACTIVE if busy else d.MAV_STATE_STANDBY
+        voltage_mv = 0xFFFF if health.battery_v is None else int(round(health.battery_v * 1000))
+        messages += [
             d.MAVLink_heartbeat_message(d.MAV_TYPE_GROUND_ROVER, d.MAV_AUTOPILOT_GENERIC, base_mode, 0, status, 3),
             d.MAVLink_sys_status_message(0, 0, 0, 0, voltage_mv, -1, -1, 0, 0, 0, 0, 0, 0),
         ]
+        return messages
 
 
 def run_agent(agent: Agent, *, install_signal_handlers: bool = True) -> None:
-    """Serve until SIGINT/SIGTERM; the robot is stopped however the agent ends."""
+    """Serve until SIGINT/SIGTERM; the robot is stopped and closed however the agent ends."""
     import signal
 
     if install_signal_handlers:
@@ -376,6 +473,6 @@ def run_agent(agent: Agent, *, install_signal_handlers: bool = True) -> None:
     try:
         agent.serve()
     finally:
-        agent.backend.stop()
+        agent.robot.stop()
+        agent.robot.close()
         agent.link.close()
-        time.sleep(0)

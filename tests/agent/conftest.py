@@ -4,86 +4,85 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import pytest
 
-from daq.agent.backend import AgentSample
+from daq.campaign.robot import Robot, RobotHealth, RobotPose, RssiSample
+from daq.clock import RealClock
 from daq.agent.dialect import load_dialect
 from daq.agent.keys import generate_key_file, load_key_file
 from daq.agent.link import LinkAddress, MavLink
 from daq.agent.server import Agent
 
 
-@dataclass
-class KinematicBackend:
-    """A point robot that moves at its commanded speed in real time; records what it was told."""
+class KinematicRobot(Robot):
+    """A point robot moving at its commanded speed in real time; records what it was told.
 
-    x_m: float = 0.0
-    y_m: float = 0.0
-    heading_deg: float = 0.0
-    antenna: float = 0.0
-    calls: list[str] = field(default_factory=list)
-    stops: int = 0
-    moving: bool = False
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    It stands in for the devices behind the agent so these tests exercise the MAVLink side
+    alone; the end-to-end tests run the agent over the real drivers and simulators.
+    """
 
-    def pose(self) -> tuple[float, float, float]:
+    def __init__(self) -> None:
+        self.name = "kin"
+        self.x_m = self.y_m = self.heading_deg = 0.0
+        self.calls: list[str] = []
+        self.stops = 0
+        self.moving = False
+        self.pending_samples: list[RssiSample] = []
+        self.lock = threading.Lock()
+        self.clock = RealClock()
+        self.link_ok = True
+
+    def connect(self) -> None:
+        pass
+
+    def pose(self) -> RobotPose:
         with self.lock:
-            return (self.x_m, self.y_m, self.heading_deg)
+            return RobotPose(self.x_m, self.y_m, self.heading_deg, self.clock.now())
 
-    def battery_v(self) -> float | None:
-        return 12.9
-
-    def motors_enabled(self) -> bool:
-        return self.moving
-
-    def go_to(self, x_m: float, y_m: float, heading_deg: float | None, speed_m_s: float,
-              cancel: threading.Event) -> None:
-        self.calls.append(f"go_to {x_m:.2f} {y_m:.2f}")
+    def move_to(self, xy_m, speed_m_s, *, interrupt, allow_reverse=True) -> bool:
+        self.calls.append(f"move_to {xy_m[0]:.2f} {xy_m[1]:.2f}")
         self.moving = True
         try:
-            while not cancel.is_set():
+            while not interrupt():
                 with self.lock:
-                    dx, dy = x_m - self.x_m, y_m - self.y_m
+                    dx, dy = xy_m[0] - self.x_m, xy_m[1] - self.y_m
                     dist = math.hypot(dx, dy)
                     if dist < 1e-3:
-                        if heading_deg is not None:
-                            self.heading_deg = heading_deg
-                        return
-                    stepm = min(dist, speed_m_s * 0.02)
-                    self.x_m += dx / dist * stepm
-                    self.y_m += dy / dist * stepm
+                        return True
+                    step_m = min(dist, speed_m_s * 0.02)
+                    self.x_m += dx / dist * step_m
+                    self.y_m += dy / dist * step_m
                     self.heading_deg = math.degrees(math.atan2(dy, dx))
-                cancel.wait(0.02)
+                time.sleep(0.02)
+            return False
         finally:
             self.moving = False
+
+    def turn_to(self, heading_deg, *, interrupt) -> bool:
+        self.calls.append(f"turn_to {heading_deg:.1f}")
+        with self.lock:
+            self.heading_deg = heading_deg
+        return True
+
+    def point_antenna(self, servo_deg: float) -> float | None:
+        self.calls.append(f"antenna {servo_deg:.1f}")
+        return servo_deg
+
+    def read_rssi(self) -> list[RssiSample]:
+        with self.lock:
+            out, self.pending_samples = self.pending_samples, []
+        return out
+
+    def health(self) -> RobotHealth:
+        return RobotHealth(12.9, self.link_ok, False, "" if self.link_ok else "base silent")
 
     def stop(self) -> None:
         self.stops += 1
         self.moving = False
-
-    def antenna_limits_deg(self) -> tuple[float, float]:
-        return (-60.0, 60.0)
-
-    def set_antenna_deg(self, azimuth_deg: float) -> float:
-        self.calls.append(f"antenna {azimuth_deg:.1f}")
-        self.antenna = azimuth_deg
-        return azimuth_deg
-
-    def antenna_deg(self) -> float:
-        return self.antenna
-
-    def measure(self, step: int, packets: int, dwell_s: float, on_sample: Callable[[AgentSample], None],
-                cancel: threading.Event) -> int:
-        self.calls.append(f"measure {step}")
-        for seq in range(packets):
-            x, y, h = self.pose()
-            on_sample(AgentSample(1.7e9 + seq * 0.02, step, -50.0 - seq, None, seq, 1, 2437, x, y, h, self.antenna))
-        return packets
 
     def close(self) -> None:
         pass
@@ -95,15 +94,15 @@ def key_path(tmp_path: Path) -> Path:
 
 
 @pytest.fixture
-def backend() -> KinematicBackend:
-    return KinematicBackend()
+def backend() -> KinematicRobot:
+    return KinematicRobot()
 
 
 @pytest.fixture(params=["udp", "tcp"])
-def served_agent(request: pytest.FixtureRequest, key_path: Path, backend: KinematicBackend) -> Iterator[tuple[Agent, str]]:
+def served_agent(request: pytest.FixtureRequest, key_path: Path, backend: KinematicRobot) -> Iterator[tuple[Agent, str]]:
     scheme = request.param
     link = MavLink(load_dialect(), LinkAddress(scheme, "127.0.0.1", 0), server=True)
-    agent = Agent(backend, link, load_key_file(key_path), system_id=7)
+    agent = Agent(backend, link, load_key_file(key_path), system_id=7, antenna_limits_deg=(-60.0, 60.0))
     thread = threading.Thread(target=agent.serve, daemon=True)
     thread.start()
     yield agent, f"mavlink+{scheme}://127.0.0.1:{link.bound_port}"

@@ -14,7 +14,7 @@ from daq.agent.client import AgentClient, AgentError
 from daq.agent.dialect import load_dialect
 from daq.agent.keys import KeyFileError, generate_key_file, load_key_file
 from daq.agent.server import Agent, Signer
-from daq.clock import RealClock
+from daq.campaign.robot import RssiSample
 
 
 def wait_until(predicate, timeout_s: float = 5.0) -> bool:
@@ -54,17 +54,59 @@ def test_signed_client_drives_measures_and_points(served_agent, key_path, backen
     with AgentClient(url, load_key_file(key_path)) as client:
         client.wait_connected()
         assert client.target_system == 7
-        client.go_to(0.3, 0.2, 90.0, 0.5)
-        x, y, heading = client.pose if wait_until(lambda: abs(client.pose[0] - 0.3) < 0.01) else client.pose
-        assert (x, y) == pytest.approx((0.3, 0.2), abs=0.01)
-        assert wait_until(lambda: abs(client.pose[2] - 90.0) < 0.5)
+        assert client.go_to(0.3, 0.2, 90.0, 0.5, step=3) is True
+        assert wait_until(lambda: client.pose[0] == pytest.approx(0.3, abs=0.01)
+                          and client.pose[2] == pytest.approx(90.0, abs=0.5))
+        assert client.pose[1] == pytest.approx(0.2, abs=0.01)
         assert client.set_antenna_deg(25.0) == pytest.approx(25.0)
-        samples = client.measure(step=4, packets=5, dwell_s=2.0)
-        assert [s.seq for s in samples] == [0, 1, 2, 3, 4]
-        assert samples[2].rssi_dbm == pytest.approx(-52.0)
-        assert samples[0].step == 4 and samples[0].antenna_deg == pytest.approx(25.0)
+        now = backend.clock.now()
+        with backend.lock:
+            backend.pending_samples = [RssiSample(now, -50.0 - i, seq=i, channel_mhz=2437.0)
+                                       for i in range(5)] + [RssiSample(now, float("nan"), seq=5)]
+        assert client.measure(step=4, packets=6, dwell_s=3.0) == 6
+        assert wait_until(lambda: len(client._samples) >= 6)
+        pairs = client.take_samples()
+        assert [step for step, _ in pairs] == [4] * 6
+        samples = [s for _, s in pairs]
+        assert [s.seq for s in samples] == [0, 1, 2, 3, 4, 5]
+        assert samples[2].rssi_dbm == pytest.approx(-52.0) and samples[2].channel_mhz == 2437.0
+        assert samples[5].lost
+        assert abs(samples[0].t_s - client.clock.now()) < 1.0
         assert client.battery_v == pytest.approx(12.9)
-    assert backend.calls == ["go_to 0.30 0.20", "antenna 25.0", "measure 4"]
+    assert backend.calls == ["move_to 0.30 0.20", "turn_to 90.0", "antenna 25.0"]
+
+
+def test_device_link_loss_shows_in_health(served_agent, key_path, backend) -> None:
+    agent, url = served_agent
+    from daq.agent.robot import AgentRobot
+
+    robot = AgentRobot("kin", url, str(key_path))
+    robot.connect()
+    try:
+        assert robot.health().link_ok
+        backend.link_ok = False
+        assert wait_until(lambda: not robot.health().link_ok, timeout_s=3.0)
+        assert "base silent" in robot.health().detail
+        backend.link_ok = True
+        assert wait_until(lambda: robot.health().link_ok, timeout_s=3.0)
+    finally:
+        robot.close()
+
+
+def test_agent_robot_stop_cancels_a_move(served_agent, key_path, backend) -> None:
+    agent, url = served_agent
+    from daq.agent.robot import AgentRobot
+
+    robot = AgentRobot("kin", url, str(key_path))
+    robot.connect()
+    try:
+        t0 = time.monotonic()
+        reached = robot.move_to((5.0, 0.0), 0.2, interrupt=lambda: time.monotonic() - t0 > 0.5)
+        assert reached is False
+        assert wait_until(lambda: not backend.moving)
+        assert 0.02 < backend.pose().x_m < 0.5
+    finally:
+        robot.close()
 
 
 def test_out_of_range_commands_are_denied(served_agent, key_path, backend) -> None:
@@ -107,10 +149,10 @@ def test_unsigned_wrongly_signed_and_replayed_commands_never_move(served_agent, 
         unsigned = d.MAVLink(None, srcSystem=200, srcComponent=1)
         sock.send(_goto_frame(unsigned, d))
         other_key = load_key_file(generate_key_file(tmp_path / "other.key"))
-        sock.send(_goto_frame(Signer(d, other_key, system_id=201, component_id=1, clock=RealClock()), d))
+        sock.send(_goto_frame(Signer(d, other_key, system_id=201, component_id=1), d))
         assert wait_until(lambda: agent.counts["rejected_unsigned"] >= 1 and agent.counts["rejected_bad_signature"] >= 1)
         # A genuine frame is accepted once; the same bytes replayed are rejected.
-        good = Signer(d, load_key_file(key_path), system_id=202, component_id=1, clock=RealClock())
+        good = Signer(d, load_key_file(key_path), system_id=202, component_id=1)
         stop = d.MAVLink_command_long_message(7, 0, d.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)
         frame = good.pack(stop)
         sock.send(frame)
@@ -121,7 +163,7 @@ def test_unsigned_wrongly_signed_and_replayed_commands_never_move(served_agent, 
         sock.close()
     time.sleep(0.2)
     assert backend.calls == []
-    assert backend.pose() == (0.0, 0.0, 0.0)
+    assert backend.pose().xy_m == (0.0, 0.0)
 
 
 def test_forged_future_timestamp_does_not_lock_out_the_supervisor(served_agent, key_path, tmp_path) -> None:
@@ -131,8 +173,8 @@ def test_forged_future_timestamp_does_not_lock_out_the_supervisor(served_agent, 
     try:
         # same stream identity as the real supervisor (link 0, system 255, GCS component),
         # wrong key, timestamp far in the future
-        future = type("FutureClock", (), {"wall_time": staticmethod(lambda: 4.0e9), "time_scale": 1.0})()
-        forger = Signer(d, b"\x01" * 32, system_id=255, component_id=d.MAV_COMP_ID_MISSIONPLANNER, clock=future)
+        forger = Signer(d, b"\x01" * 32, system_id=255, component_id=d.MAV_COMP_ID_MISSIONPLANNER,
+                        time_source=lambda: 4.0e9)
         msg = d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
         sock.send(forger.pack(msg))
         assert wait_until(lambda: agent.counts["rejected_bad_signature"] >= 1)
@@ -153,7 +195,7 @@ def test_garbage_and_floods_do_not_stop_the_agent(served_agent, key_path) -> Non
         sock.close()
     with AgentClient(url, load_key_file(key_path)) as client:
         client.wait_connected()
-        client.go_to(0.05, 0.0, None, 0.5)
+        assert client.go_to(0.05, 0.0, None, 0.5)
 
 
 def test_watchdog_stops_the_robot_when_the_supervisor_goes_silent(served_agent, key_path, backend) -> None:
