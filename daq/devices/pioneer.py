@@ -1,0 +1,873 @@
+"""Pioneer 3-AT driver over P2OS/ARCOS, speaking the protocol as ARIA does.
+
+Units: positions mm, headings degrees (positive CCW, 0 = +X at start-up), velocities mm/s
+and deg/s, accelerations mm/s^2 and deg/s^2, times seconds of the injected clock.
+
+A reader thread owns all reads (framing, SIP bookkeeping, subscriber callbacks); a ticker
+thread sends the keep-alive PULSE, re-sends VEL/RVEL every 0.5 s while a velocity is set and
+watches for missing SIPs; a writer lock serialises writes and keeps >= 4 ms between commands.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from daq.clock import Clock, RealClock
+from daq.devices.pioneer_odometry import Pose, PoseTracker
+from daq.protocols.p2os import (
+    DIFF_CONV_FACTOR,
+    DIST_CONV_FACTOR_MM,
+    VEL2_DIVISOR_MM_S,
+    Cmd,
+    ConfigPacket,
+    ServerPacket,
+    ServerPacketDecoder,
+    Sip,
+    SyncReply,
+    encode_command,
+    encode_sim_set_pose,
+    encode_vel2,
+)
+from daq.transport import Transport, TransportClosed, TransportError, open_transport
+
+__all__ = [
+    "LinkLost",
+    "NoRobotResponding",
+    "Pioneer",
+    "PioneerError",
+    "PioneerTimeout",
+    "Pose",
+    "RobotIdentity",
+    "WrongRobot",
+]
+
+log = logging.getLogger(__name__)
+
+SIP_CYCLE_S = 0.1
+KEEPALIVE_S = 0.5
+COMMAND_GAP_S = 0.004  # ARCOS may lose commands closer than 3-5 ms [M-AROS]
+REPLY_TIMEOUT_S = 1.0
+CONFIG_TIMEOUT_S = 1.0
+DEFAULT_WATCHDOG_S = 2.0
+TICK_S = 0.02
+# ARIA sends CLOSE at each of these rates after two unanswered SYNC0s on a serial port.
+CLOSE_BAUDS = (9600, 38400, 115200, 19200, 57600)
+
+
+@dataclass(frozen=True)
+class RobotIdentity:
+    """What the robot said in its SYNC2 reply."""
+
+    name: str
+    robot_class: str
+    subclass: str
+
+
+class PioneerError(RuntimeError):
+    """The Pioneer did not do what was asked."""
+
+
+class NoRobotResponding(PioneerError):
+    """Nothing answered the SYNC handshake."""
+
+
+class WrongRobot(PioneerError):
+    """Something answered, but not as a supported Pioneer class/subclass."""
+
+
+class LinkLost(PioneerError):
+    """No SIP arrived within the link timeout, or the transport closed."""
+
+
+class PioneerTimeout(PioneerError):
+    """An expected packet or motion did not arrive in time."""
+
+
+Callback = Callable[[Any, float], None]
+
+
+class Pioneer:
+    """A Pioneer 3-AT base on a transport: handshake, motion, odometry and packet streams.
+
+    `subclasses` are the accepted SYNC2 subclasses (ARIA lower-cases them); `arg_form`
+    sends OPEN/CONFIG/CLOSE with int 1 as ARIA does (False: bare commands). The link is
+    declared lost after `link_timeout_s` without a SIP (a warning is logged after two
+    missed SIP cycles).
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        *,
+        clock: Clock | None = None,
+        subclasses: tuple[str, ...] = ("p3at", "p3at-sh"),
+        arg_form: bool = True,
+        link_timeout_s: float = 8.0,
+        sync_attempts: int = 6,
+        robot_class: str = "Pioneer",
+        enable_on_connect: bool = True,
+        dist_conv_factor: float | None = None,
+        reply_timeout_s: float = REPLY_TIMEOUT_S,
+        config_timeout_s: float = CONFIG_TIMEOUT_S,
+        command_gap_s: float = COMMAND_GAP_S,
+        keepalive_s: float = KEEPALIVE_S,
+    ) -> None:
+        if sync_attempts < 1:
+            raise ValueError(f"sync_attempts must be >= 1, got {sync_attempts}")
+        if link_timeout_s <= 0:
+            raise ValueError(f"link_timeout_s must be > 0, got {link_timeout_s}")
+        self.transport = transport
+        self.clock: Clock = clock or RealClock()
+        self.subclasses = tuple(s.lower() for s in subclasses)
+        self.robot_class = robot_class
+        self.arg_form = arg_form
+        self.link_timeout_s = float(link_timeout_s)
+        self.sync_attempts = int(sync_attempts)
+        self.enable_on_connect = enable_on_connect
+        self.reply_timeout_s = reply_timeout_s
+        self.config_timeout_s = config_timeout_s
+        self.command_gap_s = command_gap_s
+        self.keepalive_s = keepalive_s
+        self._dcf_override = dist_conv_factor
+        self._url: str | None = None
+        self._record: str | Path | None = None
+
+        self.identity: RobotIdentity | None = None
+        self.config: ConfigPacket | None = None
+        self.dist_conv_factor: float = dist_conv_factor or 1.0
+        self.connected = False
+        self.link_lost = False
+        self.link_warnings = 0
+
+        self._decoder = ServerPacketDecoder()
+        self._pending: deque[tuple[ServerPacket, float]] = deque()
+        self._tracker = PoseTracker(self.dist_conv_factor)
+        self._write_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._seq: dict[type, int] = {}
+        self._latest: dict[type, tuple[ServerPacket, float]] = {}
+        self._subscribers: dict[type, list[Callback]] = {}
+        self._sub_lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._running = threading.Event()
+        self._stopping = threading.Event()
+        self._state_lock = threading.Lock()
+        self._last_sent_s = -math.inf
+        self._last_setpoint_sent_s = -math.inf
+        self._setpoint: list[bytes] | None = None  # packets re-sent every keepalive_s
+        self._last_sip_s: float | None = None
+        self._sip_warned = False
+        self.sent: deque[tuple[float, bytes]] = deque(maxlen=256)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    @classmethod
+    def open(cls, url: str, *, record: str | Path | None = None, **kwargs: Any) -> "Pioneer":
+        """Open `url` (see `daq.transport.open_transport`) and connect; closes it on failure."""
+        transport = open_transport(url, record=record)
+        robot = cls(transport, **kwargs)
+        robot._url, robot._record = url, record
+        try:
+            robot.connect()
+        except BaseException:
+            transport.close()
+            raise
+        return robot
+
+    def connect(self) -> None:
+        """ARIA's handshake: SYNC0/1/2, OPEN, CONFIG (≤ 1 s for CONFIGpac), #62, limits, ENABLE."""
+        if self.connected:
+            return
+        self.link_lost = False
+        self._pending.clear()
+        self._decoder.frames.reset()
+        self.identity = self._sync()
+        self._check_identity(self.identity)
+        self._setup_after_sync()
+        self._last_sip_s = self.clock.now()
+        self._sip_warned = False
+        self.connected = True
+        self._start_threads()
+        self._apply_config_limits()
+        if self.enable_on_connect:
+            self.enable_motors(True)
+        if self._setpoint is not None:  # reconnected while a velocity was set
+            self._send_setpoints()
+
+    def reconnect(self) -> None:
+        """After a lost link: reopen the transport if it closed, handshake again, keep the pose."""
+        self._stop_threads()
+        self.connected = False
+        if self._url is not None:
+            try:
+                self.transport.close()
+            except TransportError:
+                pass
+            self.transport = open_transport(self._url, record=self._record)
+        self._tracker.continue_from_here()
+        self.connect()
+
+    def close(self, *, close_transport: bool = True) -> None:
+        """Stop, ENABLE 0, CLOSE (int 1), stop the threads and close the transport."""
+        if self.connected and not self.link_lost:
+            try:
+                self._stop_motion()
+                self._send(encode_command(Cmd.ENABLE, 0), internal=True)
+                self._send(self._close_packet(), internal=True)
+            except (TransportError, PioneerError) as exc:
+                log.warning("closing %s: %s", self.transport.url, exc)
+        self.connected = False
+        self._stop_threads()
+        if close_transport:
+            try:
+                self.transport.close()
+            except TransportError:
+                pass
+
+    def __enter__(self) -> "Pioneer":
+        if not self.connected:
+            self.connect()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # Runs on normal exit, exceptions and KeyboardInterrupt alike: the robot stops.
+        self.close()
+
+    # ------------------------------------------------------------------ handshake
+
+    def _describe_link(self) -> str:
+        baud = getattr(self.transport, "baud", None)
+        if baud is not None:
+            return f"{self.transport.url} at {baud} baud"
+        return f"{self.transport.url} (TCP, no baud)" if self.transport.url.startswith("socket://") \
+            else self.transport.url
+
+    def _close_packet(self) -> bytes:
+        return encode_command(Cmd.CLOSE, 1 if self.arg_form else None)
+
+    def _sync(self) -> RobotIdentity:
+        step = 0
+        misses = 0
+        restarts = 0
+        self._send(encode_command(Cmd.SYNC0), internal=True)
+        while True:
+            got = self._next_packet(self.reply_timeout_s)
+            if got is None:
+                misses += 1
+                log.info("Syncing %d: no packet from %s", step, self._describe_link())
+                if misses >= self.sync_attempts:
+                    raise NoRobotResponding(
+                        f"no robot responding on {self._describe_link()}: is it powered, is the "
+                        f"cable on the HOST port and is the port/baud right? "
+                        f"({misses} SYNC0s unanswered)")
+                if self.transport.is_serial and misses >= 2:
+                    self._close_at_all_bauds()
+                if misses > 3:
+                    self._send(encode_command(Cmd.OPEN), internal=True)  # ARIA: "to dislodge"
+                step = 0
+                self._send(encode_command(Cmd.SYNC0), internal=True)
+                continue
+            pkt, _ = got
+            if isinstance(pkt, Sip):
+                restarts += 1
+                if restarts > self.sync_attempts + 4:
+                    raise PioneerError(f"robot on {self._describe_link()} keeps streaming SIPs "
+                                       "although CLOSE was sent; power-cycle it")
+                log.warning("robot on %s is still open from an earlier client: "
+                            "closing the previous connection", self.transport.url)
+                self._send(self._close_packet(), internal=True)
+                self._drain(2 * SIP_CYCLE_S)
+                step = 0
+                self._send(encode_command(Cmd.SYNC0), internal=True)
+                continue
+            if not isinstance(pkt, SyncReply):
+                continue
+            if pkt.sync != step:
+                log.info("Syncing %d: got reply %d, restarting", step, pkt.sync)
+                restarts += 1
+                if restarts > self.sync_attempts + 4:
+                    raise PioneerError(f"robot on {self._describe_link()} answers SYNC out of order")
+                step = 0
+                self._send(encode_command(Cmd.SYNC0), internal=True)
+                continue
+            if step == 2:
+                return RobotIdentity(pkt.name or "", pkt.robot_class or "", pkt.subclass or "")
+            step += 1
+            self._send(encode_command(step), internal=True)
+
+    def _close_at_all_bauds(self) -> None:
+        original = getattr(self.transport, "baud", None)
+        for baud in CLOSE_BAUDS:
+            try:
+                self.transport.set_baud(baud)
+                self._send(encode_command(Cmd.CLOSE), internal=True)
+            except TransportError:
+                return
+        if original is not None:
+            self.transport.set_baud(original)
+
+    def _drain(self, quiet_s: float) -> None:
+        """Discard packets until none arrived for `quiet_s` (at most 1 s)."""
+        deadline = self.clock.now() + 1.0
+        while self.clock.now() < deadline:
+            if self._next_packet(quiet_s) is None:
+                break
+        self._pending.clear()
+
+    def _check_identity(self, ident: RobotIdentity) -> None:
+        cls_ok = ident.robot_class.lower() == self.robot_class.lower()
+        sub_ok = ident.subclass.lower() in self.subclasses
+        if not (cls_ok and sub_ok):
+            try:
+                self._send(self._close_packet(), internal=True)
+            except TransportError:
+                pass
+            want = f"{self.robot_class}/" + " or ".join(self.subclasses)
+            raise WrongRobot(f"robot answered as {ident.robot_class}/{ident.subclass} "
+                             f"(name {ident.name!r}) on {self.transport.url}, expected {want}; "
+                             "pass subclasses=... to accept it")
+        sub = ident.subclass.lower()
+        if self._dcf_override is not None:
+            self.dist_conv_factor = self._dcf_override
+        elif sub in DIST_CONV_FACTOR_MM:
+            self.dist_conv_factor = DIST_CONV_FACTOR_MM[sub]
+        else:
+            log.warning("no DistConvFactor known for subclass %r: assuming 1.0 mm per unit", sub)
+            self.dist_conv_factor = 1.0
+        self._tracker.dist_conv_factor = self.dist_conv_factor
+
+    def _setup_after_sync(self) -> None:
+        self.clock.sleep(SIP_CYCLE_S)  # ARIA sleeps one cycle after SYNC2
+        arg = 1 if self.arg_form else None
+        self._send(encode_command(Cmd.OPEN, arg), internal=True)
+        self._send(encode_command(Cmd.CONFIG, arg), internal=True)
+        deadline = self.clock.now() + self.config_timeout_s
+        self.config = None
+        while self.config is None:
+            remaining = deadline - self.clock.now()
+            if remaining <= 0:
+                log.warning("no CONFIGpac from %s within %.1f s: continuing with defaults",
+                            self.transport.url, self.config_timeout_s)
+                break
+            got = self._next_packet(remaining)
+            if got is not None:
+                self._handle_packet(*got)
+        if self.config is not None:
+            c = self.config
+            log.info("CONFIGpac: serial %s, firmware %s, TicksMM %d, RevCount %d, DriftFactor %d, "
+                     "GyroType %d, Watchdog %d ms", c.serial_num, c.firmware_version, c.ticks_mm,
+                     c.rev_count, c.drift_factor, c.gyro_type, c.watchdog_ms)
+        self._send(encode_command(Cmd.BATTERYINFO, 1), internal=True)
+        # SIPs that arrived during setup were handled; keep no stale queue for the reader.
+        while self._pending:
+            self._handle_packet(*self._pending.popleft())
+
+    def _apply_config_limits(self) -> None:
+        c = self.config
+        if c is None:
+            return
+        self.set_limits(
+            max_velocity_mm_s=c.trans_vel_max or None,
+            accel_mm_s2=c.trans_accel or None,
+            decel_mm_s2=c.trans_decel or None,
+            max_rot_velocity_deg_s=c.rot_vel_max or None,
+            rot_accel_deg_s2=c.rot_accel or None,
+            rot_decel_deg_s2=c.rot_decel or None,
+        )
+
+    def _next_packet(self, timeout_s: float) -> tuple[ServerPacket, float] | None:
+        """Synchronous read used before the reader thread runs; None after `timeout_s`."""
+        deadline = self.clock.now() + timeout_s
+        while not self._pending:
+            remaining = deadline - self.clock.now()
+            if remaining <= 0:
+                return None
+            real_s = min(remaining / self.clock.time_scale, 0.05)
+            try:
+                data = self.transport.read(4096, timeout_s=max(real_s, 0.0005))
+            except TransportClosed as exc:
+                raise NoRobotResponding(f"no robot responding on {self._describe_link()}: "
+                                        f"the link closed ({exc})") from exc
+            if data:
+                now = self.clock.now()
+                for pkt in self._decoder.feed(data, now / self.clock.time_scale):
+                    self._pending.append((pkt, now))
+        return self._pending.popleft()
+
+    # ------------------------------------------------------------------ threads
+
+    def _start_threads(self) -> None:
+        self._stopping.clear()
+        self._running.set()
+        self._threads = [
+            threading.Thread(target=self._reader_loop, name="pioneer-reader", daemon=True),
+            threading.Thread(target=self._ticker_loop, name="pioneer-ticker", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _stop_threads(self) -> None:
+        self._running.clear()
+        self._stopping.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(2.0)
+        self._threads = []
+
+    def _reader_loop(self) -> None:
+        while self._running.is_set():
+            try:
+                data = self.transport.read(4096, timeout_s=0.05)
+            except TransportError as exc:
+                if self._running.is_set():
+                    self._declare_link_lost(f"transport failed: {exc}")
+                return
+            if not data:
+                continue
+            now = self.clock.now()
+            for pkt in self._decoder.feed(data, now / self.clock.time_scale):
+                self._handle_packet(pkt, now)
+
+    def _ticker_loop(self) -> None:
+        while self._running.is_set():
+            try:
+                self._tick()
+            except TransportError as exc:
+                if self._running.is_set():
+                    self._declare_link_lost(f"write failed: {exc}")
+                return
+            except LinkLost:
+                return
+            self._stopping.wait(max(TICK_S / self.clock.time_scale, 0.002))
+
+    def _tick(self) -> None:
+        now = self.clock.now()
+        last_sip = self._last_sip_s if self._last_sip_s is not None else now
+        silent_s = now - last_sip
+        if silent_s > self.link_timeout_s:
+            self._declare_link_lost(
+                f"no SIP from {self.transport.url} for {silent_s:.1f} s "
+                f"(link timeout {self.link_timeout_s:.1f} s)")
+            return
+        if silent_s > 2.5 * SIP_CYCLE_S and not self._sip_warned:
+            self._sip_warned = True
+            self.link_warnings += 1
+            log.warning("no SIP from %s for %.2f s (2 cycles missed)", self.transport.url, silent_s)
+        setpoint = self._setpoint
+        if setpoint is not None and now - self._last_setpoint_sent_s >= self.keepalive_s:
+            self._send_setpoints()
+        elif now - self._last_sent_s >= self.keepalive_s:
+            self._send(encode_command(Cmd.PULSE))
+
+    def _declare_link_lost(self, reason: str) -> None:
+        if self.link_lost:
+            return
+        self.link_lost = True
+        self._running.clear()
+        self._stopping.set()
+        log.error("link lost: %s", reason)
+        error = LinkLost(f"link to the robot lost: {reason}; call reconnect()")
+        with self._cond:
+            self._cond.notify_all()
+        self._publish(LinkLost, error, self.clock.now())
+
+    # ------------------------------------------------------------------ packets
+
+    def _handle_packet(self, pkt: ServerPacket, now: float) -> None:
+        if isinstance(pkt, Sip):
+            with self._state_lock:
+                self._tracker.update(pkt.x_raw, pkt.y_raw, pkt.th_raw)
+            self._last_sip_s = now
+            if self._sip_warned:
+                log.info("SIPs from %s resumed", self.transport.url)
+                self._sip_warned = False
+        elif isinstance(pkt, ConfigPacket):
+            self.config = pkt
+        with self._cond:
+            kind = type(pkt)
+            self._seq[kind] = self._seq.get(kind, 0) + 1
+            self._latest[kind] = (pkt, now)
+            self._cond.notify_all()
+        self._publish(type(pkt), pkt, now)
+
+    def _publish(self, kind: type, item: Any, now: float) -> None:
+        with self._sub_lock:
+            callbacks = list(self._subscribers.get(kind, ()))
+        for callback in callbacks:
+            try:
+                callback(item, now)
+            except Exception:  # a subscriber's bug must not stop the reader
+                log.exception("subscriber %r for %s failed", callback, kind.__name__)
+
+    def subscribe(self, packet_type: type, callback: Callback) -> Callable[[], None]:
+        """Call `callback(packet, receive_time_s)` from the reader thread for each packet of
+        `packet_type` (or `LinkLost` for link-loss events); returns an unsubscribe function."""
+        with self._sub_lock:
+            self._subscribers.setdefault(packet_type, []).append(callback)
+
+        def unsubscribe() -> None:
+            with self._sub_lock:
+                callbacks = self._subscribers.get(packet_type, [])
+                if callback in callbacks:
+                    callbacks.remove(callback)
+
+        return unsubscribe
+
+    def wait_for(self, packet_type: type, timeout_s: float = 1.0) -> ServerPacket:
+        """The next packet of `packet_type` received after this call; `timeout_s` clock seconds."""
+        deadline = self.clock.now() + timeout_s
+        with self._cond:
+            start = self._seq.get(packet_type, 0)
+            while self._seq.get(packet_type, 0) == start:
+                if self.link_lost:
+                    raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
+                remaining = deadline - self.clock.now()
+                if remaining <= 0:
+                    raise PioneerTimeout(f"no {packet_type.__name__} packet from "
+                                         f"{self.transport.url} within {timeout_s:.2f} s")
+                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+            return self._latest[packet_type][0]
+
+    def latest(self, packet_type: type) -> tuple[ServerPacket, float] | None:
+        """The most recent packet of `packet_type` and its receive time, or None."""
+        with self._cond:
+            return self._latest.get(packet_type)
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def pose(self) -> Pose:
+        """Unwrapped odometry: x, y in mm, heading in degrees in (-180, 180]."""
+        with self._state_lock:
+            return self._tracker.pose
+
+    @property
+    def heading_continuous_deg(self) -> float:
+        """Heading accumulated across turns (not wrapped), degrees."""
+        with self._state_lock:
+            return self._tracker.heading_continuous_deg
+
+    @property
+    def latest_sip(self) -> Sip | None:
+        got = self.latest(Sip)
+        return got[0] if got else None  # type: ignore[return-value]
+
+    @property
+    def battery_v(self) -> float | None:
+        """Battery voltage (V), from BATTERYX10 when present."""
+        sip = self.latest_sip
+        if sip is None:
+            return None
+        return sip.battery_x10_v if sip.battery_x10_v is not None else sip.battery_v
+
+    @property
+    def motors_enabled(self) -> bool:
+        sip = self.latest_sip
+        return bool(sip and sip.motors_enabled)
+
+    @property
+    def stalled(self) -> bool:
+        sip = self.latest_sip
+        return bool(sip and (sip.left_stall or sip.right_stall))
+
+    @property
+    def bumpers(self) -> int:
+        """STALL&BUMPERS with the stall bits cleared: bits 1-7 rear, 9-15 front bumpers."""
+        sip = self.latest_sip
+        return (sip.stall_bumpers & 0xFEFE) if sip else 0
+
+    @property
+    def watchdog_s(self) -> float:
+        """The robot's watchdog (s): CONFIGpac Watchdog (ms), else the 2 s default."""
+        if self.config is not None and self.config.watchdog_ms > 0:
+            return self.config.watchdog_ms / 1000.0
+        return DEFAULT_WATCHDOG_S
+
+    @property
+    def decoder_stats(self) -> Any:
+        """Framing counters (frames, bad checksums, garbage bytes, timeouts)."""
+        return self._decoder.stats
+
+    # ------------------------------------------------------------------ sending
+
+    def _send(self, packet: bytes, *, internal: bool = False) -> None:
+        """Write one packet, keeping COMMAND_GAP_S between commands. After a gap longer than the
+        robot's watchdog, explicit setpoints go out first: ARCOS resumes its old ones."""
+        if not internal:
+            if self.link_lost:
+                raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
+            if not self.connected:
+                raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
+        with self._write_lock:
+            now = self.clock.now()
+            stale = self.connected and now - self._last_sent_s > self.watchdog_s
+            if stale:
+                log.warning("%.1f s since the last command (watchdog %.1f s): re-sending setpoints",
+                            now - self._last_sent_s, self.watchdog_s)
+                for p in self._setpoint_packets():
+                    if p != packet:
+                        self._write_spaced(p)
+            self._write_spaced(packet)
+
+    def _write_spaced(self, packet: bytes) -> None:
+        gap = self.clock.now() - self._last_sent_s
+        if gap < self.command_gap_s:
+            self.clock.sleep(self.command_gap_s - gap)
+        self.transport.write(packet)
+        self._last_sent_s = self.clock.now()
+        self.sent.append((self._last_sent_s, packet))
+
+    def _setpoint_packets(self) -> list[bytes]:
+        sp = self._setpoint
+        if sp is not None:
+            return list(sp)
+        return [encode_command(Cmd.VEL, 0), encode_command(Cmd.RVEL, 0)]
+
+    def _send_setpoints(self) -> None:
+        with self._write_lock:
+            now = self.clock.now()
+            stale = self.connected and now - self._last_sent_s > self.watchdog_s
+            if stale:
+                log.warning("%.1f s since the last command: re-sending setpoints", now - self._last_sent_s)
+            for p in self._setpoint_packets():
+                self._write_spaced(p)
+            self._last_setpoint_sent_s = self._last_sent_s
+
+    def _command(self, cmd: int, arg: int | None = None) -> None:
+        self._send(encode_command(cmd, arg))
+
+    def _stop_motion(self) -> None:
+        self._setpoint = None
+        self._send(encode_command(Cmd.VEL, 0), internal=True)
+        self._send(encode_command(Cmd.RVEL, 0), internal=True)
+
+    # ------------------------------------------------------------------ commands
+
+    def enable_motors(self, enabled: bool = True) -> None:
+        """ENABLE 1 / 0. Motors are disabled after every OPEN."""
+        self._command(Cmd.ENABLE, 1 if enabled else 0)
+
+    def set_velocity(self, velocity_mm_s: float, rot_velocity_deg_s: float = 0.0) -> None:
+        """VEL (mm/s, + forward) and RVEL (deg/s, + CCW); re-sent every 0.5 s until changed."""
+        packets = [encode_command(Cmd.VEL, round(velocity_mm_s)),
+                   encode_command(Cmd.RVEL, round(rot_velocity_deg_s))]
+        self._set_setpoint(packets)
+
+    def set_wheel_velocities(self, left_mm_s: float, right_mm_s: float) -> None:
+        """VEL2: wheel velocities (mm/s, quantised to 20 mm/s, ±2540); re-sent every 0.5 s."""
+        packets = [encode_vel2(round(left_mm_s / VEL2_DIVISOR_MM_S),
+                               round(right_mm_s / VEL2_DIVISOR_MM_S))]
+        self._set_setpoint(packets)
+
+    def _set_setpoint(self, packets: list[bytes]) -> None:
+        if self.link_lost:
+            raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
+        if not self.connected:
+            raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
+        self._setpoint = packets
+        self._send_setpoints()
+
+    def move(self, distance_mm: float) -> None:
+        """MOVE: translate ± mm at the SETV speed (robot-side position control)."""
+        self._setpoint = None
+        self._command(Cmd.MOVE, round(distance_mm))
+
+    def set_heading(self, heading_deg: float) -> None:
+        """HEAD: turn to an absolute heading (degrees, 0-359)."""
+        self._setpoint = None
+        self._command(Cmd.HEAD, round(heading_deg) % 360)
+
+    def turn(self, delta_deg: float) -> None:
+        """DHEAD: turn by ± degrees relative to the current heading."""
+        self._setpoint = None
+        self._command(Cmd.DHEAD, round(delta_deg))
+
+    def stop(self) -> None:
+        """Stop as ARIA does (VEL 0 + RVEL 0); motors stay enabled."""
+        self._check_usable()
+        self._stop_motion()
+
+    def e_stop(self) -> None:
+        """E_STOP: emergency stop, overriding the deceleration limits."""
+        self._setpoint = None
+        self._command(Cmd.E_STOP, 1)
+
+    def reset_odometry(self, timeout_s: float = 1.0) -> None:
+        """SETO: the robot's odometry to (0, 0, 0); re-baselines on the first SIP showing it."""
+        self._check_usable()
+        self._tracker.expect_reset()
+        self._command(Cmd.SETO)
+        deadline = self.clock.now() + timeout_s
+        while self._tracker.reset_pending and self.clock.now() < deadline:
+            try:
+                self.wait_for(Sip, timeout_s=max(deadline - self.clock.now(), 0.001))
+            except PioneerTimeout:
+                break
+
+    def set_limits(self, *, max_velocity_mm_s: float | None = None, accel_mm_s2: float | None = None,
+                   decel_mm_s2: float | None = None, max_rot_velocity_deg_s: float | None = None,
+                   rot_accel_deg_s2: float | None = None, rot_decel_deg_s2: float | None = None) -> None:
+        """SETV, SETA (+accel / -decel), SETRV, SETRA (+/-): working limits, all positive values."""
+        for name, value in (("max_velocity_mm_s", max_velocity_mm_s), ("accel_mm_s2", accel_mm_s2),
+                            ("decel_mm_s2", decel_mm_s2), ("max_rot_velocity_deg_s", max_rot_velocity_deg_s),
+                            ("rot_accel_deg_s2", rot_accel_deg_s2), ("rot_decel_deg_s2", rot_decel_deg_s2)):
+            if value is not None and value <= 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+        if max_velocity_mm_s is not None:
+            self._command(Cmd.SETV, round(max_velocity_mm_s))
+        if accel_mm_s2 is not None:
+            self._command(Cmd.SETA, round(accel_mm_s2))
+        if decel_mm_s2 is not None:
+            self._command(Cmd.SETA, -round(decel_mm_s2))
+        if max_rot_velocity_deg_s is not None:
+            self._command(Cmd.SETRV, round(max_rot_velocity_deg_s))
+        if rot_accel_deg_s2 is not None:
+            self._command(Cmd.SETRA, round(rot_accel_deg_s2))
+        if rot_decel_deg_s2 is not None:
+            self._command(Cmd.SETRA, -round(rot_decel_deg_s2))
+
+    def request_encoder_packets(self, on: bool = True) -> None:
+        """ENCODER 2 (an ENCODERpac after every SIP) or 0 (stop)."""
+        self._command(Cmd.ENCODER, 2 if on else 0)
+
+    def request_gyro_packets(self, on: bool = True) -> None:
+        """GYRO 1 (GYROpac before every SIP) or 0 (stop)."""
+        self._command(Cmd.GYRO, 1 if on else 0)
+
+    def request_sim_stat(self, mode: int = 1) -> None:
+        """SIM_STAT (simulators only): 0 stop, 1 one SIMSTAT packet, 2 one every cycle."""
+        if mode not in (0, 1, 2):
+            raise ValueError(f"SIM_STAT mode must be 0, 1 or 2, got {mode}")
+        self._command(Cmd.SIM_STAT, mode)
+
+    def sim_set_pose(self, x_mm: float, y_mm: float, th_deg: float) -> None:
+        """SIM_SET_POSE (simulators only): move the true pose; odometry is unchanged."""
+        self._send(encode_sim_set_pose(round(x_mm), round(y_mm), round(th_deg)))
+
+    def set_ticks_mm(self, v: int) -> None:
+        """TICKSMM: working encoder ticks per mm (until controller reset; FLASH is untouched)."""
+        self._positive_working_value("ticks_mm", v)
+        self._command(Cmd.TICKSMM, int(v))
+
+    def set_rev_count(self, v: int) -> None:
+        """REVCOUNT: working differential count per 180° turn."""
+        self._positive_working_value("rev_count", v)
+        self._command(Cmd.REVCOUNT, int(v))
+
+    def set_drift_factor(self, v: int) -> None:
+        """DRIFTFACTOR: working drift factor in 1/8192 of the left wheel count (signed)."""
+        if not -32767 <= int(v) <= 32767:
+            raise ValueError(f"drift factor must be within ±32767, got {v}")
+        self._command(Cmd.DRIFTFACTOR, int(v))
+
+    @staticmethod
+    def _positive_working_value(name: str, v: int) -> None:
+        if not 0 < int(v) <= 32767:
+            raise ValueError(f"{name} must be within 1..32767, got {v}")
+
+    def _check_usable(self) -> None:
+        if self.link_lost:
+            raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
+        if not self.connected:
+            raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
+
+    # ------------------------------------------------------------------ blocking motions
+
+    def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0) -> Pose:
+        """Drive straight `distance_mm` (± mm) at up to `speed_mm_s` on odometry, then stop.
+
+        Slows down on a v = sqrt(2 a d) profile (a from CONFIGpac TransDecel) so the stop lands
+        on the target; returns the pose after the robot has stopped.
+        """
+        if speed_mm_s <= 0:
+            raise ValueError(f"speed_mm_s must be > 0, got {speed_mm_s}")
+        self._check_usable()
+        self.wait_for(Sip, timeout_s=2.0)
+        start = self.pose
+        sign = 1.0 if distance_mm >= 0 else -1.0
+        target = abs(distance_mm)
+        decel = 0.7 * float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
+        heading = math.radians(start.th_deg)
+        ux, uy = math.cos(heading), math.sin(heading)
+        budget_s = 3.0 * (target / speed_mm_s + speed_mm_s / decel) + 5.0
+        deadline = self.clock.now() + budget_s
+        try:
+            while True:
+                sip = self.wait_for(Sip, timeout_s=2.0)
+                assert isinstance(sip, Sip)
+                p = self.pose
+                travelled = sign * ((p.x_mm - start.x_mm) * ux + (p.y_mm - start.y_mm) * uy)
+                v_now = abs(sip.left_vel_mm_s + sip.right_vel_mm_s) / 2.0
+                remaining = target - travelled - v_now * SIP_CYCLE_S
+                if remaining <= 1.0:
+                    break
+                if self.clock.now() > deadline:
+                    raise PioneerTimeout(
+                        f"drive of {distance_mm:.0f} mm did not finish in {budget_s:.0f} s "
+                        f"({travelled:.0f} mm done): motors disabled, stalled or blocked?")
+                v = min(speed_mm_s, max(15.0, math.sqrt(2.0 * decel * remaining)))
+                self.set_velocity(sign * v, 0.0)
+        finally:
+            self._stop_if_possible()
+        return self._settle()
+
+    def rotate(self, delta_deg: float, rot_speed_deg_s: float = 30.0) -> Pose:
+        """Turn in place by `delta_deg` (+ CCW) at up to `rot_speed_deg_s` on odometry, then stop."""
+        if rot_speed_deg_s <= 0:
+            raise ValueError(f"rot_speed_deg_s must be > 0, got {rot_speed_deg_s}")
+        self._check_usable()
+        self.wait_for(Sip, timeout_s=2.0)
+        start = self.heading_continuous_deg
+        sign = 1.0 if delta_deg >= 0 else -1.0
+        target = abs(delta_deg)
+        decel = 0.7 * float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
+        budget_s = 3.0 * (target / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
+        deadline = self.clock.now() + budget_s
+        try:
+            while True:
+                sip = self.wait_for(Sip, timeout_s=2.0)
+                assert isinstance(sip, Sip)
+                turned = sign * (self.heading_continuous_deg - start)
+                w_now = abs(_rot_velocity_deg_s(sip))
+                remaining = target - turned - w_now * SIP_CYCLE_S
+                if remaining <= 0.3:
+                    break
+                if self.clock.now() > deadline:
+                    raise PioneerTimeout(
+                        f"turn of {delta_deg:.0f}° did not finish in {budget_s:.0f} s "
+                        f"({turned:.0f}° done): motors disabled, stalled or blocked?")
+                w = min(rot_speed_deg_s, max(2.0, math.sqrt(2.0 * decel * remaining)))
+                self.set_velocity(0.0, sign * w)
+        finally:
+            self._stop_if_possible()
+        return self._settle()
+
+    def _stop_if_possible(self) -> None:
+        if self.connected and not self.link_lost:
+            self._stop_motion()
+
+    def _settle(self, timeout_s: float = 3.0) -> Pose:
+        """Wait until a SIP shows both wheels at rest (or `timeout_s`); the pose then."""
+        deadline = self.clock.now() + timeout_s
+        while self.clock.now() < deadline:
+            sip = self.wait_for(Sip, timeout_s=2.0)
+            assert isinstance(sip, Sip)
+            if sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0:
+                break
+        return self.pose
+
+
+def _rot_velocity_deg_s(sip: Sip) -> float:
+    """ROTVEL when the SIP carries it, else (R - L)/2 * DiffConvFactor (rad/s) in deg/s."""
+    if sip.rotvel_deg_s is not None:
+        return sip.rotvel_deg_s
+    return math.degrees((sip.right_vel_mm_s - sip.left_vel_mm_s) / 2.0 * DIFF_CONV_FACTOR)
