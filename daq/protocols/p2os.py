@@ -367,23 +367,37 @@ class Sip:
         return self.packet_type == 0x33
 
 
+# Struct for the first k optional fields, k = 0 .. len(_SIP_OPTIONAL), and their sizes.
+_SIP_TAILS = tuple(
+    struct.Struct("<" + "".join(code for _, code, _ in _SIP_OPTIONAL[:k]))
+    for k in range(len(_SIP_OPTIONAL) + 1)
+)
+_SIP_TAIL_SIZES = tuple(t.size for t in _SIP_TAILS)
+_SIP_SCALED = tuple(i for i, (_, _, scale) in enumerate(_SIP_OPTIONAL) if scale is not None)
+_SIP_PAD = (None,) * len(_SIP_OPTIONAL)
+
+
 def _parse_sip(ptype: int, data: bytes) -> Sip:
     x, y, th, lv, rv, bat, sb, ctl, flg, comp, n = _SIP_FIXED.unpack_from(data, 0)
     off = _SIP_FIXED.size
     end_sonar = off + 3 * n
-    if end_sonar > len(data):
-        raise P2osError(f"SIP announces {n} sonar readings but has {len(data) - off} bytes")
-    sonar = tuple(_SONAR.iter_unpack(data[off:end_sonar])) if n else ()
-    off = end_sonar
-    opt: dict[str, int | float] = {}
     size = len(data)
-    for (name, _code, scale), st in zip(_SIP_OPTIONAL, _SIP_OPT_STRUCTS):
-        if off + st.size > size:
-            break
-        (v,) = st.unpack_from(data, off)
-        off += st.size
-        opt[name] = round(v * scale, 6) if scale is not None else v
-    return Sip(ptype, x, y, th, lv, rv, bat / 10.0, sb, ctl, flg, comp * 2, sonar, **opt)
+    if end_sonar > size:
+        raise P2osError(f"SIP announces {n} sonar readings but has {size - off} bytes")
+    sonar = tuple(_SONAR.iter_unpack(data[off:end_sonar])) if n else ()
+    avail = size - end_sonar
+    k = len(_SIP_TAILS) - 1
+    while _SIP_TAIL_SIZES[k] > avail:
+        k -= 1
+    if k:
+        opt = list(_SIP_TAILS[k].unpack_from(data, end_sonar))
+        for i in _SIP_SCALED:
+            if i < k:
+                opt[i] = round(opt[i] * 0.1, 6)  # BATTERYX10 and ROTVEL are in tenths
+        tail = (*opt, *_SIP_PAD[k:])
+    else:
+        tail = _SIP_PAD
+    return Sip(ptype, x, y, th, lv, rv, bat / 10.0, sb, ctl, flg, comp * 2, sonar, *tail)
 
 
 def encode_sip(sip: Sip) -> bytes:
@@ -814,19 +828,22 @@ class FrameDecoder:
                 del buf[:1]  # drop the stale 0xFA; the rest is rescanned
             if data:
                 self._last_rx_s = now_s
-        if data:
+        if buf:
             buf += data
-        n = len(buf)
+            work = bytes(buf)
+        else:
+            work = bytes(data)
+        n = len(work)
         if n == 0:
             return []
         out: list[bytes] = []
         pos = 0
         max_count = self.max_count
-        find = buf.find
+        find = work.find
         while True:
             i = find(_HEADER, pos)
             if i < 0:
-                keep = n - 1 if buf[n - 1] == 0xFA else n
+                keep = n - 1 if work[n - 1] == 0xFA else n
                 if keep > pos:
                     stats.garbage_bytes += keep - pos
                     pos = keep
@@ -836,7 +853,7 @@ class FrameDecoder:
             if i + 3 > n:
                 pos = i
                 break
-            count = buf[i + 2]
+            count = work[i + 2]
             if count < 3 or count > max_count:
                 stats.bad_count += 1
                 stats.garbage_bytes += 1
@@ -846,16 +863,15 @@ class FrameDecoder:
             if end > n:
                 pos = i
                 break
-            body = bytes(buf[i + 3 : end - 2])
-            if checksum(body) != (buf[end - 2] << 8 | buf[end - 1]):
+            body = work[i + 3 : end - 2]
+            if checksum(body) != (work[end - 2] << 8 | work[end - 1]):
                 stats.bad_checksum += 1
                 stats.garbage_bytes += 1
                 pos = i + 1
                 continue
             out.append(body)
             pos = end
-        if pos:
-            del buf[:pos]
+        self._buf = bytearray(work[pos:]) if pos < n else bytearray()
         stats.frames += len(out)
         return out
 

@@ -82,7 +82,7 @@ def test_replay_of_aria_session_gets_amrisim_shaped_answers(serve) -> None:
         x += unwrap_delta_15bit(a.packet.x_raw, b.packet.x_raw) * 0.465
         y += unwrap_delta_15bit(a.packet.y_raw, b.packet.y_raw) * 0.465
     last = our_sips[-1].packet
-    assert not last.motors_enabled
+    assert last.left_vel_mm_s == last.right_vel_mm_s == 0
     assert x == pytest.approx(1737, abs=250)
     assert y == pytest.approx(-549, abs=150)
     assert th_raw_to_deg(last.th_raw) == pytest.approx(-46.9, abs=8)

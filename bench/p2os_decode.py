@@ -1,0 +1,128 @@
+"""P2OS decode throughput on a synthetic one-hour wire log (target: >= 100,000 packets/s).
+
+The log holds what a P3-AT streams with every stream on: a SIP every 100 ms (16 sonar readings
+and the trailing fields, 89 bytes), a GYROpac before each SIP (4 readings: 40 Hz) and an
+ENCODERpac after it. It is decoded with the client-side ServerPacketDecoder fed in chunks of
+several sizes (64 B is a USB-serial adapter's typical read). Prints a table and writes
+bench/results/p2os_decode.json. Run: .venv/bin/python bench/p2os_decode.py
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from daq.protocols.p2os import (
+    FrameDecoder,
+    ServerPacketDecoder,
+    Sip,
+    deg_to_th_raw,
+    encode_encoder,
+    encode_gyro,
+    encode_sip,
+)
+
+DURATION_S = 3600
+SIP_HZ = 10
+REPEATS = 5
+CHUNKS = (64, 4096, None)  # None: the whole log in one feed
+TARGET_PACKETS_S = 100_000
+
+
+def synthetic_log(gyro_packets_per_sip: int = 1) -> tuple[bytes, int]:
+    """One hour of R2C bytes from a robot driving a slow circle; returns (bytes, packets)."""
+    out = bytearray()
+    packets = 0
+    x = y = th = 0.0
+    left = right = 0
+    readings_per_packet = 4 // gyro_packets_per_sip
+    for i in range(DURATION_S * SIP_HZ):
+        v, w = 300.0, math.radians(5.0)
+        th += w / SIP_HZ
+        x += v / SIP_HZ * math.cos(th)
+        y += v / SIP_HZ * math.sin(th)
+        left += 4100 + (i % 7)
+        right += 4160 + (i % 5)
+        for _ in range(gyro_packets_per_sip):
+            out += encode_gyro([(507 + (i + k) % 3, 25) for k in range(readings_per_packet)])
+            packets += 1
+        out += encode_sip(Sip(
+            0x33, round(x / 0.465) & 0x7FFF, round(y / 0.465) & 0x7FFF,
+            deg_to_th_raw(math.degrees(th)), 285, 315, 13.0, 0, 0, 0x1F, 0,
+            tuple((n, 5000 - 10 * n) for n in range(16)), 0, 0, 0, 0xFF, 0xFF, 13.0, 0, 5.0,
+            0, 0, -127, 0,
+        ))
+        out += encode_encoder(left, right)
+        packets += 2
+    return bytes(out), packets
+
+
+def time_decode(log: bytes, chunk: int | None, framing_only: bool) -> tuple[float, int]:
+    dec = FrameDecoder() if framing_only else ServerPacketDecoder()
+    n = 0
+    t0 = time.perf_counter()
+    if chunk is None:
+        n = len(dec.feed(log))
+    else:
+        feed = dec.feed
+        for i in range(0, len(log), chunk):
+            n += len(feed(log[i:i + chunk]))
+    return time.perf_counter() - t0, n
+
+
+def main() -> None:
+    rows = []
+    for gyro_split, label in ((1, "GYROpac 4 readings/SIP"), (4, "GYROpac 1 reading, 40/s")):
+        log, packets = synthetic_log(gyro_split)
+        for framing_only in (False, True):
+            for chunk in CHUNKS:
+                times = []
+                for _ in range(REPEATS):
+                    dt, n = time_decode(log, chunk, framing_only)
+                    if n != packets:
+                        sys.exit(f"decoded {n} packets, expected {packets}")
+                    times.append(dt)
+                med = statistics.median(times)
+                rows.append({
+                    "log": label,
+                    "stage": "framing" if framing_only else "framing+parse",
+                    "chunk_bytes": chunk if chunk is not None else len(log),
+                    "packets": packets,
+                    "log_bytes": len(log),
+                    "median_s": round(med, 4),
+                    "packets_per_s": round(packets / med),
+                    "mb_per_s": round(len(log) / med / 1e6, 2),
+                    "ratio_to_target": round(packets / med / TARGET_PACKETS_S, 2),
+                })
+    header = f"{'log':26} {'stage':14} {'chunk B':>9} {'packets':>8} {'median s':>9} " \
+             f"{'packets/s':>10} {'MB/s':>6} {'x target':>8}"
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(f"{r['log']:26} {r['stage']:14} {r['chunk_bytes']:>9} {r['packets']:>8} "
+              f"{r['median_s']:>9.3f} {r['packets_per_s']:>10,} {r['mb_per_s']:>6} "
+              f"{r['ratio_to_target']:>8}")
+    result = {
+        "benchmark": "p2os_decode",
+        "target_packets_per_s": TARGET_PACKETS_S,
+        "duration_s": DURATION_S,
+        "repeats": REPEATS,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "rows": rows,
+        "min_packets_per_s_full_parse": min(
+            r["packets_per_s"] for r in rows if r["stage"] == "framing+parse"),
+    }
+    out = Path(__file__).parent / "results" / "p2os_decode.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
