@@ -33,7 +33,7 @@ class RssiSample:
     rssi_dbm: int | None  # combined signal; None for a frame without a signal field
     source: str  # "nl80211" | "iw_text" | "procfs" | "radiotap" | "pcap" | "serial:<fmt>" | "sim"
     t_host_ns: int = 0  # CLOCK_REALTIME on the receiver at read/capture
-    t_mono_ns: int = 0  # CLOCK_MONOTONIC on the receiver at read
+    t_mono_ns: int = 0  # CLOCK_MONOTONIC on the receiver at read (pcap: when the file was read)
     chain_rssi_dbm: tuple[int, ...] = ()
     antenna: int | None = None
     noise_dbm: int | None = None
@@ -82,6 +82,27 @@ def host_times(clock: Clock) -> tuple[float, int, int]:
     """(t_s, t_host_ns, t_mono_ns) from the injected clock."""
     wall = clock.wall_time()
     return wall, int(wall * 1e9), int(clock.now() * 1e9)
+
+
+def interface_info(iface: str) -> dict[str, Any]:
+    """What sysfs says about a network interface: driver, phy, link type, state (for start documents)."""
+    import os
+    from pathlib import Path
+
+    base = Path("/sys/class/net", iface)
+    info: dict[str, Any] = {"iface": iface, "exists": base.exists()}
+    if not base.exists():
+        return info
+    for key, rel in (("type", "type"), ("operstate", "operstate"), ("phy", "phy80211/name"), ("mac", "address")):
+        try:
+            info[key] = (base / rel).read_text().strip()
+        except OSError:
+            pass
+    try:
+        info["driver"] = os.path.basename(os.readlink(base / "device" / "driver"))
+    except OSError:
+        pass
+    return info
 
 
 def parse_spec(spec: str) -> tuple[str, str, dict[str, str]]:
@@ -146,7 +167,7 @@ def open_reader(spec: str, *, clock: Clock | None = None) -> RssiReader:
         if kind == "pcap":
             from daq.devices.rssi_radiotap import PcapReader
 
-            return PcapReader(spec, target, ta=peer, port=port)
+            return PcapReader(spec, target, ta=peer, port=port, clock=clock)
         from daq.devices.rssi_radiotap import RadiotapLiveReader
 
         return RadiotapLiveReader(spec, target, ta=peer, port=port, save=opt.get("save"), clock=clock)

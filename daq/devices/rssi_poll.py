@@ -6,7 +6,7 @@ import threading
 from typing import Any, Iterator
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample
+from daq.devices.rssi import RssiSample, interface_info
 
 
 class PollReader:
@@ -40,7 +40,8 @@ class PollReader:
             self.clock.sleep(max(0.0, next_t - self.clock.now()))
 
     def describe(self) -> dict[str, Any]:
-        return {"backend": self.source, "iface": self.iface, "hz": self.hz}
+        return {"backend": self.source, "hz": self.hz, "polls": self.polls, "duplicates": self.duplicates,
+                **interface_info(self.iface)}
 
     def _check(self) -> None:  # pragma: no cover - overridden
         raise NotImplementedError

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times
+from daq.devices.rssi import RssiSample, RssiSourceError, host_times, interface_info
 from daq.protocols.beacon import BeaconError, decode_beacon, is_beacon
 from daq.protocols.pcap import (
     LINKTYPE_IEEE802_11_RADIOTAP,
@@ -107,8 +107,10 @@ class FrameFilter:
 class PcapReader:
     """Samples from a classic pcap file of linktype 127 (radiotap)."""
 
-    def __init__(self, spec: str, path: str, *, ta: str | None = None, port: int | None = None) -> None:
+    def __init__(self, spec: str, path: str, *, ta: str | None = None, port: int | None = None,
+                 clock: Clock | None = None) -> None:
         self.spec = spec
+        self.clock = clock
         self.path = Path(path)
         self.filter = FrameFilter("pcap", ta=ta, port=port)
         self._data: bytes | None = None
@@ -138,7 +140,8 @@ class PcapReader:
             for rec in iter_pcap(self._data):
                 if self._closed:
                     return
-                s = self.filter.sample(rec.data, rec.t_s)
+                mono_ns = int(self.clock.now() * 1e9) if self.clock is not None else 0
+                s = self.filter.sample(rec.data, rec.t_s, t_mono_ns=mono_ns)
                 if s is not None:
                     yield s
         except PcapError as exc:
@@ -221,4 +224,4 @@ class RadiotapLiveReader:
                 yield s
 
     def describe(self) -> dict[str, Any]:
-        return {"backend": "radiotap", "iface": self.iface, "pid": os.getpid(), **self.filter.counts}
+        return {"backend": "radiotap", "pid": os.getpid(), **interface_info(self.iface), **self.filter.counts}

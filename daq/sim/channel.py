@@ -264,8 +264,9 @@ class ChannelWorld:
         det = self.mean_power_dbm(tx, rx, tp, rp)
         shadow = np.zeros(n)
         fading = np.zeros(n)
+        t_s = df["t_s"].to_numpy(float)
         for (route_id, tx_id), idx in df.groupby(["route", "tx_id"], sort=False).indices.items():
-            idx = np.sort(idx)
+            idx = idx[np.argsort(t_s[idx], kind="stable")]  # route distance follows time order
             s = route_distance_m(rx[idx, :2], tx[idx, :2])
             if p.shadowing_mode == "route" and p.shadowing_sigma_db > 0:
                 shadow[idx] = ar1_shadowing_db(s, p.shadowing_sigma_db, p.shadowing_xc_m,

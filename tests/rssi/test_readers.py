@@ -9,6 +9,8 @@ import struct
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daq.cli import main
 from daq.clock import ManualClock
@@ -272,3 +274,27 @@ def test_cli_sim_source(tmp_path) -> None:
     assert res.exit_code == 0, res.output
     rows = [json.loads(line) for line in res.output.splitlines()]
     assert [r["seq"] for r in rows] == [0, 1, 2] and all(r["rssi_dbm"] == -70 and r["source"] == "sim" for r in rows)
+
+
+def test_device_clock_fit_follows_the_lower_envelope() -> None:
+    from daq.devices.rssi_serial import DeviceClockFit
+
+    rng = np.random.default_rng(3)
+    fit = DeviceClockFit()
+    for k in range(400):
+        t_dev = 0.02 * k
+        delay = 0.004 + rng.exponential(0.01)  # minimum transport delay 4 ms plus buffering
+        fit.add(t_dev, 1000.0 + 1.0001 * t_dev + delay)
+    assert abs(fit.b - 1.0001) < 2e-4
+    assert abs(fit.host_time(4.0) - (1000.0 + 1.0001 * 4.0 + 0.004)) < 0.003
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_frame_filter_never_raises_on_random_frames(data: bytes) -> None:
+    from daq.devices.rssi_radiotap import FrameFilter
+
+    frame = struct.pack("<BBH", 0, 0, 8) + struct.pack("<I", 0) + data  # valid empty header + junk
+    for f in (FrameFilter("pcap"), FrameFilter("pcap", ta="02:00:00:00:00:02")):
+        f.sample(frame, 1.0)
+        f.sample(data, 1.0)
