@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from typing import Any, Protocol
 
 from daq.campaign.robot import (
@@ -50,6 +51,123 @@ class RssiReader(Protocol):
     def close(self) -> None: ...
 
 
+class ServoPart:
+    """`AntennaServo` over `daq.devices.servo.ServoController` (MAVLink 2)."""
+
+    def __init__(self, url: str, calibration: Any, clock: Clock) -> None:
+        from daq.devices.servo import ServoController, ServoError
+        from daq.transport import TransportError
+
+        try:
+            self.controller = ServoController.open(url, calibration=calibration, clock=clock)
+        except (ServoError, TransportError, OSError) as exc:
+            raise DeviceNotResponding(f"the antenna servo at {url} does not answer: {exc}") from exc
+        self.url = url
+
+    def set_angle_deg(self, angle_deg: float) -> float | None:
+        from daq.devices.servo import CalibrationError, LinkLost, ServoError
+
+        try:
+            self.controller.set_angle_deg(angle_deg)
+        except LinkLost as exc:
+            raise RobotLinkLost(str(exc)) from exc
+        except (ServoError, CalibrationError) as exc:
+            raise RobotError(f"antenna servo at {self.url}: {exc}") from exc
+        return self.controller.output_angle_deg()
+
+    def healthy(self) -> bool:
+        from daq.devices.servo import LinkLost
+
+        try:
+            self.controller.check_link()
+        except LinkLost:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.controller.close()
+
+
+class RssiPart:
+    """`RssiReader` over a `daq.devices.rssi` backend, read by a background thread."""
+
+    def __init__(self, source_spec: str, clock: Clock) -> None:
+        from daq.devices.rssi import RssiSourceError, open_reader
+
+        self.spec = source_spec
+        self.clock = clock
+        try:
+            self.reader = open_reader(source_spec, clock=clock)
+            self.reader.open()
+        except (RssiSourceError, OSError) as exc:
+            raise DeviceNotResponding(f"the RSSI source {source_spec} cannot be opened: "
+                                      f"{exc}") from exc
+        self._queue: deque[RssiSample] = deque()
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="rssi-reader", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for s in self.reader.samples():
+                t_s = self._sample_time_s(s)
+                self._queue.append(RssiSample(
+                    t_s=t_s, rssi_dbm=float("nan") if s.rssi_dbm is None else float(s.rssi_dbm),
+                    seq=s.seq, channel_mhz=None if s.channel_mhz is None else float(s.channel_mhz),
+                    noise_dbm=None if s.noise_dbm is None else float(s.noise_dbm),
+                    source=s.source))
+        except Exception as exc:  # reported through healthy()
+            self.error = f"{self.spec}: {exc}"
+
+    def _sample_time_s(self, sample: Any) -> float:
+        """Reception time on the run clock: from the device's own timestamp through the reader's
+        device-clock fit when there is one (samples read in one chunk then keep their spacing),
+        else the host read time."""
+        now = self.clock.now()
+        fit = getattr(self.reader, "clock_fit", None)
+        if sample.t_dev_us is not None and fit is not None:
+            wall_s = fit.host_time(sample.t_dev_us * 1e-6)
+            return min(now, wall_s - (self.clock.wall_time() - now))
+        return sample.t_mono_ns / 1e9 if sample.t_mono_ns else now
+
+    def read(self) -> list[RssiSample]:
+        out = []
+        while self._queue:
+            out.append(self._queue.popleft())
+        return out
+
+    def healthy(self) -> bool:
+        return self.error is None and self._thread.is_alive()
+
+    def close(self) -> None:
+        try:
+            self.reader.close()
+        finally:
+            self._thread.join(timeout=2.0)
+
+
+def servo_table(robot: RobotSpec) -> Any:
+    """The µs↔degree table of a robot's servo: its calibration file's `servo:` section, or a
+    linear table spanning the campaign's servo range over 750..2250 µs."""
+    from daq.devices.servo import CalibrationError, ServoCalibration
+
+    if robot.calibration is not None:
+        try:
+            return ServoCalibration.load(robot.calibration)
+        except CalibrationError:
+            pass  # the file may hold only other sections (odometry)
+    assert robot.servo is not None
+    return ServoCalibration(((750.0, robot.servo.min_deg), (2250.0, robot.servo.max_deg)),
+                            source=f"linear {robot.servo.min_deg:g}..{robot.servo.max_deg:g}°")
+
+
+def rssi_source_spec(source: str, url: str) -> str:
+    """The `daq.devices.rssi` source spec for a campaign's `rssi: {source, url}`."""
+    if url.startswith("serial:"):
+        url = url[len("serial:"):]
+    return f"{source}:{url}"
+
+
 def wrap_deg(angle_deg: float) -> float:
     a = math.fmod(angle_deg, 360.0)
     if a <= -180.0:
@@ -70,6 +188,9 @@ class LocalRobot(Robot):
         base_url: str | None = None,
         servo: AntennaServo | None = None,
         rssi: RssiReader | None = None,
+        servo_url: str | None = None,
+        servo_calibration: Any = None,
+        rssi_url: str | None = None,
         start_xy_m: tuple[float, float] | None = None,
         start_heading_deg: float | None = None,
         link_timeout_s: float = 3.0,
@@ -83,6 +204,10 @@ class LocalRobot(Robot):
             raise RobotError(f"robot {spec.name}: no base URL (robots.{spec.name}.base.url)")
         self.servo = servo
         self.rssi = rssi
+        self.servo_url = servo_url or (spec.servo.url if spec.servo is not None else None)
+        self.servo_calibration = servo_calibration
+        self.rssi_url = rssi_url or spec.rssi_url
+        self.rssi_source = spec.rssi_source
         self.start_xy_m = start_xy_m if start_xy_m is not None else spec.start_xy_m
         self.start_heading_deg = (start_heading_deg if start_heading_deg is not None
                                   else spec.start_heading_deg)
@@ -104,6 +229,18 @@ class LocalRobot(Robot):
                 f"robot {self.name}: the base at {self.base_url} does not answer: {exc}") from exc
         pose = self.base.pose
         self._origin = (pose.x_mm, pose.y_mm, pose.th_deg)
+        try:
+            if self.servo is None and self.servo_url is not None:
+                calibration = self.servo_calibration
+                if calibration is None:
+                    calibration = servo_table(self.spec)
+                self.servo = ServoPart(self.servo_url, calibration, self.clock)
+            if self.rssi is None and self.rssi_url is not None:
+                self.rssi = RssiPart(rssi_source_spec(self.rssi_source, self.rssi_url),
+                                     self.clock)
+        except DeviceNotResponding as exc:
+            self.close()
+            raise DeviceNotResponding(f"robot {self.name}: {exc}") from exc
 
     def close(self) -> None:
         self.stop()
@@ -139,7 +276,8 @@ class LocalRobot(Robot):
             "start_xy_m": list(self.start_xy_m), "start_heading_deg": self.start_heading_deg,
             "antenna": self.spec.antenna.__dict__,
             "servo": self.spec.servo.__dict__ if self.spec.servo else None,
-            "rssi_source": self.spec.rssi_source if self.rssi is not None else None,
+            "rssi_source": self.rssi_source if self.rssi is not None else None,
+            "servo_url": self.servo_url, "rssi_url": self.rssi_url,
         }
 
     # ---- state -----------------------------------------------------------------------------

@@ -11,10 +11,13 @@ ends, every robot is told to stop.
 
 from __future__ import annotations
 
+import bisect
+import logging
 import math
 import signal
 import sys
 import threading
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +44,7 @@ from daq.store.documents import (
 from daq.store.journal import JOURNAL_NAME, JournalDiskFull, JournalError, JournalWriter
 
 POLL_S = 0.05  # control-loop period of the runner (clock seconds)
+POSE_HISTORY = 4096  # poses kept per robot to place samples between polls
 MAX_ATTEMPTS = 5  # a step failing this often (with healthy robots) ends the run
 
 RSSI_KEYS: dict[str, DataKey] = {
@@ -165,9 +169,12 @@ class RunEngine:
         self._seq: dict[str, int] = {}
         self._servo_deg: dict[str, float | None] = {}
         self._last_pose: dict[str, RobotPose] = {}
+        self._history: dict[str, deque[RobotPose]] = {n: deque(maxlen=POSE_HISTORY)
+                                                      for n in self.robots}
         self._distance_m: dict[str, float] = {name: 0.0 for name in self.robots}
         self._write_lock = threading.Lock()
         self._cancel = threading.Event()  # set when one robot's action failed mid-step
+        self._robots_closed = False
         self.n_rssi = 0
 
     # ---- operator requests -----------------------------------------------------------------
@@ -220,7 +227,10 @@ class RunEngine:
         return out
 
     def _open_journal(self) -> None:
-        self.run_dir.mkdir(parents=True, exist_ok=False)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if (self.run_dir / JOURNAL_NAME).exists():
+            raise JournalError(f"{self.run_dir} already holds a journal; a run never appends "
+                               f"to another run's journal")
         self._journal = JournalWriter(self.run_dir / JOURNAL_NAME,
                                       fsync_interval_s=self.fsync_interval_s)
         summary = summarize(self.spec, self.steps)
@@ -243,9 +253,33 @@ class RunEngine:
         self._journal.checkpoint()
 
     # ---- the run -----------------------------------------------------------------------------
+    def _attach_log(self) -> logging.Handler:
+        """Driver warnings of this run go to `<run_dir>/run.log` (not over the progress bar)."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(self.run_dir / "run.log", encoding="utf-8")
+        handler.setLevel(logging.INFO)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        logging.getLogger("daq").addHandler(handler)
+        return handler
+
     def run(self) -> RunResult:
         """Connect, execute every step not skipped, and end with a stop document."""
         self._connect_all()
+        try:
+            log_handler = self._attach_log()
+        except OSError:
+            self._close_all()
+            raise
+        try:
+            return self._run_connected()
+        except BaseException:
+            self._close_all()
+            raise
+        finally:
+            logging.getLogger("daq").removeHandler(log_handler)
+            log_handler.close()
+
+    def _run_connected(self) -> RunResult:
         previous_handler = None
         if self.handle_signals and threading.current_thread() is threading.main_thread():
             previous_handler = signal.signal(signal.SIGINT, self._on_sigint)
@@ -335,6 +369,9 @@ class RunEngine:
             robot.stop()
 
     def _close_all(self) -> None:
+        if self._robots_closed:
+            return
+        self._robots_closed = True
         for robot in self.robots.values():
             robot.close()
 
@@ -489,7 +526,23 @@ class RunEngine:
         if last is not None:
             self._distance_m[name] += math.dist(last.xy_m, pose.xy_m)
         self._last_pose[name] = pose
+        self._history[name].append(pose)
         return pose
+
+    def _pose_at(self, name: str, t_s: float) -> RobotPose:
+        """The robot's pose at `t_s`, linearly interpolated between tracked poses."""
+        history = self._history[name]
+        if not history or t_s >= history[-1].t_s:
+            return self._track(name)
+        times = [p.t_s for p in history]
+        i = bisect.bisect_left(times, t_s)
+        if i == 0:
+            return history[0]
+        a, b = history[i - 1], history[i]
+        f = 0.0 if b.t_s <= a.t_s else (t_s - a.t_s) / (b.t_s - a.t_s)
+        turn = ((b.heading_deg - a.heading_deg + 180.0) % 360.0) - 180.0
+        heading = ((a.heading_deg + f * turn + 180.0) % 360.0) - 180.0
+        return RobotPose(a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m), heading, t_s)
 
     def _attempt(self, step: Step, attempt: int) -> int:
         speed = self.spec.plan.speed_m_s
@@ -545,7 +598,7 @@ class RunEngine:
     def _sample_row(self, sample: RssiSample, step: Step) -> dict[str, Any]:
         spec = self.spec
         rx = spec.rx_robot
-        rx_pose = self._track(rx.name)
+        rx_pose = self._pose_at(rx.name, sample.t_s)
         row: dict[str, Any] = {
             "rssi_dbm": sample.rssi_dbm if not math.isnan(sample.rssi_dbm) else None,
             "rx_x_m": rx_pose.x_m, "rx_y_m": rx_pose.y_m, "rx_heading_deg": rx_pose.heading_deg,
@@ -558,7 +611,7 @@ class RunEngine:
         }
         tx_robot = spec.tx_robot
         if tx_robot is not None:
-            tx_pose = self._track(tx_robot.name)
+            tx_pose = self._pose_at(tx_robot.name, sample.t_s)
             row.update({"tx_x_m": tx_pose.x_m, "tx_y_m": tx_pose.y_m,
                         "tx_heading_deg": tx_pose.heading_deg,
                         "tx_z_m": tx_robot.antenna.height_m, "tx_id": tx_robot.name,
@@ -633,6 +686,8 @@ class RunEngine:
         last_sample_s = self.clock.now()
         try:
             while not done.is_set():
+                for name in legs:
+                    self._track(name)
                 samples = rx.read_rssi()
                 if samples:
                     last_sample_s = self.clock.now()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import sys
 
 import click
@@ -68,6 +69,11 @@ def plan(file: str, as_json: bool, limit: int) -> None:
                   f"{_duration(summary.duration_s)} at {spec.plan.speed_m_s:g} m/s")
 
 
+def _quiet_console_logging() -> None:
+    """Driver warnings go to the run's run.log, not over the progress display."""
+    logging.getLogger("daq").addHandler(logging.NullHandler())
+
+
 def _report(result: object) -> None:
     from daq.campaign.runner import RunResult
 
@@ -105,6 +111,7 @@ def run(file: str, out: str, sim: bool, time_scale: float, seed: int | None, no_
 
     if time_scale <= 0:
         raise click.BadParameter(f"must be > 0, got {time_scale}", param_hint="--time-scale")
+    _quiet_console_logging()
     try:
         result = run_campaign(file, out, sim=sim, time_scale=time_scale, seed=seed,
                               progress=not no_progress, notes=notes)
@@ -124,6 +131,7 @@ def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress
     """Continue the interrupted run in RUN_DIR: a new run that redoes the steps not done."""
     from daq.campaign.launch import resume_campaign
 
+    _quiet_console_logging()
     try:
         result = resume_campaign(run_dir, sim=sim, time_scale=time_scale,
                                  progress=not no_progress)

@@ -1,0 +1,129 @@
+"""Start a campaign run (on the file's device URLs or on simulators) and resume interrupted ones."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from daq.campaign.plans import expand
+from daq.campaign.progress import RichProgress, RunProgress
+from daq.campaign.robot import Robot
+from daq.campaign.robots import LocalRobot
+from daq.campaign.runner import RunEngine, RunResult
+from daq.campaign.simulate import WorldProcess
+from daq.campaign.spec import CampaignSpec, SpecError, load_campaign, parse_campaign
+from daq.clock import RealClock
+from daq.store.export import run_chain
+
+
+def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
+            start_poses: dict[str, tuple[float, float, float]]) -> dict[str, Robot]:
+    robots: dict[str, Robot] = {}
+    for name, robot in spec.robots.items():
+        device = (urls or {}).get(name, {})
+        if urls is None and robot.base_url is None:
+            raise SpecError(f"{spec.source}: robots.{name}.base.url is needed to run without --sim")
+        pose = start_poses.get(name)
+        local = LocalRobot(
+            robot, clock=clock, base_url=device.get("base", robot.base_url),
+            start_xy_m=(pose[0], pose[1]) if pose else None,
+            start_heading_deg=pose[2] if pose else None,
+            link_timeout_s=spec.suspenders.link_timeout_s)
+        if urls is not None:  # simulated: only what the world serves
+            local.servo_url = device.get("servo")
+            local.rssi_url = device.get("rssi")
+            local.rssi_source = "serial"
+            if robot.role == "rx" and local.rssi_url is None:
+                raise RuntimeError(f"the simulated world gave robot {name} no RSSI sensor")
+        robots[name] = local
+    return robots
+
+
+def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: float,
+             seed: int | None, progress: bool | RunProgress, notes: str, campaign_file: str,
+             resumes: list[str] | None = None, skip: list[str] | None = None,
+             start_poses: dict[str, tuple[float, float, float]] | None = None,
+             handle_signals: bool = True) -> RunResult:
+    steps = expand(spec)
+    clock = RealClock(time_scale if sim else 1.0)
+    start_poses = dict(start_poses or {})
+    world: WorldProcess | None = None
+    urls = None
+    if sim:
+        base_dir = Path(campaign_file).parent
+        world = WorldProcess(campaign_file, time_scale=time_scale, seed=seed,
+                             start_poses=start_poses or None, campaign_text=spec.yaml_text,
+                             base_dir=base_dir)
+        urls = world.start()
+    try:
+        robots = _robots(spec, clock, urls, start_poses)
+        if isinstance(progress, RunProgress):
+            sink = progress
+        else:
+            sink = RichProgress() if progress else RunProgress()
+        engine = RunEngine(
+            spec, robots, runs_root=out, clock=clock, steps=steps, resumes=resumes or [],
+            skip_step_ids=skip or [], progress=sink, handle_signals=handle_signals,
+            campaign_file=str(Path(campaign_file).resolve()),
+            start_extra={"sim": sim, "seed": spec.sim.seed if seed is None else seed,
+                         "notes_operator": notes, "device_urls": urls or {}})
+        return engine.run()
+    finally:
+        if world is not None:
+            world.stop()
+
+
+def run_campaign(file: str | Path, out: str | Path, *, sim: bool = False,
+                 time_scale: float = 1.0, seed: int | None = None,
+                 progress: bool | RunProgress = True, notes: str = "",
+                 handle_signals: bool = True) -> RunResult:
+    """Validate `file`, then run it into `out/<uid>/` (on simulators when `sim`)."""
+    spec = load_campaign(file)
+    return _execute(spec, out, sim=sim, time_scale=time_scale, seed=seed, progress=progress,
+                    notes=notes, campaign_file=str(file), handle_signals=handle_signals)
+
+
+def _last_poses(chain: list[Any]) -> dict[str, tuple[float, float, float]]:
+    """Each robot's last journaled pose (m, m, degrees) over a chain of runs."""
+    poses: dict[str, tuple[float, float, float]] = {}
+    for journal in chain:
+        for event in journal.events("pose"):
+            d = event["data"]
+            if all(isinstance(d.get(k), (int, float)) for k in ("x_m", "y_m", "heading_deg")):
+                poses[d["robot"]] = (float(d["x_m"]), float(d["y_m"]), float(d["heading_deg"]))
+    return {k: v for k, v in poses.items() if all(math.isfinite(x) for x in v)}
+
+
+def resume_campaign(run_dir: str | Path, *, sim: bool | None = None,
+                    time_scale: float | None = None, progress: bool | RunProgress = True,
+                    handle_signals: bool = True) -> RunResult:
+    """A new run continuing `run_dir`: skips every step done in it (or in the runs it resumes).
+
+    The robots are assumed to stand where the interrupted run last saw them.
+    """
+    run_dir = Path(run_dir)
+    chain = run_chain(run_dir)
+    latest = max(chain, key=lambda j: float(j.start["time"]))
+    if latest.path.parent.resolve() != run_dir.resolve():
+        raise ValueError(f"{run_dir} was already resumed by {latest.uid}; resume that run instead")
+    start = latest.start
+    if latest.complete and latest.stop is not None and latest.stop["exit_status"] == "success":
+        raise ValueError(f"{run_dir}: run {latest.uid} completed every step; nothing to resume")
+    campaign_file = start.get("campaign_file") or str(run_dir / "campaign.yaml")
+    spec = parse_campaign(start["campaign_yaml"], source=campaign_file,
+                          base_dir=Path(campaign_file).parent)
+    steps = expand(spec)
+    planned = [s.step_id for s in steps]
+    if planned != list(start.get("step_ids", planned)):
+        raise ValueError(f"{run_dir}: the campaign expands to different steps than the run "
+                         f"recorded; the plan code or its inputs changed")
+    done: list[str] = []
+    for journal in chain:
+        done.extend(journal.done_step_ids())
+    use_sim = bool(start.get("sim", False)) if sim is None else sim
+    scale = float(start.get("time_scale", 1.0)) if time_scale is None else time_scale
+    return _execute(spec, run_dir.parent, sim=use_sim, time_scale=scale, seed=start.get("seed"),
+                    progress=progress, notes=f"resumes {latest.uid}",
+                    campaign_file=campaign_file, resumes=[latest.uid], skip=done,
+                    start_poses=_last_poses(chain), handle_signals=handle_signals)
