@@ -1,0 +1,190 @@
+"""The driver against our simulator over a real pty and over TCP (one fixture, both links)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from daq.devices.pioneer import LinkLost, NoRobotResponding, Pioneer
+from daq.protocols.p2os import (
+    Cmd,
+    EncoderPacket,
+    GyroPacket,
+    SimStatPacket,
+    Sip,
+    encode_command,
+)
+from daq.transport import open_transport
+
+from .conftest import SimRobot, serve
+
+
+def wait_until(predicate, timeout_s: float = 5.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.005)
+
+
+def test_handshake_identity_config_enable_and_close(sim: SimRobot) -> None:
+    robot = Pioneer.open(sim.url, clock=sim.clock())
+    assert robot.identity is not None
+    assert (robot.identity.robot_class, robot.identity.subclass) == ("Pioneer", "p3at")
+    assert robot.config is not None and robot.config.serial_num == "SIM"
+    assert robot.dist_conv_factor == 0.465
+    robot.wait_for(Sip, timeout_s=1.0)
+    wait_until(lambda: robot.motors_enabled)
+    assert robot.battery_v is not None and robot.battery_v > 10
+    assert sim.snapshot()["connected"]
+    robot.close()
+    wait_until(lambda: not sim.snapshot()["connected"])
+    assert robot.decoder_stats.bad_checksum == 0
+
+
+def test_drive_and_rotate_land_on_target(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        pose = robot.drive_distance(1000, speed_mm_s=400)
+        assert pose.x_mm == pytest.approx(1000, abs=15)
+        assert abs(pose.y_mm) < 5 and abs(pose.th_deg) < 1
+        pose = robot.rotate(90, rot_speed_deg_s=45)
+        assert pose.th_deg == pytest.approx(90, abs=1.5)
+        pose = robot.drive_distance(-300)  # backwards, facing +Y
+        assert pose.x_mm == pytest.approx(1000, abs=20) and pose.y_mm == pytest.approx(-300, abs=15)
+        odo = sim.snapshot()["odometry_pose"]
+        assert robot.pose.x_mm == pytest.approx(odo[0], abs=1) and robot.pose.y_mm == pytest.approx(odo[1], abs=1)
+    assert not sim.snapshot()["motors_enabled"]
+
+
+def test_long_drive_across_the_15_bit_wrap(sim: SimRobot) -> None:
+    robot_sim = serve(sim.kind, time_scale=25.0, seed=2)
+    try:
+        with Pioneer.open(robot_sim.url, clock=robot_sim.clock()) as robot:
+            robot.set_limits(max_velocity_mm_s=1500, accel_mm_s2=1500, decel_mm_s2=1500)
+            robot.set_velocity(1200)
+            # p3at positions wrap every 32768 × 0.465 mm ≈ 15.2 m
+            wait_until(lambda: robot.pose.x_mm > 16500, timeout_s=20)
+            robot.stop()
+            robot.wait_for(Sip)
+            wait_until(lambda: robot_sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=5)
+            robot.wait_for(Sip)
+            robot.wait_for(Sip)
+            odo_x, odo_y, _ = robot_sim.snapshot()["odometry_pose"]  # type: ignore[misc]
+            assert odo_x > 15300
+            assert robot.pose.x_mm == pytest.approx(odo_x, abs=1.0)
+            assert robot.pose.y_mm == pytest.approx(odo_y, abs=1.0)
+            assert robot.decoder_stats.bad_checksum == 0
+    finally:
+        robot_sim.server.stop()
+
+
+def test_watchdog_stops_a_frozen_driver_and_setpoints_resume(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.set_velocity(300)
+        wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"][0] > 250)  # type: ignore[index]
+        with robot._write_lock:  # the driver is frozen: nothing reaches the robot
+            wait_until(lambda: sim.snapshot()["watchdog_tripped"], timeout_s=5)
+            wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=5)
+        # thawed: the first thing out is the velocity setpoint again, and the robot drives on
+        wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"][0] > 250)  # type: ignore[index]
+        assert not sim.snapshot()["watchdog_tripped"]
+
+
+def test_idle_driver_keeps_a_set_velocity_alive(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.set_velocity(200)
+        start = robot.clock.now()
+        while robot.clock.now() - start < 10.0:  # 10 simulated seconds without API calls
+            time.sleep(0.05)
+            assert not sim.snapshot()["watchdog_tripped"]
+        times = [t for t, _ in robot.sent if t >= start]
+        assert max(b - a for a, b in zip(times, times[1:])) < 0.5 + 0.25
+        assert sim.snapshot()["wheel_velocities_mm_s"][0] == pytest.approx(200, abs=1)  # type: ignore[index]
+
+
+def test_streams_encoder_gyro_and_simstat(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        got: list[object] = []
+        robot.subscribe(EncoderPacket, lambda p, t: got.append(p))
+        robot.request_encoder_packets()
+        robot.request_gyro_packets()
+        assert isinstance(robot.wait_for(EncoderPacket), EncoderPacket)
+        gyro = robot.wait_for(GyroPacket)
+        assert isinstance(gyro, GyroPacket) and gyro.readings
+        robot.sim_set_pose(1000, 2000, 45)
+        robot.request_sim_stat(1)
+        stat = robot.wait_for(SimStatPacket, timeout_s=2.0)
+        assert isinstance(stat, SimStatPacket)
+        assert (stat.true_x_mm, stat.true_y_mm, stat.true_th_deg) == (1000, 2000, 45)
+        assert got
+
+
+def test_reset_odometry_rebaselines(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.drive_distance(500)
+        robot.reset_odometry()
+        assert abs(robot.pose.x_mm) < 1 and abs(robot.pose.y_mm) < 1
+        robot.drive_distance(200)
+        assert robot.pose.x_mm == pytest.approx(200, abs=15)
+
+
+def test_link_loss_detected_then_reconnect(sim: SimRobot) -> None:
+    robot = Pioneer.open(sim.url, clock=sim.clock(), link_timeout_s=3.0)
+    try:
+        robot.wait_for(Sip)
+        with sim.server.lock:  # the robot goes silent
+            wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
+            wait_until(lambda: robot.link_lost, timeout_s=3)
+        with pytest.raises(LinkLost):
+            robot.set_velocity(100)
+        robot.reconnect()
+        assert robot.connected and not robot.link_lost
+        robot.drive_distance(100)
+    finally:
+        robot.close()
+
+
+def test_link_loss_when_the_simulator_goes_away(sim: SimRobot) -> None:
+    robot = Pioneer.open(sim.url, clock=sim.clock(), link_timeout_s=2.0)
+    robot.wait_for(Sip)
+    sim.server.stop()
+    wait_until(lambda: robot.link_lost, timeout_s=3)
+    with pytest.raises(LinkLost):
+        robot.wait_for(Sip)
+    robot.close()
+
+
+def test_recovery_when_the_robot_was_left_open() -> None:
+    sim = serve("pty", seed=3)
+    try:
+        crashed = open_transport(sim.url)
+        for packet in (encode_command(0), encode_command(1), encode_command(2)):
+            crashed.write(packet)
+            time.sleep(0.05)
+        crashed.write(encode_command(Cmd.OPEN, 1))
+        wait_until(lambda: sim.snapshot()["connected"])
+        crashed.close()  # the client dies without CLOSE; the robot keeps streaming SIPs
+        robot = Pioneer.open(sim.url, clock=sim.clock())
+        sent = [p for _, p in robot.sent]
+        assert encode_command(Cmd.CLOSE, 1) in sent[:sent.index(encode_command(Cmd.OPEN, 1))]
+        assert robot.drive_distance(100).x_mm == pytest.approx(100, abs=10)
+        robot.close()
+    finally:
+        sim.server.stop()
+
+
+def test_nothing_answering_fails_in_bounded_time_naming_port_and_baud() -> None:
+    from daq.clock import RealClock
+    from daq.transport import open_pty_pair
+
+    master, slave = open_pty_pair()
+    clock = RealClock(10.0)
+    try:
+        with pytest.raises(NoRobotResponding, match=f"no robot responding on {slave}\\?baud=9600 at 9600 baud"):
+            Pioneer.open(f"{slave}?baud=9600", clock=clock)
+        assert 5.5 <= clock.now() <= 9.0  # ARIA gives up after ≈ 6.4 s
+        sent = master.read(65536, timeout_s=0.1)
+        assert sent.count(encode_command(0)) == 6
+    finally:
+        master.close()
