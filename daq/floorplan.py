@@ -190,7 +190,9 @@ class FloorPlan:
         pts = np.column_stack([gx.ravel(), gy.ravel()])
         out = np.zeros(len(pts))
         for poly, att in self.polygons():
-            out += att * point_in_polygon(poly, pts)
+            lo, hi = poly.min(axis=0), poly.max(axis=0)
+            box = np.all((pts >= lo) & (pts <= hi), axis=1)
+            out[box] += att * point_in_polygon(poly, pts[box])
         if self.decay_grid is not None:
             out += _grid_lookup(self.decay_grid, pts)
         return out.reshape(ny, nx)

@@ -2,7 +2,8 @@
 
 The sensor's clock (`dev_us`) is mapped to host time by fitting t_host ≈ a + b·t_dev on the
 lower envelope of arrival delays (`DeviceClockFit`): the smallest delays are the ones least
-inflated by buffering, so the fit follows them.
+inflated by buffering, so the fit follows them. Line-protocol samples carry the fitted time
+in `t_s` and the arrival time in `t_host_ns`.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ class SerialReader:
             for r, raw in self._line.feed(chunk):
                 self.clock_fit.add(r.dev_us * 1e-6, t)
                 out.append(RssiSample(
-                    t_s=t, rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
+                    t_s=self.clock_fit.host_time(r.dev_us * 1e-6), rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
                     noise_dbm=r.noise_dbm, channel_mhz=_channel_mhz(r.channel), tx_mac=r.src_mac, seq=r.seq,
                     t_dev_us=r.dev_us, raw=raw.decode("ascii", "replace").rstrip("\n")))
         elif self.fmt == "multispin":

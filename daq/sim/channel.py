@@ -43,6 +43,9 @@ from daq.sim.channel_shadowing import (
 )
 
 
+MAX_FIELD_CELLS = 1024 * 1024
+
+
 class ChannelConfigError(ValueError):
     """A channel configuration that cannot be used; the message names the key."""
 
@@ -190,6 +193,10 @@ class ChannelWorld:
             xmin, ymin, xmax, ymax = self.plan.bounds_m
             margin = 2 * p.shadowing_xc_m
             shape = (int(np.ceil((ymax - ymin + 2 * margin) / cell)), int(np.ceil((xmax - xmin + 2 * margin) / cell)))
+            if shape[0] * shape[1] > MAX_FIELD_CELLS:
+                raise ChannelConfigError(
+                    f"shadowing field of {shape[1]} x {shape[0]} cells ({cell:g} m) is too large "
+                    f"(max {MAX_FIELD_CELLS}); set channel.shadowing.cell_m larger or use mode: route")
             self._fields[tx_id] = gaussian_field_db(
                 shape, cell, p.shadowing_sigma_db, p.shadowing_xc_m, self.rng("field", tx_id),
                 origin_m=(xmin - margin, ymin - margin))

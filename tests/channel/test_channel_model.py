@@ -195,3 +195,20 @@ def test_stream_matches_statistics_and_config_errors(tmp_path) -> None:
     s = w.stream()
     vals = [s.sample(np.array([0, 0, 1.5]), np.array([x, 5, 0.27]))[1] for x in (2.0, 2.0, 8.0)]
     assert vals[0] == vals[1]
+
+
+def test_field_mode_gives_the_same_shadowing_where_routes_cross() -> None:
+    plan = FloorPlan.from_mapping({"name": "f", "bounds_m": [0, 0, 20, 20]}, source="t")
+    params = ChannelParams(shadowing_mode="field", shadowing_sigma_db=4.0, nakagami_m=None,
+                           quantize=False, sensitivity_dbm=None)
+    x = np.linspace(1, 19, 181)
+    route = pd.DataFrame({"rx_x_m": np.concatenate([x, np.full_like(x, 10.0)]),
+                          "rx_y_m": np.concatenate([np.full_like(x, 10.0), x]),
+                          "tx_x_m": 0.0, "tx_y_m": 0.0, "route": ["h"] * 181 + ["v"] * 181})
+    t = ChannelWorld(params, plan, seed=2).simulate_table(route)
+    h = t[(t["route"] == "h") & np.isclose(t["rx_x_m"], 10.0)]["shadowing_db"].iloc[0]
+    v = t[(t["route"] == "v") & np.isclose(t["rx_y_m"], 10.0)]["shadowing_db"].iloc[0]
+    assert h == pytest.approx(v) and t["shadowing_db"].std() > 0.5
+    big = FloorPlan.from_mapping({"name": "big", "bounds_m": [0, 0, 5000, 5000]}, source="t")
+    with pytest.raises(ChannelConfigError, match="too large"):
+        ChannelWorld(params, big, seed=2).simulate_table(route)

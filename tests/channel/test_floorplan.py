@@ -118,3 +118,21 @@ def test_convex_clipping_agrees_with_parity_crossings() -> None:
     assert (ref > 0).mean() > 0.2
     np.testing.assert_allclose(_clip_convex(quad, a, b), ref, atol=1e-9)
     np.testing.assert_allclose(_clip_convex(quad[::-1].copy(), a, b), ref, atol=1e-9)
+
+
+def test_rasterized_plan_integrates_like_the_polygons() -> None:
+    from daq.floorplan import DecayGrid, grid_line_integral
+
+    plan = FloorPlan.from_mapping(PLAN, source="t")
+    cell = 0.02
+    grid = DecayGrid((0.0, 0.0), cell, plan.rasterize(cell, (0.0, 0.0), (750, 1000)))
+    rng = np.random.default_rng(1)
+    a = rng.uniform([0, 0], [20, 15], (200, 2))
+    b = rng.uniform([0, 0], [20, 15], (200, 2))
+    exact = plan.attenuation_db(a, b)
+    approx = grid_line_integral(grid, a, b)
+    assert (exact > 0).sum() > 50
+    # at most a cell diagonal misassigned at each of the 2 boundary crossings of each polygon
+    bound = 2 * (30.0 + 20.0) * cell * np.sqrt(2)
+    err = np.abs(exact - approx)
+    assert np.max(err) < bound and np.median(err[exact > 0]) < bound / 4

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import struct
 
@@ -118,12 +119,15 @@ def s8(v: int) -> bytes:
 
 def test_three_chain_twin() -> None:
     chains = [(-89, 0), (-83, 1), (-89, 2)]
-    ns = [[(0, struct.pack("<Q", 89665551)), (1, b"\x10"), (3, struct.pack("<HH", 2462, 0xA0)),
+    ns = [[(0, struct.pack("<Q", 89665551)), (1, b"\x10"), (2, b"\x0c"), (3, struct.pack("<HH", 2462, 0xA0)),
            (5, s8(-82)), (14, b"\0\0")]]
     ns += [[(5, s8(v)), (11, bytes([a]))] for v, a in chains]
     buf = build(ns)
     rt = parse_radiotap(buf)
-    assert rt.length == 48 and len(rt.present) == 4
+    assert rt.length == 48 and rt.present == (0xA000402F, 0xA0000820, 0xA0000820, 0x00000820)
+    assert buf[38] == (-82) & 0xFF and buf[42:48] == bytes([(-89) & 0xFF, 0, (-83) & 0xFF, 1, (-89) & 0xFF, 2])
+    total_dbm = 10 * math.log10(sum(10 ** (v / 10) for v, _ in chains))
+    assert round(total_dbm, 1) == -81.2
     assert rt.tsft_us == 89665551 and rt.channel_mhz == 2462 and rt.signal_dbm == -82
     assert rt.chains == ((0, -89), (1, -83), (2, -89)) and rt.chains_dbm == (-89, -83, -89)
     assert rt.antenna is None
@@ -195,6 +199,14 @@ def test_data_pad_and_four_address_frames() -> None:
     assert decode_beacon(udp_in_dot11(parse_dot11(padded, data_pad=True)).payload).seq == 5
     with pytest.raises(Dot11Error):
         parse_dot11(plain[:20])
+
+
+def test_big_endian_nanosecond_pcap() -> None:
+    rec = b"\x00\x00\x08\x00\x00\x00\x00\x00"
+    data = struct.pack(">IHHiIII", 0xA1B23C4D, 2, 4, 0, 0, 65535, 127)
+    data += struct.pack(">IIII", 10, 500_000_000, len(rec), len(rec)) + rec
+    (r,) = list(iter_pcap(data))
+    assert r.t_s == 10.5 and r.data == rec and parse_radiotap(r.data).length == 8
 
 
 def test_pcap_writer_round_trip() -> None:
