@@ -3,7 +3,7 @@
 Prior α ~ N(0, R), R = diag(σ)·S·diag(σ), S_ij = exp(−‖ξ_i − ξ_j‖/ζ) (ξ: cell centres, m).
 Posterior Σ = (ΨᵀΨ/σ0² + R⁻¹)⁻¹, α̂ = ΣΨᵀỹ/σ0², computed in the measurement space (Woodbury):
 C = ΨRΨᵀ + σ0²I = LLᵀ, α̂ = RΨᵀC⁻¹ỹ, diag Σ = σ² − colsum((L⁻¹ΨR)²), so the cost per iteration is
-O(nnz(Ψ)·n + M²·n + M³) and no n×n inverse is formed. EM (Eqs. 5.17–5.19):
+O(nnz(Ψ)·n + M²·n + M³) and no n×n inverse is formed (when M ≥ n, the cell-space form). EM (Eqs. 5.17–5.19):
 σ0² ← (tr(ΨΣΨᵀ) + ‖ỹ − Ψα̂‖²)/M,  σ_k² ← Σ_kk + α̂_k².
 """
 
@@ -117,6 +117,18 @@ def posterior_direct(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense:
     return Posterior(mean, np.diag(cov).copy(), float(np.trace(psi @ cov @ psi.T)), y - psi @ mean)
 
 
+def _posterior_direct_fast(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_inv: np.ndarray, noise_var: float) -> Posterior:
+    """Eq. 5.15 in the cell space (used when M ≥ n): Σ⁻¹ = ΨᵀΨ/σ0² + diag(1/σ)·S⁻¹·diag(1/σ)."""
+    prec = psi.T @ psi / noise_var + s_inv / np.outer(sigma, sigma)
+    lower = sla.cholesky(0.5 * (prec + prec.T), lower=True)
+    mean = sla.cho_solve((lower, True), psi.T @ y / noise_var)
+    linv = sla.solve_triangular(lower, np.eye(lower.shape[0]), lower=True)
+    variance = np.einsum("ij,ij->j", linv, linv)
+    pl = psi @ linv.T
+    trace_term = float(np.einsum("ij,ij->", pl, pl))
+    return Posterior(mean, variance, trace_term, y - psi @ mean)
+
+
 @dataclass
 class BCSResult:
     alpha: np.ndarray
@@ -166,7 +178,16 @@ def bcs_reconstruct(
     m = y.size
     converged = False
     it = 0
-    post = posterior_woodbury(psi_u, y, sigma, corr, noise_var)
+    direct = m >= cells.size and noise_var > 0
+    s_inv = np.linalg.inv(corr.to_dense()) if direct else None
+    psi_dense = psi_u.toarray() if direct else None
+
+    def posterior(sig: np.ndarray, nv: float) -> Posterior:
+        if s_inv is None or nv <= 0:
+            return posterior_woodbury(psi_u, y, sig, corr, nv)
+        return _posterior_direct_fast(psi_dense, y, sig, s_inv, nv)  # type: ignore[arg-type]
+
+    post = posterior(sigma, noise_var)
     for it in range(1, max_iter + 1):
         if update == "em":
             new_sigma = np.sqrt(post.variance + post.mean**2)
@@ -182,7 +203,7 @@ def bcs_reconstruct(
         active = ~floored & (sigma > floor)
         change = float(np.max(np.abs(np.log(new_sigma[active] / sigma[active])))) if active.any() else 0.0
         sigma = new_sigma
-        post = posterior_woodbury(psi_u, y, sigma, corr, noise_var)
+        post = posterior(sigma, noise_var)
         if change < tol:
             converged = True
             break
@@ -195,7 +216,8 @@ def bcs_reconstruct(
     info = {
         "method": "bcs", "update": update, "iterations": it, "converged": converged, "zeta_m": zeta_m,
         "sigma0_db": float(np.sqrt(noise_var)), "n_unknown": int(cells.size),
-        "s_dense": corr.dense is not None, "solve_s": time.perf_counter() - t0,
+        "s_dense": corr.dense is not None, "form": "direct" if direct else "woodbury",
+        "solve_s": time.perf_counter() - t0,
     }
     return BCSResult(alpha, variance, float(np.sqrt(noise_var)), sigma_full, converged, it, info)
 

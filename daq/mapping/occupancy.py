@@ -1,9 +1,9 @@
 """Laser occupancy grids with known poses (log-odds), ROS map_server maps (PGM + YAML), CARMEN logs.
 
 Log-odds ϑ_k = ln(p/(1−p)), prior ½ (ϑ_0 = 0); per scan ϑ_k += l_inv(k) − ϑ_0 for the cells in the
-scan's footprint (S. Thrun, W. Burgard, D. Fox, Probabilistic Robotics, ch. 9). Inverse sensor
-model: cells a beam crosses before r − t_o/2 get l_free = ln(0.4/0.6); cells within ±t_o/2 of the
-end point get l_occ = ln(0.7/0.3) if r < r_max; nothing beyond. Beams are traced with the same
+scan's footprint (S. Thrun, W. Burgard, D. Fox, Probabilistic Robotics, ch. 9, Table 9.2). Inverse
+sensor model, by the distance of the cell centre along the beam: before r − t_o/2 l_free =
+ln(0.4/0.6); within ±t_o/2 of the end point l_occ = ln(0.7/0.3) if r < r_max; nothing beyond. Beams are traced with the same
 Siddon tracer and grid as Ψ. Index sets: I_f (ϑ ≤ −ϑ_th), I_o (ϑ ≥ ϑ_th), I_u (the rest).
 """
 
@@ -52,30 +52,35 @@ class OccupancyGrid:
         self, pose_xy_m: np.ndarray, heading_rad: float, ranges_m: np.ndarray, angles_rad: np.ndarray,
         *, r_max_m: float, t_o_m: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(cells, l_inv) of one scan: each footprint cell once (occupied wins over free)."""
+        """(cells, l_inv) of one scan: each footprint cell once (occupied wins over free).
+
+        A crossed cell whose centre lies nearer than r − t_o/2 is free; one whose centre is within
+        ±t_o/2 of the end point is occupied (only if r < r_max); the end-point cell is occupied.
+        """
         t_o = self.grid.cell_m if t_o_m is None else float(t_o_m)
         r = np.asarray(ranges_m, dtype=float)
         ang = heading_rad + np.asarray(angles_rad, dtype=float)
         valid = np.isfinite(r) & (r > 0)
         r, ang = r[valid], ang[valid]
         hit = r < r_max_m
-        reach = np.where(hit, np.maximum(r - t_o / 2.0, 0.0), r_max_m)
+        reach = np.where(hit, r + t_o / 2.0, r_max_m)
         u = np.column_stack([np.cos(ang), np.sin(ang)])
-        p0 = np.broadcast_to(np.asarray(pose_xy_m, float), u.shape)
-        free_psi = ray_matrix(p0, p0 + reach[:, None] * u, self.grid)
-        free_cells = np.unique(free_psi.indices)
-        occ_cells = np.zeros(0, dtype=np.int64)
+        pose = np.asarray(pose_xy_m, float)
+        p0 = np.broadcast_to(pose, u.shape)
+        traced = ray_matrix(p0, p0 + reach[:, None] * u, self.grid)
+        beam = np.repeat(np.arange(r.size), np.diff(traced.indptr))
+        cells = traced.indices.astype(np.int64)
+        centre_dist = np.linalg.norm(self.grid.cell_centres_m()[cells] - pose, axis=1)
+        free_mask = np.where(hit[beam], centre_dist < r[beam] - t_o / 2.0, centre_dist <= r_max_m)
+        occ_mask = hit[beam] & (np.abs(centre_dist - r[beam]) <= t_o / 2.0)
+        occ_cells = np.unique(cells[occ_mask])
         if hit.any():
-            a = p0[hit] + (r[hit] - t_o / 2.0)[:, None] * u[hit]
-            b = p0[hit] + (r[hit] + t_o / 2.0)[:, None] * u[hit]
-            occ_cells = np.unique(ray_matrix(a, b, self.grid).indices)
-            # an end point exactly at a cell's edge may give no in-cell length; take the end cell too
-            ends = self.grid.cell_of(p0[hit] + r[hit][:, None] * u[hit])
+            ends = self.grid.cell_of(pose + r[hit][:, None] * u[hit])
             occ_cells = np.union1d(occ_cells, ends[ends >= 0])
-        free_cells = np.setdiff1d(free_cells, occ_cells)
-        cells = np.concatenate([free_cells, occ_cells]).astype(np.int64)
+        free_cells = np.setdiff1d(np.unique(cells[free_mask]), occ_cells)
+        out_cells = np.concatenate([free_cells, occ_cells]).astype(np.int64)
         values = np.concatenate([np.full(free_cells.size, L_FREE), np.full(occ_cells.size, L_OCC)])
-        return cells, values
+        return out_cells, values
 
     def update(self, pose_xy_m: np.ndarray, heading_rad: float, ranges_m: np.ndarray, angles_rad: np.ndarray, *, r_max_m: float, t_o_m: float | None = None) -> None:
         """ϑ ← ϑ + l_inv − ϑ_0 on the scan footprint; cells outside it are unchanged."""
