@@ -155,17 +155,21 @@ class RadiotapLiveReader:
     """Frames from a monitor interface via an AF_PACKET raw socket (needs CAP_NET_RAW)."""
 
     def __init__(self, spec: str, iface: str, *, ta: str | None = None, port: int | None = None,
-                 save: str | None = None, clock: Clock) -> None:
+                 save: str | None = None, clock: Clock, sock: socket.socket | None = None) -> None:
+        """`sock`: an already open datagram socket delivering radiotap frames (skips the checks)."""
         self.spec = spec
         self.iface = iface
         self.clock = clock
         self.filter = FrameFilter("radiotap", ta=ta, port=port, iface=iface)
         self.save = Path(save) if save else None
-        self._sock: socket.socket | None = None
+        self._sock: socket.socket | None = sock
         self._save_fh: Any = None
         self._stop = threading.Event()
 
     def open(self) -> None:
+        if self._sock is not None:
+            self._open_save()
+            return
         sys_dir = Path("/sys/class/net", self.iface)
         if not sys_dir.exists():
             raise RssiSourceError(f"{self.spec}: no network interface {self.iface} "
@@ -190,8 +194,14 @@ class RadiotapLiveReader:
             sock.close()
             raise RssiSourceError(f"{self.spec}: cannot bind to {self.iface}: {exc.strerror or exc}") from None
         self._sock = sock
-        if self.save is not None:
-            self._save_fh = open(self.save, "wb")
+        self._open_save()
+
+    def _open_save(self) -> None:
+        if self.save is not None and self._save_fh is None:
+            try:
+                self._save_fh = open(self.save, "wb")
+            except OSError as exc:
+                raise RssiSourceError(f"{self.spec}: cannot write {self.save}: {exc.strerror or exc}") from None
             self._save_fh.write(pcap_file_header())
 
     def close(self) -> None:
@@ -207,18 +217,19 @@ class RadiotapLiveReader:
         if self._sock is None:
             self.open()
         while not self._stop.is_set() and self._sock is not None:
-            ready, _, _ = select.select([self._sock], [], [], 0.2)
-            if not ready:
-                continue
             try:
+                ready, _, _ = select.select([self._sock], [], [], 0.2)
+                if not ready:
+                    continue
                 frame = self._sock.recv(65535)
-            except OSError as exc:
+            except (OSError, ValueError) as exc:  # ValueError: closed by close() from another thread
                 if self._stop.is_set():
                     return
-                raise RssiSourceError(f"{self.spec}: capture failed: {exc.strerror or exc}") from None
+                raise RssiSourceError(f"{self.spec}: capture failed: {getattr(exc, 'strerror', None) or exc}") from None
             t, host_ns, mono_ns = host_times(self.clock)
             if self._save_fh is not None:
                 self._save_fh.write(pcap_record(t, frame))
+                self._save_fh.flush()
             s = self.filter.sample(frame, t, host_ns, mono_ns)
             if s is not None:
                 yield s

@@ -298,3 +298,43 @@ def test_frame_filter_never_raises_on_random_frames(data: bytes) -> None:
     for f in (FrameFilter("pcap"), FrameFilter("pcap", ta="02:00:00:00:00:02")):
         f.sample(frame, 1.0)
         f.sample(data, 1.0)
+
+
+def test_live_radiotap_loop_filters_and_saves_a_replayable_pcap(tmp_path) -> None:
+    import socket as _socket
+
+    from daq.devices.rssi_radiotap import RadiotapLiveReader
+
+    capture, feeder = _socket.socketpair(_socket.AF_UNIX, _socket.SOCK_DGRAM)
+    tx = b"\x02\0\0\0\0\x02"
+    frames = [_radiotap(-40 - k, _data_frame(tx, k, encode_beacon(Beacon(1, 500 + k, k)))) for k in range(3)]
+    frames.insert(1, _radiotap(-90, _data_frame(b"\x02\0\0\0\0\x07", 9, b"other station")))
+    for f in frames:
+        feeder.send(f)
+    saved = tmp_path / "live.pcap"
+    reader = RadiotapLiveReader("radiotap:mon0", "mon0", ta="02:00:00:00:00:02", save=str(saved),
+                                clock=ManualClock(), sock=capture)
+    reader.open()
+    got = _take(reader, 3)
+    reader.close()
+    feeder.close()
+    assert [(s.rssi_dbm, s.tx_id, s.seq, s.iface) for s in got] == [(-40, 1, 500, "mon0"), (-41, 1, 501, "mon0"),
+                                                                     (-42, 1, 502, "mon0")]
+    assert reader.filter.counts["filtered"] == 1
+    offline = open_reader(f"pcap:{saved}?ta=02:00:00:00:00:02")
+    offline.open()
+    assert [s.rssi_dbm for s in offline.samples()] == [-40, -41, -42]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=300))
+def test_text_parsers_raise_only_their_errors(text: str) -> None:
+    from daq.protocols.iw_text import IwTextError, parse_iw_link, parse_station_dump
+    from daq.protocols.procfs_wireless import ProcWirelessError, parse_proc_net_wireless
+
+    for fn, err in ((parse_station_dump, IwTextError), (parse_iw_link, IwTextError),
+                    (parse_proc_net_wireless, ProcWirelessError)):
+        try:
+            fn(text)
+        except err:
+            pass
