@@ -33,8 +33,11 @@ def _parse_hostport(value: str) -> tuple[str, int]:
               show_default=True, help="Subclass announced in SYNC2/CONFIGpac.")
 @click.option("--name", default="daqsim", show_default=True, help="Robot name in SYNC2.")
 @click.option("--no-gyro", is_flag=True, help="Simulate a robot without a gyro (GyroType 0).")
+@click.option("--signed-positions", is_flag=True,
+              help="Send XPOS/YPOS as signed 16-bit words, as AMRISim does (default: 15-bit).")
 def sim_pioneer(tcp: str | None, use_pty: bool, time_scale: float, seed: int,
-                errors_file: str | None, subclass: str, name: str, no_gyro: bool) -> None:
+                errors_file: str | None, subclass: str, name: str, no_gyro: bool,
+                signed_positions: bool) -> None:
     """Serve one simulated Pioneer 3-AT speaking P2OS until killed (SIGINT/SIGTERM).
 
     The first stdout line is the address to connect to: the pty device path with --pty,
@@ -48,7 +51,8 @@ def sim_pioneer(tcp: str | None, use_pty: bool, time_scale: float, seed: int,
         errors = PioneerErrors.from_yaml(errors_file) if errors_file else PioneerErrors()
     except PioneerErrorsError as exc:
         raise click.BadParameter(str(exc), param_hint="--errors") from exc
-    model = PioneerModel(subclass=subclass, name=name, errors=errors, seed=seed, gyro=not no_gyro)
+    model = PioneerModel(subclass=subclass, name=name, errors=errors, seed=seed, gyro=not no_gyro,
+                         signed_positions=signed_positions)
     server = PioneerSimServer(model, clock=RealClock(time_scale))
     stop = threading.Event()
 

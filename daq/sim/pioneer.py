@@ -50,6 +50,7 @@ __all__ = [
     "PioneerModel",
     "PioneerSimServer",
     "PioneerWire",
+    "LinkFaults",
 ]
 
 NOMINAL_TRACK_MM = 2.0 / DIFF_CONV_FACTOR  # ARIA's effective skid-steer track, ≈ 588 mm
@@ -69,6 +70,8 @@ TRANS_VEL_TOP_MM_S = 1500
 ROT_VEL_TOP_DEG_S = 360
 TRANS_ACC_TOP_MM_S2 = 2000
 ROT_ACC_TOP_DEG_S2 = 300
+DEFAULT_BATTERY_V = 13.0
+BATTEST = 250  # AMRISim: set the reported battery voltage in 0.1 V (0 restores the default)
 MOVE_TOLERANCE_MM = 1.0
 HEAD_TOLERANCE_DEG = 0.5
 
@@ -239,6 +242,12 @@ class PioneerModel:
         self.ignored_commands: Counter[int] = Counter()
         self.commands_received = 0
         self.sips_sent = 0
+        self.battery_v = DEFAULT_BATTERY_V
+        self.stop_button = False
+        self.left_stall = False
+        self.right_stall = False
+        self.front_bumpers = 0
+        self.rear_bumpers = 0
         self._t: float | None = None
         # FLASH-like values and their working copies (#88, #89, #93 change the working ones).
         self.ticks_mm = TICKS_MM_DEFAULT[subclass]
@@ -493,6 +502,9 @@ class PioneerModel:
         if c == Cmd.SONAR and v is not None:
             self._sonar_on = v != 0
             return []
+        if c == BATTEST and v is not None:
+            self.battery_v = DEFAULT_BATTERY_V if v == 0 else v / 10.0
+            return []
         if c == Cmd.TICKSMM and v is not None and v > 0:
             self.ticks_mm = v
             return []
@@ -649,7 +661,7 @@ class PioneerModel:
         return (self._v_cmd - half, self._v_cmd + half)
 
     def _control(self, dt: float) -> None:
-        driving = self._motors and not self._watchdog
+        driving = self._motors and not self._watchdog and not self.stop_button
         if self._wheel_mode:
             tl = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vl_set))
             tr = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vr_set))
@@ -792,6 +804,10 @@ class PioneerModel:
         mask = 0xFFFF if self.signed_positions else 0x7FFF
         moving = not self._at_rest() or round(lv) != 0 or round(rv) != 0
         flags = (0x01 if self._motors else 0) | (0x1E if self._sonar_on else 0)
+        if self.stop_button:
+            flags |= 0x20
+        stall = ((0x0001 if self.left_stall else 0) | (0x0100 if self.right_stall else 0)
+                 | (self.rear_bumpers & 0x7F) << 1 | (self.front_bumpers & 0x7F) << 9)
         rotvel = math.degrees((rv - lv) / self._odo_track())
         sonar = tuple((i, SONAR_MAX_RANGE_MM) for i in range(SONAR_COUNT)) if self._sonar_on \
             else ()
@@ -802,8 +818,8 @@ class PioneerModel:
             th_raw=deg_to_th_raw(math.degrees(self._oth)),
             left_vel_mm_s=round(lv),
             right_vel_mm_s=round(rv),
-            battery_v=13.0,
-            stall_bumpers=0,
+            battery_v=round(self.battery_v, 1),
+            stall_bumpers=stall,
             control=0,
             flags=flags,
             compass_deg=0,
@@ -813,7 +829,7 @@ class PioneerModel:
             analog=0,
             digin=0xFF,
             digout=0xFF,
-            battery_x10_v=13.0,
+            battery_x10_v=round(self.battery_v, 1),
             charge_state=0,
             rotvel_deg_s=round(rotvel, 1),
             fault_flags=0,
@@ -837,13 +853,35 @@ class PioneerModel:
         ))
 
 
+@dataclass
+class LinkFaults:
+    """Faults injected on the simulated link, for driver tests (change under the server lock).
+
+    ``mute``: send nothing (link loss; the robot keeps running). ``deaf``: drop everything the
+    client sends (its commands are lost; the watchdog will trip). ``drop_next``/``corrupt_next``:
+    drop, or flip one checksum bit of, the next N outgoing frames. ``hold_until_s``: keep all
+    output until this model time, then send it in one burst (a stalling USB-serial adapter).
+    """
+
+    mute: bool = False
+    deaf: bool = False
+    drop_next: int = 0
+    corrupt_next: int = 0
+    hold_until_s: float | None = None
+    frames_dropped: int = 0
+    frames_corrupted: int = 0
+
+
 class PioneerWire:
-    """Adapts a PioneerModel to the byte-model server: P2OS framing in, frames out."""
+    """Adapts a PioneerModel to the byte-model server: P2OS framing in, frames out, with
+    optional link faults."""
 
     def __init__(self, model: PioneerModel, *, time_scale: float = 1.0) -> None:
         self.model = model
         self.time_scale = time_scale
         self.decoder = CommandDecoder()
+        self.faults = LinkFaults()
+        self._held: list[bytes] = []
 
     @property
     def exit_code(self) -> int | None:
@@ -855,29 +893,60 @@ class PioneerWire:
 
     def on_connect(self, now_s: float, *, persistent_link: bool) -> list[bytes]:
         self.decoder.frames.reset()
-        return self.model.step(now_s)
+        return self._filter(self.model.step(now_s), now_s)
 
     def on_disconnect(self, now_s: float, *, persistent_link: bool) -> None:
         self.model.step(now_s)
         self.decoder.frames.reset()
+        self._held = []
         self.model.drop_client = False
         if not persistent_link:
             self.model.close_connection()
 
     def on_bytes(self, data: bytes, now_s: float) -> list[bytes]:
         out: list[bytes] = []
-        # The inter-byte timeout is a property of the link: measure it in real seconds.
-        for cmd in self.decoder.feed(data, now_s / self.time_scale):
-            out += self.model.handle(cmd, now_s)
+        if not self.faults.deaf:
+            # The inter-byte timeout is a property of the link: measure it in real seconds.
+            for cmd in self.decoder.feed(data, now_s / self.time_scale):
+                out += self.model.handle(cmd, now_s)
         if not out:
             out = self.model.step(now_s)
-        return out
+        return self._filter(out, now_s)
 
     def poll(self, now_s: float) -> list[bytes]:
-        return self.model.step(now_s)
+        return self._filter(self.model.step(now_s), now_s)
 
     def next_due_s(self) -> float | None:
-        return self.model.next_due_s()
+        due = self.model.next_due_s()
+        hold = self.faults.hold_until_s
+        if hold is not None and (due is None or hold < due):
+            return hold
+        return due
+
+    def _filter(self, frames: list[bytes], now_s: float) -> list[bytes]:
+        f = self.faults
+        if f.mute:
+            f.frames_dropped += len(frames)
+            return []
+        out: list[bytes] = []
+        for fr in frames:
+            if f.drop_next > 0:
+                f.drop_next -= 1
+                f.frames_dropped += 1
+                continue
+            if f.corrupt_next > 0:
+                f.corrupt_next -= 1
+                f.frames_corrupted += 1
+                fr = fr[:-1] + bytes((fr[-1] ^ 0x01,))
+            out.append(fr)
+        if f.hold_until_s is not None:
+            if now_s < f.hold_until_s:
+                self._held += out
+                return []
+            f.hold_until_s = None
+            out = self._held + out
+            self._held = []
+        return out
 
 
 class PioneerSimServer:
@@ -902,6 +971,24 @@ class PioneerSimServer:
     @property
     def error(self) -> BaseException | None:
         return self._server.error
+
+    @property
+    def faults(self) -> LinkFaults:
+        """The link faults in force; change them under ``lock`` (or use set_faults)."""
+        return self.wire.faults
+
+    def set_faults(self, **changes: Any) -> None:
+        """Change link faults, e.g. ``set_faults(mute=True)`` or ``set_faults(corrupt_next=3)``."""
+        with self.lock:
+            for key, value in changes.items():
+                if not hasattr(self.wire.faults, key):
+                    raise AttributeError(f"unknown link fault {key!r}")
+                setattr(self.wire.faults, key, value)
+
+    def hold_output(self, duration_s: float) -> None:
+        """Hold everything the robot sends for ``duration_s`` model seconds, then burst it."""
+        with self.lock:
+            self.wire.faults.hold_until_s = self.clock.now() + duration_s
 
     def serve_tcp(self, host: str = "127.0.0.1", port: int = 0) -> tuple[str, int]:
         """Listen in a background thread; returns the bound (host, port)."""

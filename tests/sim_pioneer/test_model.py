@@ -401,3 +401,28 @@ def test_commands_before_open_are_ignored() -> None:
     h.send(Cmd.ENABLE, 1)
     h.run(1.0, keepalive=False)
     assert h.m.true_pose == (0.0, 0.0, 0.0) and h.sips() == []
+
+
+def test_battery_stop_button_stall_and_bumpers() -> None:
+    h = Harness()
+    h.connect()
+    h.send(250, 118)  # BATTEST, 0.1 V
+    h.run(0.2)
+    s = h.sips()[-1]
+    assert s.battery_v == 11.8 and s.battery_x10_v == 11.8
+    h.send(250, 0)
+    h.run(0.2)
+    assert h.sips()[-1].battery_v == 13.0
+    h.m.stop_button = True
+    h.m.left_stall = True
+    h.m.front_bumpers = 0b00101
+    h.m.rear_bumpers = 0b10000
+    h.send(Cmd.VEL, 300)
+    h.run(1.0)
+    s = h.sips()[-1]
+    assert s.stop_button and s.left_stall and not s.right_stall
+    assert s.front_bumpers == 0b00101 and s.rear_bumpers == 0b10000
+    assert s.left_vel_mm_s == 0  # the STOP button holds the robot
+    h.m.stop_button = False
+    h.run(1.5)
+    assert h.sips()[-1].left_vel_mm_s == 300

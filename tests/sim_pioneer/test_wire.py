@@ -216,3 +216,40 @@ def test_sim_exit_stops_the_server(serve) -> None:
     c.command(Cmd.SIM_EXIT, 3)
     assert s.server.wait(2.0)
     assert s.model.exit_code == 3
+
+
+def test_link_faults(serve) -> None:
+    s: Served = serve()
+    c = s.client()
+    handshake(c)
+    c.pump(0.2)
+    s.server.set_faults(mute=True)
+    assert sips(c.pump(0.5)) == []
+    s.server.set_faults(mute=False)
+    assert len(sips(c.pump(0.35))) >= 2
+    bad_before = c.decoder.stats.bad_checksum
+    s.server.set_faults(corrupt_next=3)
+    c.pump(0.5)
+    assert c.decoder.stats.bad_checksum - bad_before == 3
+    n = len(sips(c.received))
+    s.server.set_faults(drop_next=2)
+    c.pump(0.5)
+    assert 1 <= len(sips(c.received)) - n <= 4
+    assert s.server.faults.frames_dropped >= 2 + 4
+    s.server.hold_output(0.6)
+    burst = sips(c.pump(1.0))
+    times = [r.t_s for r in burst]
+    assert len(burst) >= 8
+    assert sum(1 for t in times if abs(t - times[0]) < 0.02) >= 4  # held SIPs came at once
+    # Deaf: commands are lost, so the robot does not move.
+    s.server.set_faults(deaf=True)
+    c.command(Cmd.ENABLE, 1)
+    c.command(Cmd.VEL, 300)
+    assert all(_vel(r) == 0 for r in sips(c.pump(0.5)))
+    s.server.set_faults(deaf=False)
+    c.command(Cmd.ENABLE, 1)
+    c.command(Cmd.VEL, 300)
+    c.pump(1.3)
+    assert _vel(sips(c.received)[-1]) == pytest.approx(300, abs=1)
+    with pytest.raises(AttributeError, match="unknown link fault"):
+        s.server.set_faults(silence=True)
