@@ -202,12 +202,14 @@ class EspCsiRow:
 def parse_esp_csi(line: str, header: list[str] | str) -> EspCsiRow:
     """Parse a `CSI_DATA,...` CSV row by the column names of `header` (never by position)."""
     if isinstance(header, str):
-        header = next(csv.reader([header]))
+        header = next(csv.reader([header]), [])
     cols = [h.strip() for h in header]
     try:
         values = next(csv.reader([line.strip()]))
     except StopIteration:
         raise SerialFormatError("esp-csi: empty line") from None
+    except csv.Error as exc:
+        raise SerialFormatError(f"esp-csi: malformed CSV: {exc}") from None
     if not values or values[0] != "CSI_DATA":
         raise SerialFormatError(f"esp-csi: not a CSI_DATA row: {line[:60]!r}")
     if len(values) != len(cols):

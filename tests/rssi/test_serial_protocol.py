@@ -109,3 +109,13 @@ def test_multispin_garbage_then_frames_decode_exactly(frames, junk, chunk) -> No
         (c, t, [None if v == 127 else v for v in r], ch) for c, t, r, ch in frames
     ]
     MultiSpinDecoder(4).feed(junk + data)  # never raises
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=200))
+def test_esp_csi_random_rows_only_raise_format_error(text: str) -> None:
+    for line in (text, "CSI_DATA," + text):
+        try:
+            parse_esp_csi(line, HEADER_ID)
+        except SerialFormatError:
+            pass
