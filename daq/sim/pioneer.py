@@ -861,6 +861,8 @@ class LinkFaults:
     client sends (its commands are lost; the watchdog will trip). ``drop_next``/``corrupt_next``:
     drop, or flip one checksum bit of, the next N outgoing frames. ``hold_until_s``: keep all
     output until this model time, then send it in one burst (a stalling USB-serial adapter).
+    ``min_command_gap_s``: lose commands that follow the previous one closer than this many
+    real seconds, as ARCOS may (spec: keep 3–5 ms between commands).
     """
 
     mute: bool = False
@@ -868,8 +870,10 @@ class LinkFaults:
     drop_next: int = 0
     corrupt_next: int = 0
     hold_until_s: float | None = None
+    min_command_gap_s: float = 0.0
     frames_dropped: int = 0
     frames_corrupted: int = 0
+    commands_lost: int = 0
 
 
 class PioneerWire:
@@ -882,6 +886,7 @@ class PioneerWire:
         self.decoder = CommandDecoder()
         self.faults = LinkFaults()
         self._held: list[bytes] = []
+        self._last_cmd_real_s: float | None = None
 
     @property
     def exit_code(self) -> int | None:
@@ -906,8 +911,14 @@ class PioneerWire:
     def on_bytes(self, data: bytes, now_s: float) -> list[bytes]:
         out: list[bytes] = []
         if not self.faults.deaf:
-            # The inter-byte timeout is a property of the link: measure it in real seconds.
-            for cmd in self.decoder.feed(data, now_s / self.time_scale):
+            # Link timing (inter-byte timeout, command spacing) is in real seconds.
+            real_s = now_s / self.time_scale
+            for cmd in self.decoder.feed(data, real_s):
+                gap = self.faults.min_command_gap_s
+                last, self._last_cmd_real_s = self._last_cmd_real_s, real_s
+                if gap > 0 and last is not None and real_s - last < gap:
+                    self.faults.commands_lost += 1
+                    continue
                 out += self.model.handle(cmd, now_s)
         if not out:
             out = self.model.step(now_s)

@@ -426,3 +426,21 @@ def test_battery_stop_button_stall_and_bumpers() -> None:
     h.m.stop_button = False
     h.run(1.5)
     assert h.sips()[-1].left_vel_mm_s == 300
+
+
+def test_commands_sent_too_fast_are_lost_when_asked() -> None:
+    from daq.sim.pioneer import PioneerWire
+
+    wire = PioneerWire(PioneerModel())
+    wire.faults.min_command_gap_s = 0.004
+    t = 0.0
+    for n in (0, 1, 2):
+        wire.on_bytes(encode_command(n), t)
+        t += 0.01
+    wire.on_bytes(encode_command(Cmd.OPEN, 1), t)
+    t += 0.01
+    wire.on_bytes(encode_command(Cmd.ENABLE, 1) + encode_command(Cmd.VEL, 300), t)  # together
+    assert wire.faults.commands_lost == 1
+    assert wire.model.motors_enabled
+    wire.poll(t + 1.0)
+    assert wire.model.wheel_velocities_mm_s == (0.0, 0.0)
