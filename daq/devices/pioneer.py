@@ -217,6 +217,7 @@ class Pioneer:
 
     def close(self, *, close_transport: bool = True) -> None:
         """Stop, ENABLE 0, CLOSE (int 1), stop the threads and close the transport."""
+        self._stop_threads()  # no keep-alive or SIP-gap warnings while closing
         if self.connected and not self.link_lost:
             try:
                 self._stop_motion()
@@ -225,7 +226,6 @@ class Pioneer:
             except (TransportError, PioneerError) as exc:
                 log.warning("closing %s: %s", self.transport.url, exc)
         self.connected = False
-        self._stop_threads()
         if close_transport:
             try:
                 self.transport.close()
@@ -795,7 +795,8 @@ class Pioneer:
         start = self.pose
         sign = 1.0 if distance_mm >= 0 else -1.0
         target = abs(distance_mm)
-        decel = 0.7 * float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
+        robot_decel = float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
+        decel = 0.7 * robot_decel
         heading = math.radians(start.th_deg)
         ux, uy = math.cos(heading), math.sin(heading)
         budget_s = 3.0 * (target / speed_mm_s + speed_mm_s / decel) + 5.0
@@ -807,8 +808,9 @@ class Pioneer:
                 p = self.pose
                 travelled = sign * ((p.x_mm - start.x_mm) * ux + (p.y_mm - start.y_mm) * uy)
                 v_now = abs(sip.left_vel_mm_s + sip.right_vel_mm_s) / 2.0
-                remaining = target - travelled - v_now * SIP_CYCLE_S
-                if remaining <= 1.0:
+                # what the robot still covers while it brakes at its own deceleration
+                remaining = target - travelled - v_now * v_now / (2.0 * robot_decel)
+                if remaining <= 0.5:
                     break
                 if self.clock.now() > deadline:
                     raise PioneerTimeout(
@@ -829,7 +831,8 @@ class Pioneer:
         start = self.heading_continuous_deg
         sign = 1.0 if delta_deg >= 0 else -1.0
         target = abs(delta_deg)
-        decel = 0.7 * float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
+        robot_decel = float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
+        decel = 0.7 * robot_decel
         budget_s = 3.0 * (target / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
         deadline = self.clock.now() + budget_s
         try:
@@ -838,8 +841,8 @@ class Pioneer:
                 assert isinstance(sip, Sip)
                 turned = sign * (self.heading_continuous_deg - start)
                 w_now = abs(_rot_velocity_deg_s(sip))
-                remaining = target - turned - w_now * SIP_CYCLE_S
-                if remaining <= 0.3:
+                remaining = target - turned - w_now * w_now / (2.0 * robot_decel)
+                if remaining <= 0.2:
                     break
                 if self.clock.now() > deadline:
                     raise PioneerTimeout(
