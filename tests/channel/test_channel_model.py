@@ -212,3 +212,15 @@ def test_field_mode_gives_the_same_shadowing_where_routes_cross() -> None:
     big = FloorPlan.from_mapping({"name": "big", "bounds_m": [0, 0, 5000, 5000]}, source="t")
     with pytest.raises(ChannelConfigError, match="too large"):
         ChannelWorld(params, big, seed=2).simulate_table(route)
+
+
+def test_standing_still_only_receiver_noise_varies_and_offset_shifts() -> None:
+    n, noise = 2000, 1.5
+    route = pd.DataFrame({"rx_x_m": np.full(n, 7.0), "rx_y_m": 3.0, "tx_x_m": 0.0, "tx_y_m": 0.0})
+    base = ChannelParams(noise_db=noise, quantize=False, sensitivity_dbm=None)
+    t = ChannelWorld(base, seed=3).simulate_table(route)
+    assert t["true_power_dbm"].nunique() == 1  # shadowing and fading are functions of place
+    assert abs(t["rssi_dbm"].std() - noise) < 4 * noise / np.sqrt(2 * n)
+    shifted = ChannelWorld(ChannelParams(noise_db=noise, quantize=False, sensitivity_dbm=None,
+                                         card_offset_db=-6.0), seed=3).simulate_table(route)
+    np.testing.assert_allclose(shifted["rssi_dbm"] - t["rssi_dbm"], -6.0)
