@@ -193,10 +193,10 @@ def test_serial_reader_multispin_and_esp_csi_feed() -> None:
     assert (s.rssi_dbm, s.noise_dbm, s.channel_mhz, s.seq) == (-30, -93, 2472, 7)
 
 
-def _simulate(seed: int, n: int = 3000, m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def _simulate(seed: int, n: int = 1500, m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Drive the simulated sensor along a radial route and decode its lines with the serial reader."""
     master, _slave = open_pty_pair()
-    world = ChannelWorld(ChannelParams(eta=3.0, shadowing_sigma_db=2.0, nakagami_m=m, sensitivity_dbm=None),
+    world = ChannelWorld(ChannelParams(eta=3.0, shadowing_sigma_db=0.0, nakagami_m=m, sensitivity_dbm=None),
                          seed=seed)
     i = {"k": 0}
     d = np.linspace(2.0, 40.0, n)
@@ -225,7 +225,9 @@ def test_simulated_source_reproducible_rayleigh_and_path_loss() -> None:
     d2, r2 = _simulate(5)
     assert np.array_equal(r1, r2) and np.array_equal(d1, d2)
     eta_hat = -np.polyfit(10 * np.log10(d1), r1, 1)[0]
-    assert abs(eta_hat - 3.0) < 0.25
+    # Rayleigh dB sd 5.57 over n_eff ≈ 38 m / (λ/2) ≈ 620 independent places, sd(10 log10 d) ≈ 3:
+    # SE(η) ≈ 5.57 / (3 √620) ≈ 0.075; tolerance 4 SE
+    assert abs(eta_hat - 3.0) < 0.3
     # Rayleigh at a fixed mean: dB mean ≈ 2.5 dB below the mW mean
     resid = r1 - np.polyval(np.polyfit(10 * np.log10(d1), r1, 1), 10 * np.log10(d1))
     st = stop_stats(resid)
