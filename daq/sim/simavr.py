@@ -15,6 +15,7 @@ import tempfile
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,11 +152,13 @@ class SimavrBridge:
         self._master = PtyMasterTransport()
         self.slave_path = self._master.slave_path
         self._lock = threading.Lock()
-        self._proc: subprocess.Popen[str] | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
         self._cwd: tempfile.TemporaryDirectory[str] | None = None
         self._harness_fd: int | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        # (monotonic s, "C2R" host->node | "R2C" node->host, bytes), as in the wire-log format
+        self.traffic: deque[tuple[float, str, bytes]] = deque(maxlen=100_000)
 
     def start(self) -> str:
         """Launch the harness and the relay; returns the pty path clients open."""
@@ -167,22 +170,28 @@ class SimavrBridge:
     def _launch(self) -> None:
         self._cwd = tempfile.TemporaryDirectory(prefix="daq-simavr-pty-")
         proc = subprocess.Popen([str(self._harness), str(self.elf)], stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True, cwd=self._cwd.name)
+                                stderr=subprocess.DEVNULL, cwd=self._cwd.name)
         assert proc.stdout is not None
-        deadline_ready = select.select([proc.stdout], [], [], self._ready_timeout_s)
-        slave = None
-        while deadline_ready[0]:
-            line = proc.stdout.readline()
-            if not line:
+        out_fd = proc.stdout.fileno()
+        deadline = time.monotonic() + self._ready_timeout_s
+        text, slave = b"", None
+        while slave is None and time.monotonic() < deadline:
+            ready, _, _ = select.select([out_fd], [], [], max(deadline - time.monotonic(), 0))
+            if not ready:
                 break
-            if line.startswith("READY "):
-                slave = line.split(maxsplit=1)[1].strip()
-                break
-            deadline_ready = select.select([proc.stdout], [], [], self._ready_timeout_s)
+            chunk = os.read(out_fd, 4096)
+            if not chunk:
+                break  # the harness exited
+            text += chunk
+            for line in text.split(b"\n")[:-1]:
+                if line.startswith(b"READY "):
+                    slave = line.split(maxsplit=1)[1].strip().decode()
         if slave is None:
             proc.kill()
             proc.wait()
-            raise SimavrError(f"sim_pty did not report its pty within {self._ready_timeout_s} s")
+            proc.stdout.close()
+            raise SimavrError(f"sim_pty did not report its pty within {self._ready_timeout_s} s: "
+                              f"{text.decode(errors='replace')[-300:]!r}")
         fd = os.open(slave, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(fd)
         with self._lock:
@@ -235,6 +244,7 @@ class SimavrBridge:
                         time.sleep(0.05)  # harness gone (being restarted): do not spin
                     continue
                 out = harness_fd if fd == master_fd else master_fd
+                self.traffic.append((time.monotonic(), "C2R" if fd == master_fd else "R2C", data))
                 if out is None:
                     continue  # bytes from the host while the node is down are lost, as on a wire
                 try:

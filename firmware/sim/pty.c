@@ -8,6 +8,7 @@
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <unistd.h>
 
 #include "harness.h"
 #include "uart_pty.h"
@@ -41,7 +42,9 @@ int main(int argc, char **argv)
     while (!stop && state != cpu_Done && state != cpu_Crashed) {
         state = avr_run(avr);
     }
-    uart_pty_stop(&pty);
+    /* No uart_pty_stop(): it signals and joins the pty thread, which can hang once our own
+     * SIGINT handler is installed. Exiting releases the pty and the thread. */
     printf("END %llu %d\n", (unsigned long long)avr->cycle, state);
-    return state == cpu_Crashed ? 1 : 0;
+    fflush(stdout);
+    _exit(state == cpu_Crashed ? 1 : 0);
 }
