@@ -23,6 +23,7 @@ also gives NaN. Everything is seeded (`seed`) and vectorised over samples.
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -310,7 +311,11 @@ class ChannelWorld:
 
 
 class ChannelStream:
-    """One link sampled one pose at a time: shadowing continues exactly, fading is an SoS field."""
+    """One link sampled one pose at a time (scalar fast path of the same model).
+
+    Shadowing continues the exact AR(1) over the travelled distance (RX plus TX) or reads the
+    per-TX field; fading is the SoS field, so standing still repeats the same value.
+    """
 
     def __init__(self, world: ChannelWorld, tx_id: str, route_id: str) -> None:
         self.world = world
@@ -319,35 +324,59 @@ class ChannelStream:
         self._fading = (SosFading.create(p.carrier_mhz, p.nakagami_m, world.rng("sos", tx_id), p.sinusoids)
                         if p.nakagami_m is not None else None)
         self._tx_id = tx_id
-        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._last: tuple[float, float, float, float] | None = None  # tx x, y, rx x, y
         self._shadow_db: float | None = None
 
-    def sample(self, tx_xyz: np.ndarray, rx_xyz: np.ndarray, tx_pointing_deg: float | None = None,
-               rx_pointing_deg: float | None = None) -> tuple[float, float]:
-        """(rssi_dbm or NaN, true power dBm) for the current poses."""
+    def _shadowing(self, tx: tuple[float, ...], rx: tuple[float, ...]) -> float:
         p = self.world.params
-        tx = np.asarray(tx_xyz, float).reshape(1, 3)
-        rx = np.asarray(rx_xyz, float).reshape(1, 3)
-        det = self.world.mean_power_dbm(
-            tx, rx, None if tx_pointing_deg is None else np.array([tx_pointing_deg]),
-            None if rx_pointing_deg is None else np.array([rx_pointing_deg]))
-        shadow = 0.0
-        if p.shadowing_mode == "field" and p.shadowing_sigma_db > 0:
-            shadow = float(self.world.shadowing_field(self._tx_id).at(rx[:, :2])[0])
-        elif p.shadowing_mode == "route" and p.shadowing_sigma_db > 0:
-            step = 0.0 if self._last is None else float(
-                np.hypot(*(rx[0, :2] - self._last[1][0, :2])) + np.hypot(*(tx[0, :2] - self._last[0][0, :2])))
-            shadow = float(ar1_shadowing_db(np.array([step]), p.shadowing_sigma_db, p.shadowing_xc_m,
-                                            self._rng, start_db=self._shadow_db)[0])
-            self._shadow_db = shadow
-        self._last = (tx, rx)
-        fading = 0.0
+        if p.shadowing_sigma_db <= 0 or p.shadowing_mode == "none":
+            return 0.0
+        if p.shadowing_mode == "field":
+            return float(self.world.shadowing_field(self._tx_id).at(np.array([rx[:2]]))[0])
+        sigma = p.shadowing_sigma_db
+        z = float(self._rng.standard_normal())
+        if self._shadow_db is None or self._last is None:
+            value = sigma * z
+        else:
+            step = (math.hypot(rx[0] - self._last[2], rx[1] - self._last[3])
+                    + math.hypot(tx[0] - self._last[0], tx[1] - self._last[1]))
+            rho = math.exp(-step / p.shadowing_xc_m)
+            value = rho * self._shadow_db + sigma * math.sqrt(max(1.0 - rho * rho, 0.0)) * z
+        self._shadow_db = value
+        return value
+
+    def sample(self, tx_xyz: Any, rx_xyz: Any, tx_pointing_deg: float | None = None,
+               rx_pointing_deg: float | None = None) -> tuple[float, float]:
+        """(rssi_dbm or NaN, true power dBm) for the current poses (m) and pointing (deg)."""
+        w = self.world
+        p = w.params
+        tx = tuple(float(v) for v in tx_xyz)
+        rx = tuple(float(v) for v in rx_xyz)
+        d = max(math.dist(tx, rx), p.min_distance_m)
+        power = p.beta_dbm - 10.0 * p.eta * math.log10(d / p.d0_m) + p.card_offset_db
+        if w.plan is not None:
+            power -= float(w.plan.attenuation_db(np.array(tx[:2]), np.array(rx[:2])))
+        if p.tx_antenna.kind != "omni" or p.rx_antenna.kind != "omni":
+            t3, r3 = np.array([tx]), np.array([rx])
+            power += float(_gain(p.tx_antenna, t3, r3, None if tx_pointing_deg is None
+                                 else np.array([tx_pointing_deg]))[0])
+            power += float(_gain(p.rx_antenna, r3, t3, None if rx_pointing_deg is None
+                                 else np.array([rx_pointing_deg]))[0])
+        else:
+            power += p.tx_antenna.gain_dbi + p.rx_antenna.gain_dbi
+        power += self._shadowing(tx, rx)
+        self._last = (tx[0], tx[1], rx[0], rx[1])
         if self._fading is not None:
-            fading = float(self._fading.power_db(rx[:, :2], tx[:, :2])[0])
-        true = float(det["path_loss_dbm"][0] + shadow + fading - det["obstacle_db"][0]
-                     + det["tx_gain_db"][0] + det["rx_gain_db"][0] + p.card_offset_db)
-        rssi, _ = self.world.receive(np.array([true]), self._rng)
-        return float(rssi[0]), true
+            gain = self._fading.gain_power_at(rx[0], rx[1], tx[0], tx[1])
+            power += 10.0 * math.log10(max(gain, 1e-12))
+        x = power + (float(self._rng.normal(0.0, p.noise_db)) if p.noise_db > 0 else 0.0)
+        if p.quantize:
+            x = float(round(x))
+        if p.sensitivity_dbm is not None and x < p.sensitivity_dbm:
+            x = math.nan
+        if p.loss_probability > 0 and float(self._rng.random()) < p.loss_probability:
+            x = math.nan
+        return x, power
 
 
 def _gain(pattern: AntennaPattern, here: np.ndarray, there: np.ndarray,

@@ -80,6 +80,18 @@ class SosFading:
             out[s:s + chunk] = (re * re + im * im) * norm
         return nakagami_transform(out, self.nakagami_m)
 
+    def gain_power_at(self, rx_x: float, rx_y: float, tx_x: float, tx_y: float) -> float:
+        """`gain_power` for one position pair (the streaming fast path)."""
+        k = 2 * np.pi / self.wavelength_m
+        ph = k * (self.u[:, 0] * rx_x + self.u[:, 1] * rx_y + self.v[:, 0] * tx_x + self.v[:, 1] * tx_y)
+        ph += self.phase
+        re = float(np.cos(ph).sum())
+        im = float(np.sin(ph).sum())
+        p = (re * re + im * im) / len(self.phase)
+        if self.nakagami_m == 1.0:
+            return p
+        return float(nakagami_transform(np.array([p]), self.nakagami_m)[0])
+
     def power_db(self, rx_xy: np.ndarray, tx_xy: np.ndarray) -> np.ndarray:
         """Fading in dB (mean of the linear power is 0 dB)."""
         return 10.0 * np.log10(np.maximum(self.gain_power(rx_xy, tx_xy), 1e-12))

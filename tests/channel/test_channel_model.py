@@ -224,3 +224,22 @@ def test_standing_still_only_receiver_noise_varies_and_offset_shifts() -> None:
     shifted = ChannelWorld(ChannelParams(noise_db=noise, quantize=False, sensitivity_dbm=None,
                                          card_offset_db=-6.0), seed=3).simulate_table(route)
     np.testing.assert_allclose(shifted["rssi_dbm"] - t["rssi_dbm"], -6.0)
+
+
+def test_stream_fast_path_matches_table_deterministic_parts() -> None:
+    plan = FloorPlan.from_mapping({
+        "name": "t", "bounds_m": [0, 0, 20, 20],
+        "walls": [{"points": [[5, 0], [5, 20]], "thickness_m": 0.3, "attenuation_db_per_m": 10.0}]}, source="t")
+    ant = AntennaPattern.directional()
+    params = ChannelParams(tx_antenna=ant, rx_antenna=ant, shadowing_sigma_db=0, nakagami_m=None,
+                           quantize=False, sensitivity_dbm=None, card_offset_db=-3.0)
+    world = ChannelWorld(params, plan, seed=0)
+    poses = [((1.0, 2.0, 1.5), (9.0, 4.0, 0.3), 10.0, 200.0), ((1.0, 2.0, 1.5), (12.0, 9.0, 0.3), None, None)]
+    route = pd.DataFrame({"tx_x_m": [1.0, 1.0], "tx_y_m": [2.0, 2.0], "tx_z_m": 1.5, "rx_x_m": [9.0, 12.0],
+                          "rx_y_m": [4.0, 9.0], "rx_z_m": 0.3, "tx_pointing_deg": [10.0, np.nan],
+                          "rx_pointing_deg": [200.0, np.nan]})
+    table = world.simulate_table(route.iloc[:1])
+    stream = world.stream()
+    assert stream.sample(*poses[0])[1] == pytest.approx(table["true_power_dbm"].iloc[0])
+    aligned = world.simulate_table(route.iloc[1:].drop(columns=["tx_pointing_deg", "rx_pointing_deg"]))
+    assert stream.sample(*poses[1])[1] == pytest.approx(aligned["true_power_dbm"].iloc[0])
