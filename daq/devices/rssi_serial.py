@@ -9,6 +9,7 @@ in `t_s` and the arrival time in `t_host_ns`.
 from __future__ import annotations
 
 import threading
+from collections import deque
 from typing import Any, Iterator
 
 from daq.clock import Clock
@@ -27,16 +28,21 @@ DEFAULT_BAUD = {"line": 115200, "multispin": 38400, "esp-csi": 921600}
 class DeviceClockFit:
     """t_host ≈ a + b·t_dev from the lower envelope of (host − device) delays, in seconds."""
 
-    def __init__(self, window: int = 512) -> None:
+    def __init__(self, window: int = 512, refit_every: int = 16) -> None:
         self.window = window
-        self._pairs: list[tuple[float, float]] = []
+        self.refit_every = refit_every
+        self._pairs: deque[tuple[float, float]] = deque(maxlen=window)
+        self._added = 0
         self.a = 0.0
         self.b = 1.0
 
     def add(self, t_dev_s: float, t_host_s: float) -> None:
-        self._pairs = (self._pairs + [(t_dev_s, t_host_s)])[-self.window:]
-        if len(self._pairs) < 8:
+        self._pairs.append((t_dev_s, t_host_s))
+        self._added += 1
+        if len(self._pairs) < 64:
             self.a, self.b = min(h - d for d, h in self._pairs), 1.0
+            return
+        if self._added % self.refit_every:
             return
         # lower envelope: the minimum delay in each of 8 slices of device time, then a line fit
         pts = sorted(self._pairs)
