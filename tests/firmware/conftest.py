@@ -1,7 +1,7 @@
 """Fixtures that build the firmware pieces once (under a lock, so xdist workers share them).
 
-A missing toolchain skips; with DAQ_REQUIRE_FIRMWARE=1 (CI) it fails instead, so a skipped
-firmware suite never looks green.
+A missing toolchain skips; with DAQ_REQUIRE_FIRMWARE=1 or under CI (CI=true) it fails instead,
+so a skipped firmware suite never looks green.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ BUILD = FIRMWARE / "build"
 
 
 def _missing(what: str) -> None:
-    if os.environ.get("DAQ_REQUIRE_FIRMWARE") == "1":
-        pytest.fail(f"{what} (DAQ_REQUIRE_FIRMWARE=1 forbids skipping)")
+    if os.environ.get("DAQ_REQUIRE_FIRMWARE") == "1" or os.environ.get("CI") == "true":
+        pytest.fail(f"{what} (DAQ_REQUIRE_FIRMWARE=1 or CI=true forbids skipping)")
     pytest.skip(what)
 
 

@@ -88,6 +88,10 @@ def test_ack_within_25_ms_then_heartbeat_1_s_and_output_0_2_s(run_1800: BatchRes
     assert sor[-1][1].servo1_raw == 1800
     statuses = [m.system_status for _, m in of_type(msgs, "HEARTBEAT")]
     assert statuses == [common.MAV_STATE_STANDBY, common.MAV_STATE_ACTIVE]
+    modes = [m.custom_mode for _, m in of_type(msgs, "HEARTBEAT")]
+    assert [mode & 3 for mode in modes] == [0, 1]
+    assert all((mode >> 8) & 0xFF == 0x01 for mode in modes)  # MCUSR: power-on reset
+    assert all((mode >> 16) & 0xFF == 0 for mode in modes)  # no RX overflow
 
 
 def test_slew_ramp_of_20_us_per_frame(simavr_ready: Path) -> None:
