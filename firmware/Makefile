@@ -21,7 +21,7 @@ AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu11 $(WARN) -ffunction-se
               -fdata-sections $(INCS) $(EXTRA_CFLAGS)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 HOST_CFLAGS := -shared -fPIC -O2 -std=gnu11 $(WARN) $(INCS) $(EXTRA_CFLAGS)
-SIMAVR_CFLAGS := -O2 -std=gnu11 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
+SIMAVR_CFLAGS := -O2 -std=gnu11 -Wall -Wextra -Werror -I/usr/include/simavr -I/usr/include/simavr/parts
 SIMAVR_LIBS := -lsimavr -lelf
 
 SRC_FW := src/main.c src/node.c src/servo_logic.c
