@@ -217,7 +217,7 @@ class PioneerModel:
         start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         gyro: bool = True,
         signed_positions: bool = False,
-        physics_dt_s: float = 0.005,
+        physics_dt_s: float = 0.0125,
     ) -> None:
         if subclass not in DIST_CONV_FACTOR_MM:
             raise ValueError(
@@ -580,6 +580,15 @@ class PioneerModel:
             self._t += n * dt
             self._next_gyro_s = self._t + GYRO_SAMPLE_S
         while self._t + dt <= now_s + 1e-12:
+            if self._coasting():
+                # Nothing can change until the next frame is due: skip the idle steps.
+                until = min(now_s, self._next_sip_s) if self._conn == "open" else now_s
+                n = int((until - self._t) / dt + 1e-9) - 1
+                if n > 0:
+                    self._t += n * dt
+                    if self._next_gyro_s <= self._t:
+                        k = math.floor((self._t - self._next_gyro_s) / GYRO_SAMPLE_S) + 1
+                        self._next_gyro_s += k * GYRO_SAMPLE_S
             self._t += dt
             self._physics(dt)
             if self._t + 1e-9 >= self._next_gyro_s:
@@ -653,6 +662,17 @@ class PioneerModel:
     def _at_rest(self) -> bool:
         return (self._v_cmd == 0.0 and self._w_cmd == 0.0 and self._vl_cmd == 0.0
                 and self._vr_cmd == 0.0)
+
+    def _coasting(self) -> bool:
+        """At rest with nothing that could start it moving or that samples noise."""
+        if not self._at_rest() or self._gyro_stream:
+            return False
+        if not self._motors or self._watchdog or self.stop_button:
+            return True
+        if self._wheel_mode:
+            return self._vl_set == 0.0 and self._vr_set == 0.0
+        return (self._trans_mode == "vel" and self._v_set == 0.0
+                and self._rot_mode == "vel" and self._w_set == 0.0)
 
     def _wheel_cmd(self) -> tuple[float, float]:
         if self._wheel_mode:

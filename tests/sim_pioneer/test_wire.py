@@ -200,6 +200,7 @@ def test_encoder_gyro_and_simstat_streams(serve) -> None:
     assert abs(true[2] - odo[2]) > 3
     # One-shot SIM_STAT answers at once; SIM_SET_POSE moves truth only.
     c.command(Cmd.SIM_STAT, 0)
+    c.pump(0.2)  # drain SIMSTATs already on the way
     c.send(encode_sim_set_pose(5000, -3000, 90))
     c.command(Cmd.SIM_STAT, 1)
     one = c.wait_for(SimStatPacket)
