@@ -31,7 +31,7 @@ HDRS   := src/config.h src/node.h src/servo_logic.h
 
 all: firmware host sim
 
-firmware: $(BUILD)/servo.hex size
+firmware: $(BUILD)/servo.hex size $(BUILD)/servo_wdt.elf
 host: $(BUILD)/libservo_logic.so $(BUILD)/libservo_node.so
 sim: $(BUILD)/sim_batch $(BUILD)/sim_pty
 
@@ -48,6 +48,10 @@ $(BUILD)/servo.elf: $(SRC_FW) $(HDRS) $(MAVLINK_STAMP)
 	$(AVR_CC) $(AVR_CFLAGS) -o $(BUILD)/node.o -c src/node.c
 	$(AVR_CC) $(AVR_CFLAGS) -o $(BUILD)/servo_logic.o -c src/servo_logic.c
 	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $(BUILD)/main.o $(BUILD)/node.o $(BUILD)/servo_logic.o
+
+# Watchdog self-test image: identical but for a hang on a 2222 µs target (tests only).
+$(BUILD)/servo_wdt.elf: $(SRC_FW) $(HDRS) $(MAVLINK_STAMP)
+	$(AVR_CC) $(AVR_CFLAGS) -DSERVO_WDT_SELFTEST=2222 $(AVR_LDFLAGS) -o $@ $(SRC_FW)
 
 $(BUILD)/servo.hex: $(BUILD)/servo.elf
 	$(AVR_COPY) -O ihex -R .eeprom $< $@

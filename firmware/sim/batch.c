@@ -158,13 +158,18 @@ int main(int argc, char **argv)
     uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_tx, avr);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), IOPORT_IRQ_PIN1), on_pin, avr);
+    avr_uart_t *uart0 = find_uart0(avr);
     if (n_injections > 0) {
-        avr_cycle_timer_register(avr, injections[0].when > 0 ? injections[0].when : 1, inject,
-                                 find_uart0(avr));
+        avr_cycle_timer_register(avr, injections[0].when > 0 ? injections[0].when : 1, inject, uart0);
     }
     avr_cycle_count_t end = (avr_cycle_count_t)(duration_ms * 16000.0);
     int state = cpu_Running;
     while (avr->cycle < end) {
+        /* A watchdog reset clears simavr's cycle timers: schedule the remaining bytes again. */
+        if (next_injection < n_injections && avr_cycle_timer_status(avr, inject, uart0) == 0) {
+            avr_cycle_count_t when = injections[next_injection].when;
+            avr_cycle_timer_register(avr, when > avr->cycle ? when - avr->cycle : 1, inject, uart0);
+        }
         state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) {
             break;

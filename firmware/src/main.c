@@ -136,6 +136,14 @@ int main(void)
                 }
             }
             wdt_reset();
+#ifdef SERVO_WDT_SELFTEST
+            /* Test builds only (build/servo_wdt.elf): this target hangs the loop, so the
+             * watchdog must reset the MCU. The production image never contains it. */
+            if (servo_target_us(node_servo()) == SERVO_WDT_SELFTEST) {
+                for (;;) {
+                }
+            }
+#endif
         }
         cli();
         if (rx_tail == rx_head && !frame_flag) {

@@ -155,3 +155,25 @@ def test_unfixed_simavr_reproduces_the_timer1_bug(simavr_ready: Path) -> None:
         assert widths[-1] == pytest.approx(2000.0, abs=CYCLE_US)
     fixed = run_batch(simavr_ready, 1500, injections)
     assert fixed.widths_us()[-1] == pytest.approx(2000.0, abs=CYCLE_US)
+
+
+def test_watchdog_resets_a_hung_loop_once_and_reports_it(simavr_ready: Path) -> None:
+    """Test image identical to production but for a hang on a 2222 µs target."""
+    elf = simavr_ready.parent / "servo_wdt.elf"
+    result = run_batch(elf, 4000, [(100, set_servo(1500)), (500, set_servo(2222)),
+                                   (2500, set_servo(1600))])
+    hang_end = result.injection_ends_us[1]
+    before = [(t, w) for t, w in result.pulses if t < 2_500_000]
+    # Timer1 keeps pulsing the latched width while the loop hangs; the watchdog (250 ms) then
+    # resets the MCU and the pin goes quiet until the next command.
+    assert before[-1][0] - hang_end < 300_000
+    assert all(w < 1541 for _, w in before)
+    after = [w for t, w in result.pulses if t > 2_500_000]
+    assert after and all(w == pytest.approx(1600.0, abs=CYCLE_US) for w in after)
+    hbs = [(t, m) for t, m in of_type(messages(result), "HEARTBEAT")]
+    assert [m.system_status for _, m in hbs] == [common.MAV_STATE_STANDBY, common.MAV_STATE_ACTIVE,
+                                                 common.MAV_STATE_ACTIVE]
+    assert hbs[0][0] > 1_000_000  # the first node's heartbeat (1 s) never came: it reset first
+    assert all((m.custom_mode >> 8) & 0xFF == 0x08 for _, m in hbs)  # WDRF: watchdog reset
+    gaps = [b[0] - a[0] for a, b in zip(hbs, hbs[1:])]
+    assert all(g == pytest.approx(1_000_000, abs=1000) for g in gaps)  # booted once, no loop
