@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,7 +41,8 @@ class AntennaFit:
 def compare_antennas(
     distance_m: np.ndarray,
     power_db: np.ndarray,
-    antenna: np.ndarray,
+    antenna_codes: np.ndarray,
+    antenna_names: Sequence[str],
     *,
     blocks: np.ndarray | None = None,
     block_m: float = 2.0,
@@ -49,32 +51,37 @@ def compare_antennas(
     n_boot: int = 1000,
     seed: int = 0,
 ) -> tuple[list[AntennaFit], dict[str, str]]:
-    """One path-loss fit per antenna label; returns the fits and, per failed label, the reason."""
+    """One path-loss fit per antenna setup (`antenna_codes` index `antenna_names`).
+
+    Returns the fits and, per setup that could not be fitted, the reason.
+    """
     d = np.asarray(distance_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
-    labels = np.asarray(antenna, dtype=object).astype(str)
-    if not (d.shape == p.shape == labels.shape):
+    codes = np.asarray(antenna_codes, dtype=np.int64)
+    if not (d.shape == p.shape == codes.shape):
         raise AnalysisError("antennas: distance, power and antenna labels must have equal length")
     fits: list[AntennaFit] = []
     errors: dict[str, str] = {}
-    for label in sorted(set(labels.tolist())):
-        sel = labels == label
+    order = np.argsort(codes, kind="stable")
+    bounds = np.searchsorted(codes[order], np.arange(len(antenna_names) + 1))
+    for k, label in enumerate(antenna_names):
+        sel = order[bounds[k]:bounds[k + 1]]
+        if sel.size == 0:
+            continue
+        dk, pk = d[sel], p[sel]
         try:
-            fit = fit_path_loss(d[sel], p[sel], d0_m=d0_m, d_min_m=d_min_m)
+            fit = fit_path_loss(dk, pk, d0_m=d0_m, d_min_m=d_min_m)
             if blocks is not None and n_boot > 0:
-                fit = bootstrap_path_loss(
-                    fit, d[sel], p[sel], np.asarray(blocks)[sel],
-                    block_m=block_m, n_boot=n_boot, seed=seed,
-                )
+                fit = bootstrap_path_loss(fit, dk, pk, np.asarray(blocks)[sel], block_m=block_m,
+                                          n_boot=n_boot, seed=seed)
         except AnalysisError as exc:
             errors[f"antennas[{label}]"] = str(exc)
             continue
-        ok = np.isfinite(d[sel]) & np.isfinite(p[sel]) & (d[sel] >= d_min_m) & (d[sel] > 0)
-        resid = p[sel][ok] - fit.predict_db(d[sel][ok])
+        ok = np.isfinite(dk) & np.isfinite(pk) & (dk >= d_min_m) & (dk > 0)
         ci = fit.ci.get("sigma_db")
         fits.append(
             AntennaFit(
-                antenna=label,
+                antenna=str(label),
                 n=fit.n,
                 sigma_db=fit.sigma_db,
                 beta_db=fit.beta_db,
@@ -82,7 +89,7 @@ def compare_antennas(
                 sigma_ci_db=ci,
                 ci_method=fit.ci_method,
                 warnings=fit.warnings,
-                residual_db=resid,
+                residual_db=pk[ok] - fit.predict_db(dk[ok]),
             )
         )
     return fits, errors

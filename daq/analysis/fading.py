@@ -11,10 +11,10 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from daq.analysis.errors import AnalysisError
-from daq.analysis.fit_quality import ks_distance, mse_cdf, nmse_pdf
+from daq.analysis.fit_quality import gof_sample, ks_distance, mse_cdf, nmse_pdf
 
 _LN2 = math.log(2.0)
 _HALF_LN_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -134,6 +134,11 @@ def lognormal_fit(r: np.ndarray) -> tuple[float, float]:
     return float(np.mean(lr)), float(np.std(lr))
 
 
+def lognormal_pdf(r: np.ndarray, mu: float, s: float) -> np.ndarray:
+    lr = np.log(np.maximum(r, 1e-300))
+    return np.exp(-lr - math.log(s) - _HALF_LN_2PI - (lr - mu) ** 2 / (2 * s * s))
+
+
 def lognormal_loglik(r: np.ndarray, mu: float, s: float) -> float:
     lr = np.log(r)
     return float(np.sum(-lr - math.log(s) - _HALF_LN_2PI - (lr - mu) ** 2 / (2 * s * s)))
@@ -168,6 +173,7 @@ class FadingFit:
     p_boot_nakagami: float | None
     p_boot_lognormal: float | None
     n_boot: int
+    gof_n: int  # samples behind KS/NMSE/MSE (a seeded subset of very large sections)
     start_s_m: float | None = None
     end_s_m: float | None = None
     warnings: tuple[str, ...] = ()
@@ -208,12 +214,13 @@ def fit_fading(
     m = float(gamma_shape_from_delta(delta))
     omega = float(np.mean(p))
     r = np.sqrt(p)
-    r_sorted = np.sort(r)
     mu, s = lognormal_fit(r)
     ll_n = nakagami_loglik(r, m, omega)
     ll_l = lognormal_loglik(r, mu, s)
+    r_gof = gof_sample(r, seed)
+    r_sorted = np.sort(r_gof)
     cdf_n = nakagami_cdf(r_sorted, m, omega)
-    cdf_l = stats.norm.cdf((np.log(r_sorted) - mu) / s)
+    cdf_l = special.ndtr((np.log(r_sorted) - mu) / s)
     ks_n = float(ks_distance(r_sorted, cdf_n))
     ks_l = float(ks_distance(r_sorted, cdf_l))
     n_eff_v = float(n if n_eff is None else min(n, n_eff))
@@ -249,13 +256,14 @@ def fit_fading(
         aic_lognormal=4.0 - 2.0 * ll_l,
         ks_nakagami=ks_n,
         ks_lognormal=ks_l,
-        nmse_pdf_nakagami=nmse_pdf(r, lambda x: nakagami_pdf(x, m, omega)),
-        nmse_pdf_lognormal=nmse_pdf(r, lambda x: stats.lognorm.pdf(x, s, 0, math.exp(mu))),
+        nmse_pdf_nakagami=nmse_pdf(r_gof, lambda x: nakagami_pdf(x, m, omega)),
+        nmse_pdf_lognormal=nmse_pdf(r_gof, lambda x: lognormal_pdf(x, mu, s)),
         mse_cdf_nakagami=mse_cdf(r_sorted, cdf_n),
         mse_cdf_lognormal=mse_cdf(r_sorted, cdf_l),
         p_boot_nakagami=p_n,
         p_boot_lognormal=p_l,
         n_boot=int(n_boot),
+        gof_n=int(r_gof.size),
         start_s_m=start_s_m,
         end_s_m=end_s_m,
         warnings=tuple(warnings),
@@ -292,7 +300,7 @@ def _p_boot_lognormal(
     for rows in _chunks(n, n_boot):
         lr = np.sort(rng.normal(mu, s, size=(rows, n)), axis=1)
         mb, sb = lr.mean(axis=1), lr.std(axis=1)
-        cdf = stats.norm.cdf((lr - mb[:, None]) / sb[:, None])
+        cdf = special.ndtr((lr - mb[:, None]) / sb[:, None])
         exceed += int(np.count_nonzero(ks_distance(lr, cdf) >= d_obs))
     return (1 + exceed) / (n_boot + 1)
 

@@ -41,3 +41,14 @@ def mse_cdf(x_sorted: np.ndarray, cdf_values: np.ndarray) -> float:
     n = x_sorted.size
     empirical = (np.arange(1, n + 1) - 0.5) / n
     return float(np.mean((empirical - cdf_values) ** 2))
+
+
+MAX_GOF_SAMPLES = 1_000_000
+
+
+def gof_sample(x: np.ndarray, seed: int = 0, max_n: int = MAX_GOF_SAMPLES) -> np.ndarray:
+    """`x` itself, or a seeded random subset of `max_n` values for the distance metrics
+    (KS, NMSE, MSE_cdf) of very large samples; log-likelihoods always use all of `x`."""
+    if x.size <= max_n:
+        return x
+    return x[np.random.default_rng(seed).choice(x.size, size=max_n, replace=False)]

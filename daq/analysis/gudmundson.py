@@ -84,6 +84,24 @@ class GudmundsonFit:
         }
 
 
+def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
+    """Sum over routes of the route distance covered (m): Σ (max s − min s) per route code."""
+    if route_s_m.size == 0:
+        return 0.0
+    codes = np.asarray(codes, dtype=np.int64)
+    if codes.min() >= 0 and codes.max() < 4 * codes.size + 1024:
+        inverse = codes
+    else:
+        _, inverse = np.unique(codes, return_inverse=True)
+    k = int(inverse.max()) + 1
+    hi = np.full(k, -np.inf)
+    lo = np.full(k, np.inf)
+    np.maximum.at(hi, inverse, route_s_m)
+    np.minimum.at(lo, inverse, route_s_m)
+    seen = hi >= lo
+    return float(np.sum(hi[seen] - lo[seen]))
+
+
 def _pair_sums(
     x: np.ndarray,
     y: np.ndarray,
@@ -174,7 +192,7 @@ def fit_gudmundson(
         raise AnalysisError(f"{name}: only {r.size} usable shadowing residuals; need at least 10")
     extent = float(math.hypot(np.ptp(x), np.ptp(y)))
     if route_s_m is not None:
-        route_length = float(sum(np.ptp(s[codes == c]) for c in np.unique(codes)))
+        route_length = total_route_length_m(s, codes)
     else:
         route_length = extent
     if h_max_m is None:

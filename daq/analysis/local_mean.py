@@ -74,24 +74,29 @@ def local_mean(
     # Sort by (group, s); a window never crosses groups because groups are offset far apart.
     span = (np.nanmax(s) - np.nanmin(s) + 10 * window_m + 1.0) if s.size else 1.0
     key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    cum_v = np.concatenate([[0.0], np.cumsum(value[order])])
-    cum_n = np.concatenate([[0], np.cumsum(valid[order])])
-    cum_c = np.concatenate([[0], np.cumsum(c[order])])
+    # Rows in route order (the pipeline's) need no sort.
+    presorted = bool(np.all(key[1:] >= key[:-1])) if key.size > 1 else True
+    order = None if presorted else np.argsort(key, kind="stable")
+    take = (lambda a: a) if order is None else (lambda a: a[order])  # noqa: E731
+    ks = take(key)
+    cum_v = np.concatenate([[0.0], np.cumsum(take(value))])
+    cum_n = np.concatenate([[0], np.cumsum(take(valid))])
+    cum_c = np.concatenate([[0], np.cumsum(take(c))])
     lo = np.searchsorted(ks, ks - half, side="left")
     hi = np.searchsorted(ks, ks + half, side="right")
-    total = cum_v[hi] - cum_v[lo]
-    count = cum_n[hi] - cum_n[lo]
+    count_sorted = cum_n[hi] - cum_n[lo]
     with np.errstate(divide="ignore", invalid="ignore"):
-        mean = total / count
+        mean = (cum_v[hi] - cum_v[lo]) / count_sorted
         mean_db_sorted = 10.0 * np.log10(mean) if average == "linear" else mean
-    mean_db = np.empty(s.size)
-    n_window = np.empty(s.size, dtype=np.int64)
-    n_cens = np.empty(s.size, dtype=np.int64)
-    mean_db[order] = mean_db_sorted
-    n_window[order] = count
-    n_cens[order] = cum_c[hi] - cum_c[lo]
+    if order is None:
+        mean_db, n_window, n_cens = mean_db_sorted, count_sorted, cum_c[hi] - cum_c[lo]
+    else:
+        mean_db = np.empty(s.size)
+        n_window = np.empty(s.size, dtype=np.int64)
+        n_cens = np.empty(s.size, dtype=np.int64)
+        mean_db[order] = mean_db_sorted
+        n_window[order] = count_sorted
+        n_cens[order] = cum_c[hi] - cum_c[lo]
     mean_db = np.where(valid, mean_db, np.nan)
     return LocalMean(
         window_lambda=float(window_lambda),

@@ -93,7 +93,7 @@ def _check_spread(d: np.ndarray, n_min: int, name: str, n_excluded: int, d_min_m
             f"{name}: only {d.size} usable samples (finite power and position, d >= {d_min_m} m; "
             f"{n_excluded} closer samples excluded); at least {n_min} are needed"
         )
-    if np.ptp(np.log10(d)) < 1e-9:
+    if d.max() <= d.min() * (1 + 1e-9):
         raise AnalysisError(
             f"{name}: all {d.size} samples are at a single distance ({d[0]:.3g} m); "
             "the exponent η needs samples at two or more distances"
@@ -137,13 +137,19 @@ def fit_path_loss(
     if weights not in (None, "log_distance_bins"):
         raise ValueError(f"weights must be None or 'log_distance_bins', got {weights!r}")
     x = log_distance(d, d0_m)
-    w = _bin_weights(d) if weights else np.ones_like(d)
-    X = np.column_stack([np.ones_like(x), x])
-    xtwx = X.T @ (X * w[:, None])
-    coef = np.linalg.solve(xtwx, X.T @ (w * p))
-    resid = p - X @ coef
     n = d.size
-    sigma = math.sqrt(float(np.sum(w * resid**2)) / (n - 2))
+    if weights:
+        w = _bin_weights(d)
+        sw, swx, swy = w.sum(), w @ x, w @ p
+        swxx, swxy = (w * x) @ x, (w * x) @ p
+    else:
+        w = None
+        sw, swx, swy, swxx, swxy = float(n), x.sum(), p.sum(), x @ x, x @ p
+    xtwx = np.array([[sw, swx], [swx, swxx]])
+    coef = np.linalg.solve(xtwx, np.array([swy, swxy]))
+    resid = p - coef[0] - coef[1] * x
+    rss = float(resid @ resid) if w is None else float(w @ (resid * resid))
+    sigma = math.sqrt(rss / (n - 2))
     cov = np.linalg.inv(xtwx) * sigma**2
     warnings = _range_warnings(d, min_decades)
     warnings.append("OLS standard errors assume independent residuals (too small for shadowing)")
@@ -285,14 +291,38 @@ def fit_dual_slope(
     n = d.size
     single = fit_path_loss(d, p, d0_m=1.0, d_min_m=0.0)
     rss_single = single.sigma_db**2 * (n - 2)
+    # Normal equations for every candidate break from cumulative sums over samples sorted by
+    # distance: the hinge column max(0, lg − lb) is non-zero only beyond the break.
+    order = np.argsort(lg)
+    lg_s, p_s = lg[order], p[order]
+    tail = lambda v: np.concatenate([np.cumsum(v[::-1])[::-1], [0.0]])  # noqa: E731
+    t1, tx, ty, txx, txy = (tail(v) for v in (np.ones(n), lg_s, p_s, lg_s * lg_s, lg_s * p_s))
+    sx, sy, sxx, sxy, syy = lg_s.sum(), p_s.sum(), (lg_s**2).sum(), (lg_s * p_s).sum(), (p_s**2).sum()
     best: tuple[float, float, np.ndarray] | None = None
     for break_m in np.geomspace(lo, hi, n_grid):
-        X = _dual_design(lg, float(break_m))
-        coef, *_ = np.linalg.lstsq(X, p, rcond=None)
-        rss = float(np.sum((p - X @ coef) ** 2))
+        lb = math.log10(float(break_m))
+        k = int(np.searchsorted(lg_s, lb, side="right"))
+        # Sums of h = lg − lb over the tail, h², h·lg, h·y.
+        sh = tx[k] - lb * t1[k]
+        shh = txx[k] - 2 * lb * tx[k] + lb * lb * t1[k]
+        shx = txx[k] - lb * tx[k]
+        shy = txy[k] - lb * ty[k]
+        # Columns [1, −10 lg, −10 h].
+        xtx = np.array([
+            [n, -10 * sx, -10 * sh],
+            [-10 * sx, 100 * sxx, 100 * shx],
+            [-10 * sh, 100 * shx, 100 * shh],
+        ])
+        xty = np.array([sy, -10 * sxy, -10 * shy])
+        try:
+            coef = np.linalg.solve(xtx, xty)
+        except np.linalg.LinAlgError:
+            continue
+        rss = float(syy - 2 * coef @ xty + coef @ xtx @ coef)
         if best is None or rss < best[0]:
             best = (rss, float(break_m), coef)
-    assert best is not None
+    if best is None:
+        raise AnalysisError(f"{name}: no break distance gives a solvable fit")
     rss, break_m, coef = best
     bic_single = n * math.log(rss_single / n) + 3 * math.log(n)
     bic_dual = n * math.log(rss / n) + 5 * math.log(n)
@@ -313,9 +343,24 @@ def route_blocks(route_codes: np.ndarray, route_s_m: np.ndarray, block_m: float)
     if block_m <= 0:
         raise ValueError(f"block length must be > 0 m, got {block_m}")
     k = np.floor(np.asarray(route_s_m, dtype=float) / block_m).astype(np.int64)
-    pairs = np.column_stack([np.asarray(route_codes, dtype=np.int64), k])
-    _, blocks = np.unique(pairs, axis=0, return_inverse=True)
-    return blocks.ravel()
+    codes = np.asarray(route_codes, dtype=np.int64)
+    if k.size == 0:
+        return k
+    k = k - k.min()
+    codes = codes - codes.min()
+    return _compact(codes * (int(k.max()) + 1) + k)
+
+
+def _compact(labels: np.ndarray) -> np.ndarray:
+    """Relabel non-negative integer labels to 0..k−1 in order (O(n) for a moderate range)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    if labels.size == 0:
+        return labels
+    if labels.min() >= 0 and labels.max() < 4 * labels.size + 1024:
+        present = np.bincount(labels) > 0
+        return (np.cumsum(present) - 1)[labels]
+    _, inverse = np.unique(labels, return_inverse=True)
+    return inverse.ravel()
 
 
 def bootstrap_path_loss(
@@ -338,7 +383,7 @@ def bootstrap_path_loss(
     b = np.asarray(blocks)
     keep = np.isfinite(d) & np.isfinite(p) & (d > 0) & (d >= fit.d_min_m)
     d, p, b = d[keep], p[keep], b[keep]
-    _, b = np.unique(b, return_inverse=True)
+    b = _compact(b)
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
         return replace(

@@ -17,11 +17,10 @@ from daq.analysis.fading import FadingFit, fit_fading, stationary_sections
 from daq.analysis.geometry import (
     heights_known,
     link_distance_m,
-    route_distance_m,
     table_carrier_mhz,
     wavelength_m,
 )
-from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson
+from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson, total_route_length_m
 from daq.analysis.local_mean import LocalMean, local_mean
 from daq.analysis.pathloss import (
     DualSlopeFit,
@@ -99,6 +98,12 @@ class GroupResult:
     warnings: tuple[str, ...]
     wavelength_m: float
     frame: pd.DataFrame = field(repr=False, compare=False)
+    names: dict[str, tuple[str, ...]] = field(default_factory=dict, repr=False, compare=False)
+
+    def route_names(self) -> np.ndarray:
+        """Route label per row of `frame`."""
+        labels = np.asarray(self.names.get("_route", ("all",)), dtype=object)
+        return labels[self.frame["_route"].to_numpy()]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -165,14 +170,27 @@ def _attempt(errors: dict[str, str], name: str, fn: Callable[[], T]) -> T | None
     return None
 
 
+def _float_column(column: pd.Series) -> np.ndarray:
+    if column.dtype == np.float64:
+        return column.to_numpy()
+    return pd.to_numeric(column, errors="coerce").to_numpy(dtype=float)
+
+
+def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Integer codes (sorted by label) and labels of a label column; NaN becomes 'nan'."""
+    codes, uniques = pd.factorize(column.astype(str), sort=True)
+    return codes.astype(np.int64), tuple(str(u) for u in uniques)
+
+
 def prepare_table(
     df: pd.DataFrame, config: AnalysisConfig
-) -> tuple[pd.DataFrame, dict[str, Any], list[str]]:
+) -> tuple[pd.DataFrame, dict[str, Any], list[str], dict[str, tuple[str, ...]]]:
     """Clean and annotate a measurement table for the fits.
 
-    Drops duplicate rows and rows with NaN positions (counted), orders rows by `t_s` within
-    each route and link, and adds `distance_m` (3-D), `route_s_m`, `power_db` (NaN where lost
-    or censored), `censored`, `_route`, `_link` and `_group` codes.
+    Drops duplicate rows and rows with NaN time/positions (counted), orders rows by `t_s`
+    within each route and link, and returns a lean frame with the numeric columns, `distance_m`
+    (3-D), `route_s_m`, `power_db` (NaN where lost or censored), `censored`, and integer codes
+    `_route`, `_link`, `_antenna` and `_by_<column>`, whose labels are in the returned names.
     """
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
@@ -184,37 +202,77 @@ def prepare_table(
             raise AnalysisError(f"--by {column!r}: no such column (have {list(df.columns)})")
     warnings: list[str] = []
     data: dict[str, Any] = {"n_rows_in": int(len(df))}
-    frame = df.copy()
-    for column in REQUIRED:
-        frame[column] = pd.to_numeric(frame[column], errors="coerce").astype(float)
-    n_dup = int(frame.duplicated().sum())
+    numeric = {c: _float_column(df[c]) for c in REQUIRED}
+    for c in ("tx_z_m", "rx_z_m", "rx_heading_deg", "channel_mhz"):
+        if c in df.columns:
+            numeric[c] = _float_column(df[c])
+    names: dict[str, tuple[str, ...]] = {}
+    codes: dict[str, np.ndarray] = {}
+    n_in = len(df)
+    for key, column in (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
+                        ("_antenna", "antenna")):
+        if column in df.columns:
+            codes[key], names[key] = _codes(df[column])
+        else:
+            codes[key], names[key] = np.zeros(n_in, np.int64), ("all",)
+    for column in config.by:
+        codes[f"_by_{column}"], names[f"_by_{column}"] = _codes(df[column])
+    n_rx = len(names["_link_rx"])
+    link_code, link_values = pd.factorize(codes["_link_tx"] * n_rx + codes["_link_rx"], sort=True)
+    link_u = [(int(v) // n_rx, int(v) % n_rx) for v in link_values]
+    codes["_link"] = link_code.astype(np.int64)
+    names["_link"] = tuple(
+        ", ".join(part for part, present in ((f"tx_id={names['_link_tx'][a]}", "tx_id" in df),
+                                             (f"rx_id={names['_link_rx'][b]}", "rx_id" in df))
+                  if present) or "all"
+        for a, b in link_u
+    )
+    good = np.isfinite(np.column_stack([numeric[c] for c in ("t_s",) + POSITION_COLUMNS])).all(
+        axis=1) if n_in else np.zeros(0, bool)
+    n_bad = int(np.count_nonzero(~good))
+    if n_bad:
+        warnings.append(f"{n_bad} rows with NaN/inf time or position dropped")
+    stream = codes["_route"] * (int(codes["_link"].max(initial=0)) + 1) + codes["_link"]
+    t = numeric["t_s"]
+    idx = np.flatnonzero(good)
+    st, tt = stream[idx], t[idx]
+    in_order = bool(np.all((st[1:] > st[:-1]) | ((st[1:] == st[:-1]) & (tt[1:] >= tt[:-1]))))
+    if in_order:  # the usual case: rows already grouped by route and link, in time order
+        unsorted = 0
+        order = idx
+    else:
+        # Steps back in time between consecutive rows of the same route and link, input order.
+        order_in = np.argsort(st, kind="stable")
+        same = st[order_in][1:] == st[order_in][:-1]
+        unsorted = int(np.count_nonzero(same & (np.diff(tt[order_in]) < 0)))
+        order = idx[np.lexsort((tt, st))]
+    # Duplicate rows share route, link and time: only such runs need a full-row comparison.
+    n_dup = 0
+    if order.size > 1:
+        so, to = stream[order], t[order]
+        tie = (so[1:] == so[:-1]) & (to[1:] == to[:-1])
+        if tie.any():
+            cand = np.zeros(order.size, bool)
+            cand[1:] |= tie
+            cand[:-1] |= tie
+            sub = df.iloc[order[cand]]
+            dup = sub.duplicated().to_numpy()
+            drop = np.zeros(order.size, bool)
+            drop[np.flatnonzero(cand)[dup]] = True
+            n_dup = int(drop.sum())
+            order = order[~drop]
     if n_dup:
-        frame = frame.drop_duplicates()
         warnings.append(f"{n_dup} duplicate rows dropped")
-    bad_pos = ~np.isfinite(frame[list(POSITION_COLUMNS) + ["t_s"]].to_numpy()).all(axis=1)
-    if bad_pos.any():
-        warnings.append(f"{int(bad_pos.sum())} rows with NaN/inf time or position dropped")
-        frame = frame[~bad_pos]
-    data["n_duplicates_dropped"] = n_dup
-    data["n_bad_position_dropped"] = int(bad_pos.sum())
-    route_cols = [c for c in ("route",) if c in frame.columns]
-    link_cols = [c for c in LINK_COLUMNS if c in frame.columns]
-    for c in route_cols + link_cols + [c for c in config.by if c not in route_cols + link_cols]:
-        frame[c] = frame[c].astype(str)
-    keys = route_cols + link_cols
-    frame = frame.reset_index(drop=True)
-    frame["_route"] = frame.groupby(route_cols, sort=True).ngroup() if route_cols else 0
-    frame["_link"] = frame.groupby(link_cols, sort=True).ngroup() if link_cols else 0
-    unsorted = 0
-    if len(frame):
-        order_key = frame.groupby(keys, sort=False).ngroup() if keys else pd.Series(0, frame.index)
-        t = frame["t_s"].to_numpy()
-        same = order_key.to_numpy()[1:] == order_key.to_numpy()[:-1]
-        unsorted = int(np.count_nonzero(same & (np.diff(t) < 0)))
-        frame = frame.sort_values(["_route", "_link", "t_s"], kind="stable").reset_index(drop=True)
     if unsorted:
         warnings.append(f"rows were not in time order ({unsorted} steps back in t_s): sorted by t_s")
+    data["n_duplicates_dropped"] = n_dup
+    data["n_bad_position_dropped"] = n_bad
     data["n_time_reversals"] = unsorted
+    identity = order.size == n_in and bool(np.all(order == np.arange(n_in)))
+    take = (lambda a: a) if identity else (lambda a: a[order])  # noqa: E731
+    columns: dict[str, np.ndarray] = {c: take(v) for c, v in numeric.items()}
+    columns.update({k: take(v) for k, v in codes.items() if not k.startswith("_link_")})
+    frame = pd.DataFrame(columns, copy=False)
     carrier = config.carrier_mhz if config.carrier_mhz else table_carrier_mhz(frame)
     lam = wavelength_m(carrier)
     data["carrier_mhz"] = carrier
@@ -222,7 +280,7 @@ def prepare_table(
     if not heights_known(frame, config.tx_z_m, config.rx_z_m):
         warnings.append("antenna heights unknown (no tx_z_m/rx_z_m): planar distance used")
     frame["distance_m"] = link_distance_m(frame, tx_z_m=config.tx_z_m, rx_z_m=config.rx_z_m)
-    frame["route_s_m"] = route_distance_m(frame, ["_route", "_link"])
+    frame["route_s_m"] = _route_s(frame)
     rssi = frame["rssi_dbm"].to_numpy(dtype=float)
     censored = np.zeros(len(frame), dtype=bool)
     sensitivity = None
@@ -236,16 +294,31 @@ def prepare_table(
             if config.loss_model == "censored":
                 censored |= ~np.isfinite(rssi)
     frame["censored"] = censored
-    frame["_limit_dbm"] = np.nan if sensitivity is None else float(sensitivity)
     frame["power_db"] = np.where(censored, np.nan, rssi)
     data["sensitivity_dbm"] = sensitivity
     data["n_censored"] = int(censored.sum())
     data["n_lost"] = int(np.count_nonzero(~np.isfinite(rssi)))
     data["loss_model"] = config.loss_model
     data["n_rows"] = int(len(frame))
-    data["n_routes"] = int(frame["_route"].nunique()) if len(frame) else 0
-    data["n_links"] = int(frame["_link"].nunique()) if len(frame) else 0
-    return frame, data, warnings
+    data["n_routes"] = int(np.unique(frame["_route"]).size) if len(frame) else 0
+    data["n_links"] = int(np.unique(frame["_link"]).size) if len(frame) else 0
+    return frame, data, warnings, names
+
+
+def _route_s(frame: pd.DataFrame) -> np.ndarray:
+    """Route distance per row for a frame already sorted by (route, link, t_s)."""
+    x = frame["rx_x_m"].to_numpy()
+    y = frame["rx_y_m"].to_numpy()
+    stream = frame["_route"].to_numpy() * (int(frame["_link"].max()) + 1 if len(frame) else 1) \
+        + frame["_link"].to_numpy()
+    if x.size == 0:
+        return np.zeros(0)
+    same = stream[1:] == stream[:-1]
+    step = np.where(same, np.hypot(np.diff(x), np.diff(y)), 0.0)
+    cumulative = np.concatenate([[0.0], np.cumsum(step)])
+    starts = np.concatenate([[True], ~same])
+    base = np.maximum.accumulate(np.where(starts, cumulative, 0.0))
+    return cumulative - base
 
 
 def _separate_links(frame: pd.DataFrame, h_gap_m: float) -> np.ndarray:
@@ -255,9 +328,16 @@ def _separate_links(frame: pd.DataFrame, h_gap_m: float) -> np.ndarray:
 
 
 def analyze_group(
-    frame: pd.DataFrame, config: AnalysisConfig, lam: float, label: dict[str, str]
+    frame: pd.DataFrame,
+    config: AnalysisConfig,
+    lam: float,
+    label: dict[str, str],
+    *,
+    names: dict[str, tuple[str, ...]] | None = None,
+    sensitivity_dbm: float | None = None,
 ) -> GroupResult:
     """All fits on one group of prepared rows (see `prepare_table`)."""
+    names = names or {}
     errors: dict[str, str] = {}
     warnings: list[str] = []
     d = frame["distance_m"].to_numpy()
@@ -271,7 +351,9 @@ def analyze_group(
 
     def path_loss() -> PathLossFit:
         if config.censoring == "tobit" and cens.any():
-            limit = float(frame["_limit_dbm"].iloc[0])
+            if sensitivity_dbm is None:
+                raise AnalysisError("path loss (tobit): no receiver sensitivity known")
+            limit = float(sensitivity_dbm)
             return fit_path_loss_tobit(
                 d, p, cens, limit, d0_m=config.d0_m, d_min_m=config.d_min_m,
                 min_decades=config.min_decades,
@@ -355,13 +437,14 @@ def analyze_group(
         fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
 
     antennas: tuple[AntennaFit, ...] = ()
-    labels = frame["antenna"].astype(str).to_numpy() if "antenna" in frame else np.full(
-        len(frame), "unspecified", dtype=object)
+    antenna_names = names.get("_antenna", ("all",))
+    if antenna_names == ("all",):
+        antenna_names = ("unspecified",)
 
     def antenna_fits() -> tuple[AntennaFit, ...]:
         fits, errs = compare_antennas(
-            d, p, labels, blocks=blocks, block_m=block_m, d0_m=config.d0_m,
-            d_min_m=config.d_min_m, n_boot=config.n_boot, seed=config.seed,
+            d, p, frame["_antenna"].to_numpy(), antenna_names, blocks=blocks, block_m=block_m,
+            d0_m=config.d0_m, d_min_m=config.d_min_m, n_boot=config.n_boot, seed=config.seed,
         )
         errors.update(errs)
         return tuple(fits)
@@ -381,16 +464,16 @@ def analyze_group(
         warnings=tuple(warnings),
         wavelength_m=lam,
         frame=_figure_frame(frame, locals_),
+        names=names,
     )
 
 
 def _figure_frame(frame: pd.DataFrame, locals_: dict[float, LocalMean]) -> pd.DataFrame:
-    cols = ["t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm", "distance_m",
-            "route_s_m", "power_db", "censored", "_route", "_link"]
-    out = frame[[c for c in cols + ["route", "tx_id", "antenna"] if c in frame.columns]].copy()
+    """The prepared rows plus one local-mean column per window (dB), for the figures."""
+    columns = {c: frame[c].to_numpy() for c in frame.columns}
     for w, lm in locals_.items():
-        out[f"local_mean_{w:g}_db"] = lm.mean_db
-    return out
+        columns[f"local_mean_{w:g}_db"] = lm.mean_db
+    return pd.DataFrame(columns, copy=False)
 
 
 def _path_loss_ci(
@@ -437,8 +520,8 @@ def _fading(
     s = frame["route_s_m"].to_numpy()
     ok = np.isfinite(pn) & (pn > 0)
     change = stream.astype(np.int64)
-    if "antenna" in frame:
-        change = change * 1000 + pd.factorize(frame["antenna"])[0]
+    antenna = frame["_antenna"].to_numpy()
+    change = change * (int(antenna.max(initial=0)) + 1) + antenna
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
                                    max_heading_change_deg=config.max_heading_change_deg)
@@ -472,7 +555,7 @@ def _fading(
     if not fits and ok.any():
         errors.setdefault("fading", f"no stationary section holds {config.min_section_samples} "
                           "samples")
-    route_length = float(sum(np.ptp(s[stream == c]) for c in np.unique(stream))) if s.size else 0.0
+    route_length = total_route_length_m(s, stream)
     n_ok = int(ok.sum())
     n_boot = config.gof_boot if n_ok <= config.gof_boot_max_n else 0
     fading_all = _attempt(
@@ -497,20 +580,30 @@ def analyze_table(
     (`tx_id`, `rx_id`) when there is more than one. Fit failures land in `errors`.
     """
     config = config or AnalysisConfig()
-    frame, data, warnings = prepare_table(df, config)
+    frame, data, warnings, names = prepare_table(df, config)
     lam = float(data["wavelength_m"])
     if len(frame) == 0:
         raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
-    pooled = analyze_group(frame, config, lam, {"pooled": "all"})
+    sensitivity = data.get("sensitivity_dbm")
+    pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
+                           sensitivity_dbm=sensitivity)
     pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
-    keys = list(config.by) + [c for c in LINK_COLUMNS if c in frame.columns
-                              and frame[c].nunique() > 1 and c not in config.by]
+    keys = [f"_by_{c}" for c in config.by]
+    if len(names["_link"]) > 1 and not set(config.by) & set(LINK_COLUMNS):
+        keys.append("_link")
     groups: list[GroupResult] = []
     if keys:
         for values, sub in frame.groupby(keys, sort=True):
             vals = values if isinstance(values, tuple) else (values,)
-            label = {k: str(v) for k, v in zip(keys, vals, strict=True)}
-            groups.append(analyze_group(sub.reset_index(drop=True), config, lam, label))
+            label: dict[str, str] = {}
+            for key, code in zip(keys, vals, strict=True):
+                text = names[key][int(code)]
+                if key == "_link":
+                    label.update(part.split("=", 1) for part in text.split(", "))
+                else:
+                    label[key[len("_by_"):]] = text
+            groups.append(analyze_group(sub.reset_index(drop=True), config, lam, label,
+                                        names=names, sensitivity_dbm=sensitivity))
     prov = dict(provenance or {})
     prov.setdefault("package_version", _version())
     for column, key in (("run_uid", "run_ids"), ("campaign", "campaigns")):

@@ -6,10 +6,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special, stats
 
 from daq.analysis.errors import AnalysisError
-from daq.analysis.fit_quality import ks_distance, mse_cdf, nmse_pdf
+from daq.analysis.fit_quality import gof_sample, ks_distance, mse_cdf, nmse_pdf
 from daq.analysis.local_mean import LocalMean
 from daq.analysis.pathloss import fit_path_loss
 
@@ -34,6 +34,7 @@ class ShadowingFit:
     nmse_pdf_normal: float
     mse_cdf_normal: float
     loglik_normal: float
+    gof_n: int = 0  # samples behind KS/NMSE/MSE (a seeded subset of very large samples)
     warnings: tuple[str, ...] = ()
     residual_db: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
 
@@ -55,8 +56,16 @@ class ShadowingFit:
             "nmse_pdf_normal": self.nmse_pdf_normal,
             "mse_cdf_normal": self.mse_cdf_normal,
             "loglik_normal": self.loglik_normal,
+            "gof_n": self.gof_n,
             "warnings": list(self.warnings),
         }
+
+
+def _normal_loglik(r: np.ndarray, mu: float, sigma: float) -> float:
+    if not sigma > 0:
+        return math.nan
+    z = (r - mu) / sigma
+    return float(-0.5 * (z @ z) - r.size * (math.log(sigma) + 0.5 * math.log(2 * math.pi)))
 
 
 def fit_shadowing(
@@ -81,10 +90,11 @@ def fit_shadowing(
     residual = np.where(usable, local.mean_db - line.predict_db(np.where(d > 0, d, 1.0)), np.nan)
     r = residual[usable]
     sigma = line.sigma_db
-    r_sorted = np.sort(r)
     mu = float(np.mean(r))
     s_ml = float(np.std(r))
-    cdf = stats.norm.cdf(r_sorted, mu, s_ml)
+    r_gof = gof_sample(r)
+    r_sorted = np.sort(r_gof)
+    cdf = special.ndtr((r_sorted - mu) / s_ml)
     warnings: list[str] = []
     below = local.fraction_below_min
     if below > 0:
@@ -109,9 +119,10 @@ def fit_shadowing(
         n_censored_windows=n_cens,
         mean_db=mu,
         ks_normal=float(ks_distance(r_sorted, cdf)),
-        nmse_pdf_normal=nmse_pdf(r, lambda x: stats.norm.pdf(x, mu, s_ml)),
+        nmse_pdf_normal=nmse_pdf(r_gof, lambda x: stats.norm.pdf(x, mu, s_ml)),
+        gof_n=int(r_gof.size),
         mse_cdf_normal=mse_cdf(r_sorted, cdf),
-        loglik_normal=float(np.sum(stats.norm.logpdf(r, mu, s_ml))) if s_ml > 0 else math.nan,
+        loglik_normal=_normal_loglik(r, mu, s_ml),
         warnings=tuple(warnings),
         residual_db=residual,
     )

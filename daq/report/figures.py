@@ -33,11 +33,12 @@ def power_vs_distance(group: GroupResult, max_points: int = 20_000) -> bytes:
     fig = Figure(figsize=(8, 6.5))
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     rng = np.random.default_rng(0)
-    routes = frame["route"].unique() if "route" in frame else ["all"]
+    route_of_row = group.route_names()
+    routes = list(dict.fromkeys(route_of_row.tolist()))
     colours = [f"C{i % 10}" for i in range(len(routes))]
     pl = group.path_loss
     for route, colour in zip(routes, colours, strict=True):
-        sub = frame[frame["route"] == route] if "route" in frame else frame
+        sub = frame[route_of_row == route]
         if len(sub) > max_points // max(len(routes), 1):
             sub = sub.iloc[np.sort(rng.choice(len(sub), max_points // len(routes), replace=False))]
         top.scatter(sub["distance_m"], sub["power_db"], s=2, alpha=0.25, color=colour,
