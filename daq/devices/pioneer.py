@@ -23,7 +23,6 @@ from typing import Any
 from daq.clock import Clock, RealClock
 from daq.devices.pioneer_odometry import Pose, PoseTracker
 from daq.protocols.p2os import (
-    DIFF_CONV_FACTOR,
     DIST_CONV_FACTOR_MM,
     VEL2_DIVISOR_MM_S,
     Cmd,
@@ -58,6 +57,11 @@ REPLY_TIMEOUT_S = 1.0
 CONFIG_TIMEOUT_S = 1.0
 DEFAULT_WATCHDOG_S = 2.0
 TICK_S = 0.02
+MOVE_DONE_MM = 5.0  # ARIA's isMoveDone default
+HEADING_DONE_DEG = 1.0
+MOVE_CHUNK_MM = 30000.0  # MOVE takes an int16 argument
+DHEAD_CHUNK_DEG = 150.0  # DHEAD turns the short way: keep each step under 180°
+STUCK_S = 1.5  # at rest this long short of the target: the robot is not going to move
 # ARIA sends CLOSE at each of these rates after two unanswered SYNC0s on a serial port.
 CLOSE_BAUDS = (9600, 38400, 115200, 19200, 57600)
 
@@ -146,6 +150,7 @@ class Pioneer:
         self.connected = False
         self.link_lost = False
         self.link_warnings = 0
+        self._session_ready = False  # connect() finished: the watchdog-gap rule applies
 
         self._decoder = ServerPacketDecoder()
         self._pending: deque[tuple[ServerPacket, float]] = deque()
@@ -163,6 +168,8 @@ class Pioneer:
         self._last_sent_s = -math.inf
         self._last_setpoint_sent_s = -math.inf
         self._setpoint: list[bytes] | None = None  # packets re-sent every keepalive_s
+        self._max_velocity_mm_s: float | None = None  # last SETV / SETRV sent
+        self._max_rot_velocity_deg_s: float | None = None
         self._last_sip_s: float | None = None
         self._sip_warned = False
         self.sent: deque[tuple[float, bytes]] = deque(maxlen=256)
@@ -201,11 +208,13 @@ class Pioneer:
             self.enable_motors(True)
         if self._setpoint is not None:  # reconnected while a velocity was set
             self._send_setpoints()
+        self._session_ready = True
 
     def reconnect(self) -> None:
         """After a lost link: reopen the transport if it closed, handshake again, keep the pose."""
         self._stop_threads()
         self.connected = False
+        self._session_ready = False
         if self._url is not None:
             try:
                 self.transport.close()
@@ -226,6 +235,7 @@ class Pioneer:
             except (TransportError, PioneerError) as exc:
                 log.warning("closing %s: %s", self.transport.url, exc)
         self.connected = False
+        self._session_ready = False
         if close_transport:
             try:
                 self.transport.close()
@@ -387,11 +397,14 @@ class Pioneer:
     def _next_packet(self, timeout_s: float) -> tuple[ServerPacket, float] | None:
         """Synchronous read used before the reader thread runs; None after `timeout_s`."""
         deadline = self.clock.now() + timeout_s
+        last_look = False
         while not self._pending:
+            if last_look:
+                return None
             remaining = deadline - self.clock.now()
             if remaining <= 0:
-                return None
-            real_s = min(remaining / self.clock.time_scale, 0.05)
+                last_look = True  # bytes that arrived while this thread was not scheduled count
+            real_s = min(max(remaining, 0.0) / self.clock.time_scale, 0.05)
             try:
                 data = self.transport.read(4096, timeout_s=max(real_s, 0.0005))
             except TransportClosed as exc:
@@ -522,10 +535,16 @@ class Pioneer:
 
         return unsubscribe
 
-    def wait_for(self, packet_type: type, timeout_s: float = 1.0) -> ServerPacket:
-        """The next packet of `packet_type` received after this call; `timeout_s` clock seconds."""
+    def wait_for(self, packet_type: type, timeout_s: float = 1.0,
+                 after_s: float | None = None) -> ServerPacket:
+        """The next packet of `packet_type` received after this call (or, with `after_s`, the
+        latest one received at or after that clock time, so a reply to a request sent at
+        `after_s` is not missed); waits up to `timeout_s` clock seconds."""
         deadline = self.clock.now() + timeout_s
         with self._cond:
+            got = self._latest.get(packet_type)
+            if after_s is not None and got is not None and got[1] >= after_s:
+                return got[0]
             start = self._seq.get(packet_type, 0)
             while self._seq.get(packet_type, 0) == start:
                 if self.link_lost:
@@ -609,7 +628,7 @@ class Pioneer:
                 raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
         with self._write_lock:
             now = self.clock.now()
-            stale = self.connected and now - self._last_sent_s > self.watchdog_s
+            stale = self._session_ready and now - self._last_sent_s > self.watchdog_s
             if stale:
                 log.warning("%.1f s since the last command (watchdog %.1f s): re-sending setpoints",
                             now - self._last_sent_s, self.watchdog_s)
@@ -635,8 +654,7 @@ class Pioneer:
     def _send_setpoints(self) -> None:
         with self._write_lock:
             now = self.clock.now()
-            stale = self.connected and now - self._last_sent_s > self.watchdog_s
-            if stale:
+            if self._session_ready and now - self._last_sent_s > self.watchdog_s:
                 log.warning("%.1f s since the last command: re-sending setpoints", now - self._last_sent_s)
             for p in self._setpoint_packets():
                 self._write_spaced(p)
@@ -724,12 +742,14 @@ class Pioneer:
                 raise ValueError(f"{name} must be > 0, got {value}")
         if max_velocity_mm_s is not None:
             self._command(Cmd.SETV, round(max_velocity_mm_s))
+            self._max_velocity_mm_s = float(max_velocity_mm_s)
         if accel_mm_s2 is not None:
             self._command(Cmd.SETA, round(accel_mm_s2))
         if decel_mm_s2 is not None:
             self._command(Cmd.SETA, -round(decel_mm_s2))
         if max_rot_velocity_deg_s is not None:
             self._command(Cmd.SETRV, round(max_rot_velocity_deg_s))
+            self._max_rot_velocity_deg_s = float(max_rot_velocity_deg_s)
         if rot_accel_deg_s2 is not None:
             self._command(Cmd.SETRA, round(rot_accel_deg_s2))
         if rot_decel_deg_s2 is not None:
@@ -782,95 +802,108 @@ class Pioneer:
 
     # ------------------------------------------------------------------ blocking motions
 
-    def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0) -> Pose:
-        """Drive straight `distance_mm` (± mm) at up to `speed_mm_s` on odometry, then stop.
+    def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0,
+                       tolerance_mm: float = MOVE_DONE_MM) -> Pose:
+        """Drive straight `distance_mm` (± mm) at up to `speed_mm_s`, blocking, then stop.
 
-        Slows down on a v = sqrt(2 a d) profile (a from CONFIGpac TransDecel) so the stop lands
-        on the target; returns the pose after the robot has stopped.
+        As ARIA's move(): MOVE runs on the robot's own odometry (so host latency cannot
+        overshoot it), SETV caps the speed for the motion, and the move is done when the
+        odometry along the start heading is within `tolerance_mm` and the wheels are at rest.
+        Returns the pose then.
         """
         if speed_mm_s <= 0:
             raise ValueError(f"speed_mm_s must be > 0, got {speed_mm_s}")
         self._check_usable()
         self.wait_for(Sip, timeout_s=2.0)
-        start = self.pose
-        sign = 1.0 if distance_mm >= 0 else -1.0
-        target = abs(distance_mm)
-        robot_decel = float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
-        decel = 0.7 * robot_decel
-        heading = math.radians(start.th_deg)
-        ux, uy = math.cos(heading), math.sin(heading)
-        budget_s = 3.0 * (target / speed_mm_s + speed_mm_s / decel) + 5.0
-        deadline = self.clock.now() + budget_s
+        restore = self._max_velocity_mm_s
+        self.set_limits(max_velocity_mm_s=speed_mm_s)
         try:
+            remaining = float(distance_mm)
             while True:
-                sip = self.wait_for(Sip, timeout_s=2.0)
-                assert isinstance(sip, Sip)
-                p = self.pose
-                travelled = sign * ((p.x_mm - start.x_mm) * ux + (p.y_mm - start.y_mm) * uy)
-                v_now = abs(sip.left_vel_mm_s + sip.right_vel_mm_s) / 2.0
-                # what the robot still covers while it brakes at its own deceleration
-                remaining = target - travelled - v_now * v_now / (2.0 * robot_decel)
-                if remaining <= 0.5:
+                chunk = max(-MOVE_CHUNK_MM, min(MOVE_CHUNK_MM, remaining))
+                start = self.pose
+                heading = math.radians(start.th_deg)
+                ux, uy = math.cos(heading), math.sin(heading)
+
+                def progress(start: Pose = start, ux: float = ux, uy: float = uy) -> float:
+                    p = self.pose
+                    return (p.x_mm - start.x_mm) * ux + (p.y_mm - start.y_mm) * uy
+
+                self._setpoint = None
+                self._command(Cmd.MOVE, round(chunk))
+                decel = float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
+                budget_s = 2.0 * (abs(chunk) / speed_mm_s + speed_mm_s / decel) + 5.0
+                self._wait_motion_done(progress, chunk, tolerance_mm, budget_s, "mm")
+                remaining -= progress()
+                if abs(remaining) <= tolerance_mm or abs(chunk) < MOVE_CHUNK_MM:
                     break
-                if self.clock.now() > deadline:
-                    raise PioneerTimeout(
-                        f"drive of {distance_mm:.0f} mm did not finish in {budget_s:.0f} s "
-                        f"({travelled:.0f} mm done): motors disabled, stalled or blocked?")
-                v = min(speed_mm_s, max(15.0, math.sqrt(2.0 * decel * remaining)))
-                self.set_velocity(sign * v, 0.0)
         finally:
             self._stop_if_possible()
-        return self._settle()
+            if restore is not None and self.connected and not self.link_lost:
+                self.set_limits(max_velocity_mm_s=restore)
+        return self.pose
 
-    def rotate(self, delta_deg: float, rot_speed_deg_s: float = 30.0) -> Pose:
-        """Turn in place by `delta_deg` (+ CCW) at up to `rot_speed_deg_s` on odometry, then stop."""
+    def rotate(self, delta_deg: float, rot_speed_deg_s: float = 30.0,
+               tolerance_deg: float = HEADING_DONE_DEG) -> Pose:
+        """Turn in place by `delta_deg` (+ CCW, any size) at up to `rot_speed_deg_s`, then stop.
+
+        Uses DHEAD in steps of at most 150° (DHEAD takes the short way round), SETRV for the
+        rate, and waits until the accumulated heading is within `tolerance_deg` at rest.
+        """
         if rot_speed_deg_s <= 0:
             raise ValueError(f"rot_speed_deg_s must be > 0, got {rot_speed_deg_s}")
         self._check_usable()
         self.wait_for(Sip, timeout_s=2.0)
-        start = self.heading_continuous_deg
-        sign = 1.0 if delta_deg >= 0 else -1.0
-        target = abs(delta_deg)
-        robot_decel = float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
-        decel = 0.7 * robot_decel
-        budget_s = 3.0 * (target / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
-        deadline = self.clock.now() + budget_s
+        restore = self._max_rot_velocity_deg_s
+        self.set_limits(max_rot_velocity_deg_s=rot_speed_deg_s)
+        goal = self.heading_continuous_deg + delta_deg
         try:
             while True:
-                sip = self.wait_for(Sip, timeout_s=2.0)
-                assert isinstance(sip, Sip)
-                turned = sign * (self.heading_continuous_deg - start)
-                w_now = abs(_rot_velocity_deg_s(sip))
-                remaining = target - turned - w_now * w_now / (2.0 * robot_decel)
-                if remaining <= 0.2:
+                remaining = goal - self.heading_continuous_deg
+                if abs(remaining) <= tolerance_deg:
                     break
-                if self.clock.now() > deadline:
-                    raise PioneerTimeout(
-                        f"turn of {delta_deg:.0f}° did not finish in {budget_s:.0f} s "
-                        f"({turned:.0f}° done): motors disabled, stalled or blocked?")
-                w = min(rot_speed_deg_s, max(2.0, math.sqrt(2.0 * decel * remaining)))
-                self.set_velocity(0.0, sign * w)
+                chunk = max(-DHEAD_CHUNK_DEG, min(DHEAD_CHUNK_DEG, remaining))
+                start = self.heading_continuous_deg
+
+                def turned(start: float = start) -> float:
+                    return self.heading_continuous_deg - start
+
+                self._setpoint = None
+                self._command(Cmd.DHEAD, round(chunk))
+                decel = float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
+                budget_s = 2.0 * (abs(chunk) / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
+                self._wait_motion_done(turned, round(chunk), tolerance_deg, budget_s, "°")
+                if abs(chunk) < DHEAD_CHUNK_DEG:
+                    break
         finally:
             self._stop_if_possible()
-        return self._settle()
+            if restore is not None and self.connected and not self.link_lost:
+                self.set_limits(max_rot_velocity_deg_s=restore)
+        return self.pose
+
+    def _wait_motion_done(self, progress: Callable[[], float], target: float, tolerance: float,
+                          budget_s: float, unit: str) -> None:
+        """Block until `progress()` is within `tolerance` of `target` with the wheels at rest."""
+        deadline = self.clock.now() + budget_s
+        rest_since: float | None = None
+        while True:
+            sip = self.wait_for(Sip, timeout_s=2.0)
+            assert isinstance(sip, Sip)
+            now = self.clock.now()
+            at_rest = sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0
+            off = target - progress()
+            if at_rest and abs(off) <= tolerance:
+                return
+            rest_since = (rest_since or now) if at_rest else None
+            if rest_since is not None and now - rest_since > STUCK_S:
+                raise PioneerError(
+                    f"robot stopped {off:+.1f} {unit} short of the target and does not move: motors "
+                    f"disabled, stalled (stall flags {sip.left_stall}/{sip.right_stall}) or e-stopped?")
+            if now > deadline:
+                raise PioneerTimeout(f"motion of {target:+.1f} {unit} not done within {budget_s:.0f} s "
+                                     f"({off:+.1f} {unit} to go)")
 
     def _stop_if_possible(self) -> None:
         if self.connected and not self.link_lost:
             self._stop_motion()
 
-    def _settle(self, timeout_s: float = 3.0) -> Pose:
-        """Wait until a SIP shows both wheels at rest (or `timeout_s`); the pose then."""
-        deadline = self.clock.now() + timeout_s
-        while self.clock.now() < deadline:
-            sip = self.wait_for(Sip, timeout_s=2.0)
-            assert isinstance(sip, Sip)
-            if sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0:
-                break
-        return self.pose
-
-
-def _rot_velocity_deg_s(sip: Sip) -> float:
-    """ROTVEL when the SIP carries it, else (R - L)/2 * DiffConvFactor (rad/s) in deg/s."""
-    if sip.rotvel_deg_s is not None:
-        return sip.rotvel_deg_s
-    return math.degrees((sip.right_vel_mm_s - sip.left_vel_mm_s) / 2.0 * DIFF_CONV_FACTOR)

@@ -11,7 +11,7 @@ from daq.clock import RealClock
 from daq.sim.pioneer import PioneerModel, PioneerSimServer
 
 # Simulated seconds per real second: the sim and the driver share this scale.
-TIME_SCALE = 8.0
+TIME_SCALE = 5.0
 
 
 @dataclass

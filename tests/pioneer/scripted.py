@@ -15,8 +15,8 @@ class ScriptedTransport:
 
     `ignore` lists packets accepted at any time without consuming the script (e.g. PULSE)
     unless they are the next expected packet.
-    With `idle_clock`, an empty read advances that ManualClock by the read timeout, so
-    waits on the driver's clock pass as they would in real time.
+    With `idle_clock`, an empty read in the main thread advances that ManualClock by the read
+    timeout, so the handshake's waits pass as they would in real time.
     """
 
     is_serial = False
@@ -62,7 +62,10 @@ class ScriptedTransport:
             if self._closed:
                 raise TransportClosed(f"{self.url}: closed")
             if not self._rx:
-                if self.idle_clock is not None and timeout_s:
+                # only the caller's thread (the handshake) lets time pass; the driver's
+                # reader thread must not race the clock ahead once connected
+                if self.idle_clock is not None and timeout_s and \
+                        threading.current_thread() is threading.main_thread():
                     self.idle_clock.advance(timeout_s)
                 return b""
             out = bytes(self._rx[:max_bytes])

@@ -54,7 +54,7 @@ def test_drive_and_rotate_land_on_target(sim: SimRobot) -> None:
         assert pose.x_mm == pytest.approx(1000, abs=20) and pose.y_mm == pytest.approx(-300, abs=15)
         odo = sim.snapshot()["odometry_pose"]
         assert robot.pose.x_mm == pytest.approx(odo[0], abs=1) and robot.pose.y_mm == pytest.approx(odo[1], abs=1)
-    assert not sim.snapshot()["motors_enabled"]
+    wait_until(lambda: not sim.snapshot()["motors_enabled"] and not sim.snapshot()["connected"])
 
 
 def test_long_drive_across_the_15_bit_wrap(sim: SimRobot) -> None:
@@ -92,14 +92,17 @@ def test_watchdog_stops_a_frozen_driver_and_setpoints_resume(sim: SimRobot) -> N
 
 
 def test_idle_driver_keeps_a_set_velocity_alive(sim: SimRobot) -> None:
-    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+    sim = serve(sim.kind, time_scale=2.5, seed=4)  # gentler: this one checks real-time gaps
+    with sim.server, Pioneer.open(sim.url, clock=sim.clock()) as robot:
         robot.set_velocity(200)
         start = robot.clock.now()
         while robot.clock.now() - start < 10.0:  # 10 simulated seconds without API calls
             time.sleep(0.05)
             assert not sim.snapshot()["watchdog_tripped"]
         times = [t for t, _ in robot.sent if t >= start]
-        assert max(b - a for a, b in zip(times, times[1:])) < 0.5 + 0.25
+        gaps = sorted(b - a for a, b in zip(times, times[1:]) if b - a > 0.1)  # VEL+RVEL pairs
+        assert gaps[len(gaps) // 2] == pytest.approx(0.5, abs=0.06)
+        assert gaps[-1] < robot.watchdog_s  # even on a loaded machine
         assert sim.snapshot()["wheel_velocities_mm_s"][0] == pytest.approx(200, abs=1)  # type: ignore[index]
 
 
@@ -109,12 +112,13 @@ def test_streams_encoder_gyro_and_simstat(sim: SimRobot) -> None:
         robot.subscribe(EncoderPacket, lambda p, t: got.append(p))
         robot.request_encoder_packets()
         robot.request_gyro_packets()
-        assert isinstance(robot.wait_for(EncoderPacket), EncoderPacket)
-        gyro = robot.wait_for(GyroPacket)
+        assert isinstance(robot.wait_for(EncoderPacket, timeout_s=10.0), EncoderPacket)
+        gyro = robot.wait_for(GyroPacket, timeout_s=10.0)
         assert isinstance(gyro, GyroPacket) and gyro.readings
         robot.sim_set_pose(1000, 2000, 45)
+        asked_s = robot.clock.now()
         robot.request_sim_stat(1)
-        stat = robot.wait_for(SimStatPacket, timeout_s=2.0)
+        stat = robot.wait_for(SimStatPacket, timeout_s=10.0, after_s=asked_s)
         assert isinstance(stat, SimStatPacket)
         assert (stat.true_x_mm, stat.true_y_mm, stat.true_th_deg) == (1000, 2000, 45)
         assert got

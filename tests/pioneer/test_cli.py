@@ -71,7 +71,9 @@ def test_info_from_a_replayed_wire_log(tmp_path: Path) -> None:
 
 def test_record_writes_a_wire_log_that_replays(sim: SimRobot, tmp_path: Path) -> None:
     log = tmp_path / "wire.txt"
-    run("info", "--url", sim.url, "--time-scale", str(TIME_SCALE), "--record", str(log))
+    result = CliRunner().invoke(main, ["pioneer", "monitor", "--url", sim.url, "--time-scale",
+                                       str(TIME_SCALE), "--count", "10", "--json", "--record", str(log)])
+    assert result.exit_code == 0, result.output
     lines = log.read_text().splitlines()
     assert lines[0].split()[1:] == ["C2R", "fa", "fb", "03", "00", "00", "00"]
     assert any(" R2C fa fb " in line for line in lines)
