@@ -567,6 +567,7 @@ class PioneerModel:
         ENCODERpac, SIMSTAT every 100 ms while open)."""
         if self._t is None:
             self._t = now_s
+            self._bias_walk_t = now_s
             self._next_gyro_s = now_s + GYRO_SAMPLE_S
             return []
         out: list[bytes] = []
@@ -615,6 +616,7 @@ class PioneerModel:
         self._il = self._ir = 0
         self._gyro_dth = 0.0
         self._bias_walk = 0.0
+        self._bias_walk_t = self._t if getattr(self, "_t", None) is not None else 0.0
 
     def _reset_controller(self) -> None:
         self._motors = False
@@ -785,8 +787,12 @@ class PioneerModel:
         scale = e.gyro_scale_ccw if rate > 0 else e.gyro_scale_cw
         temp = self.temperature_c
         if e.gyro_bias_walk_deg_s_per_sqrt_s:
+            # Wiener process: one draw covers all the time since the last reading.
+            now = self._t or 0.0
+            elapsed = max(0.0, now - self._bias_walk_t)
+            self._bias_walk_t = now
             self._bias_walk += self._rng.gauss(
-                0.0, e.gyro_bias_walk_deg_s_per_sqrt_s * math.sqrt(GYRO_SAMPLE_S))
+                0.0, e.gyro_bias_walk_deg_s_per_sqrt_s * math.sqrt(elapsed))
         offset = e.gyro_bias_deg_s + self._bias_walk + e.gyro_temp_coeff_deg_s_per_c * (temp - 25.0)
         if e.gyro_noise_deg_s:
             offset += self._rng.gauss(0.0, e.gyro_noise_deg_s)

@@ -444,3 +444,24 @@ def test_commands_sent_too_fast_are_lost_when_asked() -> None:
     assert wire.model.motors_enabled
     wire.poll(t + 1.0)
     assert wire.model.wheel_velocities_mm_s == (0.0, 0.0)
+
+
+def test_gyro_bias_walk_grows_with_time_even_between_streams() -> None:
+    """A Wiener bias: its spread after T seconds is q·√T whether or not GYROpacs were sent."""
+    q = 0.05
+    finals = []
+    for seed in range(40):
+        h = Harness(PioneerModel(errors=PioneerErrors(gyro_bias_walk_deg_s_per_sqrt_s=q),
+                                 seed=seed))
+        h.connect()
+        h.send(Cmd.GYRO, 1)
+        h.run(0.2)
+        h.send(Cmd.CLOSE, 1)
+        h.run(99.8, keepalive=False, dt=1.0)  # 100 s of walk, 99.6 s without readings sent
+        h.connect()
+        h.send(Cmd.GYRO, 1)
+        h.run(0.2)
+        counts = [c for c, _t in h.of(GyroPacket)[-1].readings]
+        finals.append((512 - sum(counts) / len(counts)) * GYRO_LSB_DEG_S)
+    spread = (sum(f * f for f in finals) / len(finals)) ** 0.5
+    assert 0.6 * q * 10 < spread < 1.5 * q * 10
