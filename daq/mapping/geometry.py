@@ -155,6 +155,14 @@ def t64_map() -> np.ndarray:
     return alpha
 
 
+def reference_t_map() -> np.ndarray:
+    """The wider 64×64 T of the reference benchmark: bar rows 10–17 × columns 12–51, stem rows 18–53 × 28–35."""
+    alpha = np.zeros((64, 64))
+    alpha[10:18, 12:52] = 1.0
+    alpha[18:54, 28:36] = 1.0
+    return alpha
+
+
 def t_column_map(n: int = 32) -> np.ndarray:
     """A T-shaped column scaled to an n×n grid (value 1 inside)."""
     alpha = np.zeros((n, n))

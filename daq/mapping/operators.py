@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, aslinearoperator
@@ -64,10 +66,11 @@ def bounds_arrays(
     return lo, hi
 
 
-def as_matrix_pair(psi: sp.spmatrix | LinearOperator) -> tuple[LinearOperator, LinearOperator]:
-    """(forward, adjoint) operators; sparse Ψ gets a CSR transpose for fast adjoint products."""
+def as_matrix_pair(psi: sp.spmatrix | LinearOperator) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], tuple[int, int]]:
+    """(forward, adjoint, shape) as plain functions; sparse Ψ gets a CSR transpose (fast adjoint)."""
     if sp.issparse(psi):
         csr = sp.csr_matrix(psi)
-        return aslinearoperator(csr), aslinearoperator(csr.T.tocsr())
+        csr_t = csr.T.tocsr()
+        return csr.__matmul__, csr_t.__matmul__, csr.shape
     lin = aslinearoperator(psi)
-    return lin, lin.H
+    return lin.matvec, lin.rmatvec, lin.shape

@@ -38,43 +38,48 @@ def _chunk_rows(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> tuple[np.ndarray,
     d = p1 - p0
     length = np.hypot(d[:, 0], d[:, 1])
     n = p0.shape[0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        runs = []
-        bounds_lo = [np.zeros(n)]
-        bounds_hi = [np.ones(n)]
-        for axis, (origin, cells) in enumerate(((x0, nx), (y0, ny))):
-            planes = origin + h * np.arange(cells + 1)
-            dd = d[:, axis]
-            moving = dd != 0
-            a = (planes[None, :] - p0[:, axis : axis + 1]) / np.where(moving, dd, 1.0)[:, None]
-            # ascending in a: reverse the plane order for segments moving towards smaller coordinates
-            a = np.where((dd < 0)[:, None], a[:, ::-1], a)
-            first, last = a[:, 0], a[:, -1]
-            bounds_lo.append(np.where(moving, first, -np.inf))
-            bounds_hi.append(np.where(moving, last, np.inf))
-            runs.append((a, moving))
-        a_min = np.maximum.reduce(bounds_lo)
-        a_max = np.minimum.reduce(bounds_hi)
+    runs = []
+    bounds_lo = [np.zeros(n)]
+    bounds_hi = [np.ones(n)]
+    for axis, (origin, cells) in enumerate(((x0, nx), (y0, ny))):
+        planes = origin + h * np.arange(cells + 1)
+        dd = d[:, axis]
+        moving = dd != 0
+        inv = np.where(moving, 1.0 / np.where(moving, dd, 1.0), 0.0)
+        a = planes[None, :] * inv[:, None] - (p0[:, axis] * inv)[:, None]
+        neg = np.flatnonzero(dd < 0)
+        if neg.size:  # ascending in a: reverse the plane order for segments moving backwards
+            a[neg] = a[neg, ::-1]
+        bounds_lo.append(np.where(moving, a[:, 0], -np.inf))
+        bounds_hi.append(np.where(moving, a[:, -1], np.inf))
+        runs.append((a, moving))
+    a_min = np.maximum.reduce(bounds_lo)
+    a_max = np.minimum.reduce(bounds_hi)
     keep = (a_max > a_min) & (length > 0)
     a_min = np.where(keep, a_min, 0.0)  # empty rows: all pieces of zero length, all values finite
     a_max = np.where(keep, a_max, 0.0)
-    parts = []
     for a, moving in runs:
-        a = np.clip(a, a_min[:, None], a_max[:, None])
-        a[~moving] = a_min[~moving, None]
-        parts.append(a)
+        np.clip(a, a_min[:, None], a_max[:, None], out=a)
+        still = np.flatnonzero(~moving)
+        if still.size:
+            a[still] = a_min[still, None]
     # two sorted runs per row: a stable sort (timsort) merges them in linear time
-    merged = np.sort(np.concatenate(parts, axis=1), axis=1, kind="stable")
+    merged = np.sort(np.concatenate([runs[0][0], runs[1][0]], axis=1), axis=1, kind="stable")
     da = np.diff(merged, axis=1)
-    mid = 0.5 * (merged[:, 1:] + merged[:, :-1])
-    px = p0[:, 0:1] + mid * d[:, 0:1]
-    py = p0[:, 1:2] + mid * d[:, 1:2]
-    ix = np.floor((px - x0) / h).astype(np.int64)
-    iy = np.floor((py - y0) / h).astype(np.int64)
-    valid = (da > 0) & (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny) & keep[:, None]
+    mid = merged[:, 1:]
+    mid += merged[:, :-1]
+    mid *= 0.5
+    # cell of each piece's midpoint: floor((p0 + a·d − origin)/h), one multiply-add per axis
+    fx = np.floor(mid * (d[:, 0:1] / h) + ((p0[:, 0] - x0) / h)[:, None])
+    fy = np.floor(mid * (d[:, 1:2] / h) + ((p0[:, 1] - y0) / h)[:, None])
+    valid = da > 0
+    valid &= fx >= 0
+    valid &= fx < nx
+    valid &= fy >= 0
+    valid &= fy < ny
     counts = valid.sum(axis=1)
-    cols = (iy * nx + ix)[valid]
-    vals = (da * length[:, None])[valid]
+    cols = (fy[valid] * nx + fx[valid]).astype(np.int64)
+    vals = da[valid] * np.repeat(length, counts)
     return counts, cols, vals
 
 

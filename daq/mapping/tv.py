@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
-from scipy.sparse.linalg import LinearOperator, aslinearoperator
+from scipy.sparse.linalg import LinearOperator
 
 from daq.mapping.operators import as_matrix_pair, bounds_arrays, difference_operator, operator_norm
 
@@ -73,16 +73,14 @@ def pdhg_l1(
     """
     t_start = time.perf_counter()
     y = np.asarray(y, dtype=float).ravel()
-    fwd, adj = as_matrix_pair(psi)
-    m, n = fwd.shape
+    fwd, adj, (m, n) = as_matrix_pair(psi)
     if y.size != m:
         raise ValueError(f"y has {y.size} entries but Ψ has {m} rows")
     if (eps is None) == (lam is None):
         raise ValueError("give exactly one of eps (noise-ball radius, dB) or lam (penalty weight)")
     if eps is not None and eps < 0:
         raise ValueError(f"eps must be ≥ 0, got {eps}")
-    regop = aslinearoperator(reg)
-    rfwd, radj = (aslinearoperator(sp.csr_matrix(reg)), aslinearoperator(sp.csr_matrix(reg).T.tocsr())) if sp.issparse(reg) else (regop, regop.H)
+    rfwd, radj, (n_reg, _) = as_matrix_pair(reg)
     lo, hi = bounds_arrays(n, lower, upper, known_free)
     a = psi_norm if psi_norm is not None else operator_norm(psi, seed=seed)
     a = max(a, 1e-12)
@@ -101,14 +99,14 @@ def pdhg_l1(
     lam = None if lam is None else lam / scale
     lo, hi = lo / scale, hi / scale
     alpha = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel() / scale, lo, hi)
-    z1, z2 = (np.zeros(m), np.zeros(rfwd.shape[0])) if dual0 is None else (dual0[0].copy(), dual0[1].copy())
-    psi_alpha = fwd.matvec(alpha)
-    reg_alpha = rfwd.matvec(alpha)
+    z1, z2 = (np.zeros(m), np.zeros(n_reg)) if dual0 is None else (dual0[0].copy(), dual0[1].copy())
+    psi_alpha = fwd(alpha)
+    reg_alpha = rfwd(alpha)
     psi_bar, reg_bar = psi_alpha, reg_alpha
     c = y / a
     radius = (eps / a) if eps is not None else 0.0
     bound = b * (lam if lam is not None else 1.0)
-    half = rfwd.shape[0] // 2
+    half = n_reg // 2
     converged = False
     it = 0
     rel_change = np.inf
@@ -130,10 +128,10 @@ def pdhg_l1(
             z2[half:] /= shrink
         else:
             np.clip(z2, -bound, bound, out=z2)
-        grad = adj.matvec(z1) / a + radj.matvec(z2) / b
+        grad = adj(z1) / a + radj(z2) / b
         new = np.clip(alpha - tau * grad, lo, hi)
-        psi_new = fwd.matvec(new)
-        reg_new = rfwd.matvec(new)
+        psi_new = fwd(new)
+        reg_new = rfwd(new)
         psi_bar = 2.0 * psi_new - psi_alpha
         reg_bar = 2.0 * reg_new - reg_alpha
         if it % check_every == 0:

@@ -144,3 +144,16 @@ def test_cli_reports_bad_grid_cleanly(column_case: tuple[Grid, np.ndarray, pd.Da
     result = CliRunner().invoke(main, args)
     assert result.exit_code != 0
     assert "no link crosses the grid" in result.output
+
+
+def test_cli_study_writes_json_and_png(tmp_path: Path) -> None:
+    result = CliRunner().invoke(main, ["map", "study", "sparsity", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    table = json.loads((tmp_path / "sparsity.json").read_text())
+    assert table["findings"]["haar_sparser_than_space"] is True
+    assert {r["domain"]: r["nonzeros"] for r in table["rows"]}["haar"] == 48
+    assert (tmp_path / "sparsity.png").stat().st_size > 1000
+    listed = CliRunner().invoke(main, ["map", "study", "list", "--out", str(tmp_path)])
+    assert "coordinated_vs_random" in listed.output
+    bad = CliRunner().invoke(main, ["map", "study", "nope", "--out", str(tmp_path)])
+    assert bad.exit_code != 0 and "unknown study" in bad.output
