@@ -64,6 +64,8 @@ DHEAD_CHUNK_DEG = 150.0  # DHEAD turns the short way: keep each step under 180°
 STUCK_S = 1.5  # at rest this long short of the target: the robot is not going to move
 # ARIA sends CLOSE at each of these rates after two unanswered SYNC0s on a serial port.
 CLOSE_BAUDS = (9600, 38400, 115200, 19200, 57600)
+HOSTBAUD_CODES = {9600: 0, 19200: 1, 38400: 2, 57600: 3, 115200: 4}
+BAUD_SWITCH_WAIT_S = 0.9  # ARIA waits this long for a SIP at the new rate before reverting
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,7 @@ class Pioneer:
         config_timeout_s: float = CONFIG_TIMEOUT_S,
         command_gap_s: float = COMMAND_GAP_S,
         keepalive_s: float = KEEPALIVE_S,
+        switch_to_baud: int | None = 38400,
     ) -> None:
         if sync_attempts < 1:
             raise ValueError(f"sync_attempts must be >= 1, got {sync_attempts}")
@@ -140,6 +143,9 @@ class Pioneer:
         self.config_timeout_s = config_timeout_s
         self.command_gap_s = command_gap_s
         self.keepalive_s = keepalive_s
+        if switch_to_baud is not None and switch_to_baud not in HOSTBAUD_CODES:
+            raise ValueError(f"switch_to_baud must be one of {sorted(HOSTBAUD_CODES)}, got {switch_to_baud}")
+        self.switch_to_baud = switch_to_baud
         self._dcf_override = dist_conv_factor
         self._url: str | None = None
         self._record: str | Path | None = None
@@ -203,6 +209,7 @@ class Pioneer:
         self._sip_warned = False
         self.connected = True
         self._start_threads()
+        self._maybe_switch_baud()
         self._apply_config_limits()
         if self.enable_on_connect:
             self.enable_motors(True)
@@ -380,6 +387,37 @@ class Pioneer:
         # SIPs that arrived during setup were handled; keep no stale queue for the reader.
         while self._pending:
             self._handle_packet(*self._pending.popleft())
+
+    def _maybe_switch_baud(self) -> None:
+        """ARIA's step: on a serial port whose CONFIGpac says AutoBaud 2, go up to switch_to_baud."""
+        current = getattr(self.transport, "baud", None)
+        if (self.transport.is_serial and self.switch_to_baud is not None and self.config is not None
+                and self.config.auto_baud == 2 and current is not None and self.switch_to_baud > current):
+            self.switch_baud(self.switch_to_baud)
+
+    def switch_baud(self, baud: int) -> bool:
+        """HOSTBAUD to `baud`, switch the port, PULSE, and wait ≤ 0.9 s for a SIP at the new
+        rate; without one, switch back (the robot reverts on its own). True if it worked."""
+        if baud not in HOSTBAUD_CODES:
+            raise ValueError(f"baud must be one of {sorted(HOSTBAUD_CODES)}, got {baud}")
+        if not self.transport.is_serial:
+            raise PioneerError(f"{self.transport.url} is not a serial port: HOSTBAUD does not apply")
+        self._check_usable()
+        old = getattr(self.transport, "baud", None)
+        self._command(Cmd.HOSTBAUD, HOSTBAUD_CODES[baud])
+        self.clock.sleep(0.05)  # let the command leave the UART at the old rate
+        self.transport.set_baud(baud)
+        switched_s = self.clock.now()
+        self._command(Cmd.PULSE)
+        try:
+            self.wait_for(Sip, timeout_s=BAUD_SWITCH_WAIT_S, after_s=switched_s)
+        except PioneerTimeout:
+            log.warning("no SIP at %d baud on %s: staying at %s baud", baud, self.transport.url, old)
+            if old is not None:
+                self.transport.set_baud(old)
+            return False
+        log.info("switched %s to %d baud", self.transport.url, baud)
+        return True
 
     def _apply_config_limits(self) -> None:
         c = self.config

@@ -192,3 +192,15 @@ def test_nothing_answering_fails_in_bounded_time_naming_port_and_baud() -> None:
         assert sent.count(encode_command(0)) == 6
     finally:
         master.close()
+
+
+def test_hostbaud_switch_on_a_serial_line() -> None:
+    sim = serve("pty", seed=6)
+    try:
+        with Pioneer.open(f"{sim.url}?baud=9600", clock=sim.clock()) as robot:
+            assert getattr(robot.transport, "baud") == 9600  # the simulator says AutoBaud 0
+            assert robot.switch_baud(115200)
+            assert getattr(robot.transport, "baud") == 115200
+            assert robot.drive_distance(100).x_mm == pytest.approx(100, abs=10)
+    finally:
+        sim.server.stop()

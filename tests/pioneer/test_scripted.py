@@ -342,3 +342,47 @@ def test_writer_lock_serialises_concurrent_commands() -> None:
         th.join()
     robot.close()
     t.assert_done()
+
+
+class SerialScripted(ScriptedTransport):
+    is_serial = True
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.baud = 9600
+        self.bauds: list[int] = []
+
+    def set_baud(self, baud: int) -> None:
+        self.baud = baud
+        self.bauds.append(baud)
+
+
+def test_hostbaud_switch_reverts_without_a_sip_at_the_new_rate() -> None:
+    clock = ManualClock()
+    script = [*handshake_script(), (encode_command(Cmd.HOSTBAUD, 2), b"")]
+    t = SerialScripted(script, ignore=[PULSE])
+    robot = Pioneer(t, clock=clock, switch_to_baud=None)
+    robot.connect()
+    threading.Timer(0.05, lambda: clock.advance(1.0)).start()
+    assert robot.switch_baud(38400) is False
+    assert t.bauds == [38400, 9600] and t.baud == 9600
+    t.assert_done()
+
+
+def test_hostbaud_switch_happens_in_connect_when_autobaud_is_2() -> None:
+    from dataclasses import replace
+
+    from daq.protocols.p2os import encode_config, parse_server_packet
+
+    cfg = parse_server_packet(trace_r2c(0x20)[3:-2])
+    assert isinstance(cfg, ConfigPacket)
+    autobaud = encode_config(replace(cfg, auto_baud=2))
+    sip = trace_r2c(0x32)
+    script = [*sync_script(), (OPEN1, sip), (CONFIG1, autobaud), (BATTERY1, b""),
+              (encode_command(Cmd.HOSTBAUD, 2), b""), (PULSE, sip),
+              *[(p, b"") for p in LIMITS], (ENABLE1, b"")]
+    t = SerialScripted(script)
+    robot = Pioneer(t, clock=ManualClock())
+    robot.connect()
+    assert t.bauds == [38400]
+    t.assert_done()
