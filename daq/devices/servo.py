@@ -231,6 +231,7 @@ class ServoController:
         ack_timeout_s: float = 0.2,
         retries: int = 3,
         settle_s: float = 0.2,
+        move_margin_s: float = 1.0,
         heartbeat_period_s: float = 1.0,
         link_timeout_s: float = 3.0,
         last_pulse_us: int = PARK_US,
@@ -242,6 +243,7 @@ class ServoController:
         self.limits_us = limits_us
         self.slew_us_per_frame = slew_us_per_frame
         self.ack_timeout_s, self.retries, self.settle_s = ack_timeout_s, retries, settle_s
+        self.move_margin_s = move_margin_s
         self.heartbeat_period_s, self.link_timeout_s = heartbeat_period_s, link_timeout_s
         self.last_pulse_us = int(last_pulse_us)
         self.status = NodeStatus()
@@ -515,7 +517,9 @@ class ServoController:
                 f"{self.transport.url}: node answered {_RESULT_NAMES.get(ack.result, ack.result)} "
                 f"to DO_SET_SERVO {pulse_us:g} µs")
         expected = self.expected_output_us(pulse_us)
-        previous = self.status.output_us or expected
+        # Where the output starts from: the last report, or the last command if none yet.
+        starts = [u for u in (self.status.output_us, self.last_pulse_us) if u]
+        previous = max(starts, key=lambda u: abs(u - expected)) if starts else expected
         self.last_pulse_us = expected
         if not wait:
             return expected
@@ -527,7 +531,7 @@ class ServoController:
         start = self.status.output_us if from_us is None else from_us
         delta = abs(target_us - (start or target_us))
         slew = max(self.slew_us_per_frame, 1)
-        timeout_s = 1.5 * delta / (50.0 * slew) + 1.0
+        timeout_s = 1.5 * delta / (50.0 * slew) + self.move_margin_s
         seen_from = self._sor_seq if after_output is None else after_output
         ok = self._wait(lambda: self._sor_seq > seen_from and self.status.output_us == target_us,
                         timeout_s)

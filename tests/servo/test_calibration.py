@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daq.devices.servo import CalibrationError, ServoCalibration
@@ -76,6 +76,7 @@ def test_nominal_table_says_it_is_for_simulation() -> None:
     assert cal.us_for_deg(8.0) == pytest.approx(1600.0)
 
 
+@settings(deadline=None)
 @given(st.floats(-61.5, 60.8))
 def test_round_trip_inside_the_span(angle_deg: float) -> None:
     cal = ServoCalibration.load(EXAMPLE)

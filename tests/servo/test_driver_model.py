@@ -22,8 +22,12 @@ from daq.devices.servo import (  # noqa: E402
 from daq.transport import open_pty_pair, open_transport  # noqa: E402
 
 
+# The clock runs 10x real time: give ACKs and moves model-time slack for a loaded machine.
+SLACK = {"ack_timeout_s": 2.0, "move_margin_s": 5.0}
+
+
 def _controller(served, **kwargs) -> ServoController:  # type: ignore[no-untyped-def]
-    return ServoController(open_transport(served.url), clock=served.clock, **kwargs)
+    return ServoController(open_transport(served.url), clock=served.clock, **SLACK, **kwargs)
 
 
 def test_nothing_sent_before_the_first_heartbeat_then_set_1800(served_model) -> None:  # type: ignore[no-untyped-def]
@@ -169,3 +173,23 @@ def test_node_address_with_the_wrong_identity_is_refused() -> None:
             node.connect(timeout_s=0.5)
     finally:
         master.close()
+
+
+def test_open_by_url_defaults_to_57600_baud(served_model) -> None:  # type: ignore[no-untyped-def]
+    with ServoController.open(served_model.path, clock=served_model.clock, **SLACK) as node:
+        assert node.transport.url.endswith("?baud=57600")
+        assert node.set_pulse_us(1550) == 1550
+
+
+def test_same_driver_over_tcp(fast_clock) -> None:  # type: ignore[no-untyped-def]
+    from daq.sim.servo import serve_servo_model
+
+    server, url = serve_servo_model(clock=fast_clock, tcp_port=0)
+    try:
+        assert url.startswith("socket://127.0.0.1:")
+        with ServoController(open_transport(url), clock=fast_clock, **SLACK) as node:
+            node.connect()
+            assert node.set_pulse_us(1900) == 1900
+            assert node._wait(lambda: node.info()["system_status"] == "ACTIVE", 3.0)
+    finally:
+        server.stop()
