@@ -367,37 +367,68 @@ class Sip:
         return self.packet_type == 0x33
 
 
-# Struct for the first k optional fields, k = 0 .. len(_SIP_OPTIONAL), and their sizes.
+# Struct for the first k optional fields, k = 0 .. len(_SIP_OPTIONAL), and a table from the
+# number of bytes left after the sonar block to the k that fits.
 _SIP_TAILS = tuple(
     struct.Struct("<" + "".join(code for _, code, _ in _SIP_OPTIONAL[:k]))
     for k in range(len(_SIP_OPTIONAL) + 1)
 )
-_SIP_TAIL_SIZES = tuple(t.size for t in _SIP_TAILS)
-_SIP_SCALED = tuple(i for i, (_, _, scale) in enumerate(_SIP_OPTIONAL) if scale is not None)
+_SIP_TAIL_K = tuple(
+    max(k for k, t in enumerate(_SIP_TAILS) if t.size <= avail)
+    for avail in range(_SIP_TAILS[-1].size + 1)
+)
 _SIP_PAD = (None,) * len(_SIP_OPTIONAL)
+_BATTERY_X10, _ROTVEL = 5, 7  # tail indices of the fields sent in tenths
+
+
+def _fast_constructor(cls: type) -> object:
+    """Build instances of a frozen slotted dataclass from values in field order, fast.
+
+    A frozen dataclass __init__ sets every field through object.__setattr__, several times
+    slower than a plain slot store; the decoder creates thousands of SIPs a second. So values
+    go through the __init__ of a mutable twin with the identical slot layout, and the instance
+    then becomes a ``cls`` (``__class__`` assignment between layout-compatible slotted classes):
+    a genuine, frozen ``cls`` instance.
+    """
+    twin = dataclass(slots=True)(
+        type(f"_{cls.__name__}Builder", (), {"__annotations__": {f.name: f.type for f in fields(cls)}})
+    )
+    if twin.__slots__ != cls.__slots__:  # type: ignore[attr-defined]
+        raise TypeError(f"{cls.__name__}: builder slots differ")
+
+    def make(values: tuple) -> object:
+        obj = twin(*values)
+        obj.__class__ = cls
+        return obj
+
+    return make
+
+
+_new_sip = _fast_constructor(Sip)
 
 
 def _parse_sip(ptype: int, data: bytes) -> Sip:
     x, y, th, lv, rv, bat, sb, ctl, flg, comp, n = _SIP_FIXED.unpack_from(data, 0)
-    off = _SIP_FIXED.size
-    end_sonar = off + 3 * n
+    end_sonar = 19 + 3 * n
     size = len(data)
     if end_sonar > size:
-        raise P2osError(f"SIP announces {n} sonar readings but has {size - off} bytes")
-    sonar = tuple(_SONAR.iter_unpack(data[off:end_sonar])) if n else ()
+        raise P2osError(f"SIP announces {n} sonar readings but has {size - 19} bytes")
+    sonar = tuple(_SONAR.iter_unpack(data[19:end_sonar])) if n else ()
     avail = size - end_sonar
-    k = len(_SIP_TAILS) - 1
-    while _SIP_TAIL_SIZES[k] > avail:
-        k -= 1
-    if k:
-        opt = list(_SIP_TAILS[k].unpack_from(data, end_sonar))
-        for i in _SIP_SCALED:
-            if i < k:
-                opt[i] = round(opt[i] * 0.1, 6)  # BATTERYX10 and ROTVEL are in tenths
-        tail = (*opt, *_SIP_PAD[k:])
+    k = _SIP_TAIL_K[avail] if avail < len(_SIP_TAIL_K) else len(_SIP_OPTIONAL)
+    if k > _BATTERY_X10:
+        tail = list(_SIP_TAILS[k].unpack_from(data, end_sonar))
+        tail[_BATTERY_X10] /= 10
+        if k > _ROTVEL:
+            tail[_ROTVEL] /= 10
+        tail += _SIP_PAD[k:]
+    elif k:
+        tail = list(_SIP_TAILS[k].unpack_from(data, end_sonar)) + list(_SIP_PAD[k:])
     else:
-        tail = _SIP_PAD
-    return Sip(ptype, x, y, th, lv, rv, bat / 10.0, sb, ctl, flg, comp * 2, sonar, *tail)
+        tail = _SIP_PAD  # type: ignore[assignment]
+    return _new_sip(  # type: ignore[no-any-return, operator]
+        (ptype, x, y, th, lv, rv, bat / 10, sb, ctl, flg, comp * 2, sonar, *tail)
+    )
 
 
 def encode_sip(sip: Sip) -> bytes:
