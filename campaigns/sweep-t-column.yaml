@@ -19,14 +19,14 @@ robots:
   tx1:
     role: tx
     base: {url: "socket://192.168.1.21:8101"}
-    servo: {url: "/dev/ttyACM0?baud=57600", min_deg: -90, max_deg: 90}
+    servo: {url: "/dev/ttyACM0?baud=57600", mount_yaw_deg: 90}   # horn mounted sideways
     antenna: {type: grid, gain_dbi: 15.0, beamwidth_deg: 21.0, height_m: 0.5}
     start_pose: {x_m: 2.5, y_m: 6.0, heading_deg: 90.0}
     calibration: ../calibration/example-robot.yaml
   rx1:
     role: rx
     base: {url: "socket://192.168.1.22:8101"}
-    servo: {url: "/dev/ttyACM0?baud=57600", min_deg: -90, max_deg: 90}
+    servo: {url: "/dev/ttyACM0?baud=57600", mount_yaw_deg: 90}   # horn mounted sideways
     rssi: {source: serial, url: "/dev/ttyUSB1?baud=115200"}
     antenna: {type: grid, gain_dbi: 15.0, beamwidth_deg: 21.0, height_m: 0.5}
     start_pose: {x_m: 9.5, y_m: 6.0, heading_deg: 90.0}

@@ -25,11 +25,16 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
         if urls is None and robot.base_url is None:
             raise SpecError(f"{spec.source}: robots.{name}.base.url is needed to run without --sim")
         pose = start_poses.get(name)
+        # Reply timeouts are clock seconds; on sped-up simulators keep them >= ~40 ms of real
+        # time, or scheduling hiccups of a loaded machine read as lost replies.
+        slack = max(1.0, clock.time_scale / 5.0)
         local = LocalRobot(
             robot, clock=clock, base_url=device.get("base", robot.base_url),
             start_xy_m=(pose[0], pose[1]) if pose else None,
             start_heading_deg=pose[2] if pose else None,
-            link_timeout_s=spec.suspenders.link_timeout_s)
+            link_timeout_s=spec.suspenders.link_timeout_s,
+            servo_options={"ack_timeout_s": 0.2 * slack, "link_timeout_s": 3.0 * slack}
+            if urls is not None else None)
         if urls is not None:  # simulated: only what the world serves
             local.servo_url = device.get("servo")
             local.rssi_url = device.get("rssi")

@@ -146,14 +146,15 @@ def _antenna_aim(spec: CampaignSpec, robot: RobotSpec, bearing: float | None,
     if bearing is None or robot.antenna.beamwidth_deg >= 360 or robot.servo is None:
         return headings[0], None
     lo, hi = robot.servo.min_deg, robot.servo.max_deg
+    mount = robot.servo.mount_yaw_deg
     for heading in headings:
-        relative = wrap_deg(bearing - heading)
+        relative = wrap_deg(bearing - heading - mount)
         if lo - 1e-9 <= relative <= hi + 1e-9:
             return heading, round(relative, 6)
-    needed = sorted({round(wrap_deg(bearing - h), 1) for h in headings})
+    needed = sorted({round(wrap_deg(bearing - h - mount), 1) for h in headings})
     raise spec.error(path, f"{what}: robot {robot.name!r} would need its antenna servo at "
                      f"{needed} degrees, but it reaches only [{lo:g}, {hi:g}] degrees "
-                     f"(robots.{robot.name}.servo)")
+                     f"(robots.{robot.name}.servo; mount_yaw_deg turns the antenna's zero)")
 
 
 def _survey(spec: CampaignSpec, plan: SurveyPlan) -> list[Step]:
@@ -182,8 +183,8 @@ def _survey(spec: CampaignSpec, plan: SurveyPlan) -> list[Step]:
             if tx_xy is not None and rx.servo is not None and rx.antenna.beamwidth_deg < 360:
                 mid = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
                 mid_bearing = bearing_deg(mid, tx_xy)
-                servo = max(rx.servo.min_deg, min(rx.servo.max_deg,
-                                                  wrap_deg(mid_bearing - heading)))
+                servo = max(rx.servo.min_deg, min(rx.servo.max_deg, wrap_deg(
+                    mid_bearing - heading - rx.servo.mount_yaw_deg)))
             steps.append(Step(f"{route.name}/leg{leg:02d}", len(steps), "moving",
                               (RobotTarget(rx.name, a, b, heading, mid_bearing, servo),),
                               {"route": route.name, "leg": leg}))
@@ -340,7 +341,8 @@ def _random(spec: CampaignSpec, plan: RandomPlan) -> list[Step]:
         for robot, xy, bearing in ((tx, t_xy, b_tx), (rx, r_xy, b_rx)):
             if robot.servo is not None and robot.antenna.beamwidth_deg < 360:
                 centre = (robot.servo.min_deg + robot.servo.max_deg) / 2
-                heading, servo = wrap_deg(bearing - centre), centre
+                heading = wrap_deg(bearing - centre - robot.servo.mount_yaw_deg)
+                servo = centre
             else:
                 heading, servo = bearing, None
             targets.append(RobotTarget(robot.name, xy, None, heading, bearing, servo))

@@ -8,6 +8,7 @@ behind two small protocols (`AntennaServo`, `RssiReader`), opened from their URL
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections import deque
@@ -26,12 +27,15 @@ from daq.campaign.robot import (
 from daq.campaign.spec import RobotSpec
 from daq.clock import Clock
 
+log = logging.getLogger(__name__)
+
 CONTROL_PERIOD_S = 0.05
 POSITION_TOLERANCE_M = 0.01
+SETTLE_TOLERANCE_M = 0.02  # after coming to rest
 HEADING_TOLERANCE_DEG = 0.5
 MAX_ROT_SPEED_DEG_S = 40.0
 ROT_GAIN_PER_S = 2.0  # rotational velocity per degree of heading error (deg/s per deg)
-DECEL_M_S2 = 0.3      # planned deceleration towards a target
+DECEL_M_S2 = 0.2      # planned deceleration towards a target (the P3-AT brakes at 0.3)
 REVERSE_LIMIT_M = 1.5  # targets behind the robot closer than this are reached in reverse
 
 
@@ -54,12 +58,14 @@ class RssiReader(Protocol):
 class ServoPart:
     """`AntennaServo` over `daq.devices.servo.ServoController` (MAVLink 2)."""
 
-    def __init__(self, url: str, calibration: Any, clock: Clock) -> None:
+    def __init__(self, url: str, calibration: Any, clock: Clock,
+                 options: dict[str, Any] | None = None) -> None:
         from daq.devices.servo import ServoController, ServoError
         from daq.transport import TransportError
 
         try:
-            self.controller = ServoController.open(url, calibration=calibration, clock=clock)
+            self.controller = ServoController.open(url, calibration=calibration, clock=clock,
+                                                   **(options or {}))
         except (ServoError, TransportError, OSError) as exc:
             raise DeviceNotResponding(f"the antenna servo at {url} does not answer: {exc}") from exc
         self.url = url
@@ -195,6 +201,7 @@ class LocalRobot(Robot):
         start_heading_deg: float | None = None,
         link_timeout_s: float = 3.0,
         pioneer_options: dict[str, Any] | None = None,
+        servo_options: dict[str, Any] | None = None,
     ) -> None:
         self.name = spec.name
         self.spec = spec
@@ -213,6 +220,7 @@ class LocalRobot(Robot):
                                   else spec.start_heading_deg)
         self.link_timeout_s = link_timeout_s
         self.pioneer_options = dict(pioneer_options or {})
+        self.servo_options = dict(servo_options or {})
         self.base: Any = None
         self._origin: tuple[float, float, float] | None = None  # odometry at connect (mm, mm, deg)
         self._lock = threading.Lock()
@@ -234,7 +242,8 @@ class LocalRobot(Robot):
                 calibration = self.servo_calibration
                 if calibration is None:
                     calibration = servo_table(self.spec)
-                self.servo = ServoPart(self.servo_url, calibration, self.clock)
+                self.servo = ServoPart(self.servo_url, calibration, self.clock,
+                                       self.servo_options)
             if self.rssi is None and self.rssi_url is not None:
                 self.rssi = RssiPart(rssi_source_spec(self.rssi_source, self.rssi_url),
                                      self.clock)
@@ -330,8 +339,40 @@ class LocalRobot(Robot):
         base = self._require_base()
         base.set_velocity(velocity_m_s * 1000.0, rot_velocity_deg_s)
 
+    def _at_rest(self) -> bool:
+        sip = self._require_base().latest_sip
+        return sip is not None and sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0
+
+    def _settle(self, interrupt: Interrupt, timeout_s: float = 3.0) -> bool:
+        """Wait until the wheels are at rest; False if interrupted."""
+        deadline = self.clock.now() + timeout_s
+        while not self._at_rest() and self.clock.now() < deadline:
+            if interrupt():
+                return False
+            self.clock.sleep(CONTROL_PERIOD_S)
+        return True
+
     def move_to(self, xy_m: tuple[float, float], speed_m_s: float, *,
                 interrupt: Interrupt, allow_reverse: bool = True) -> bool:
+        """Drive, settle, and correct (up to twice, in reverse if need be) until within
+        `SETTLE_TOLERANCE_M` of `xy_m`."""
+        for attempt in range(3):
+            if not self._drive(xy_m, speed_m_s, interrupt, allow_reverse or attempt > 0):
+                return False
+            if not self._settle(interrupt):
+                return False
+            pose = self.pose()
+            residual = math.dist(pose.xy_m, xy_m)
+            if residual <= SETTLE_TOLERANCE_M:
+                log.info("%s at (%.3f, %.3f) m, %.1f°: %.3f m from the target", self.name,
+                         pose.x_m, pose.y_m, pose.heading_deg, residual)
+                return True
+        log.warning("%s stopped %.3f m from (%.3f, %.3f) m after corrections", self.name,
+                    residual, xy_m[0], xy_m[1])
+        return True
+
+    def _drive(self, xy_m: tuple[float, float], speed_m_s: float, interrupt: Interrupt,
+               allow_reverse: bool) -> bool:
         pose = self.pose()
         distance = math.dist(pose.xy_m, xy_m)
         if distance <= POSITION_TOLERANCE_M:
@@ -352,9 +393,9 @@ class LocalRobot(Robot):
                 bearing = math.degrees(math.atan2(dy, dx))
                 drive_heading = wrap_deg(bearing + 180.0) if reverse else bearing
                 error = wrap_deg(drive_heading - pose.heading_deg)
-                # along-track distance left (negative: overshot)
+                # along-track distance left (negative: just overshot)
                 along = distance * math.cos(math.radians(error))
-                if distance <= POSITION_TOLERANCE_M or along <= 0.0:
+                if distance <= POSITION_TOLERANCE_M or (along <= 0.0 and distance < 0.05):
                     self.stop()
                     return True
                 if self.clock.now() > deadline:
@@ -365,7 +406,8 @@ class LocalRobot(Robot):
                 if abs(error) > 20.0 and distance > 0.05:
                     velocity = 0.0  # turn towards the target first
                 else:
-                    velocity = min(speed_m_s, max(0.02, math.sqrt(2 * DECEL_M_S2 * along)))
+                    velocity = min(speed_m_s,
+                                   max(0.02, math.sqrt(2 * DECEL_M_S2 * max(along, 0.0))))
                     if distance < 0.05:
                         rot = 0.0
                 self._command(-velocity if reverse else velocity, rot)
@@ -384,7 +426,10 @@ class LocalRobot(Robot):
                 error = wrap_deg(heading_deg - self.pose().heading_deg)
                 if abs(error) <= HEADING_TOLERANCE_DEG:
                     self.stop()
-                    return True
+                    if not self._settle(interrupt):
+                        return False
+                    if abs(wrap_deg(heading_deg - self.pose().heading_deg)) <= 2.0:
+                        return True
                 if self.clock.now() > deadline:
                     self.stop()
                     raise RobotError(f"robot {self.name}: did not turn to {heading_deg:.1f}° in "

@@ -259,7 +259,10 @@ class RunEngine:
         handler = logging.FileHandler(self.run_dir / "run.log", encoding="utf-8")
         handler.setLevel(logging.INFO)
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-        logging.getLogger("daq").addHandler(handler)
+        logger = logging.getLogger("daq")
+        logger.addHandler(handler)
+        if logger.getEffectiveLevel() > logging.INFO:
+            logger.setLevel(logging.INFO)
         return handler
 
     def run(self) -> RunResult:

@@ -62,15 +62,18 @@ class SimulatedWorld:
         return x_mm / 1000.0, y_mm / 1000.0, th_deg
 
     def _servo_deg(self, name: str) -> float:
+        """Antenna azimuth relative to the robot's heading: mounting yaw + servo angle."""
+        robot = self.spec.robots[name]
+        mount = robot.servo.mount_yaw_deg if robot.servo is not None else 0.0
         if name not in self.servos:
-            return 0.0
+            return mount
         server, table = self.servos[name]
         with server.lock:
             pulse = server.model.last_pulse_us
         if not pulse:
-            return 0.0
+            return mount
         lo, hi = table.points[0][0], table.points[-1][0]
-        return float(table.deg_for_us(min(max(pulse, lo), hi)))
+        return mount + float(table.deg_for_us(min(max(pulse, lo), hi)))
 
     def link_poses(self) -> Any:
         """True TX/RX antenna positions (m) and pointing azimuths (degrees) right now."""

@@ -164,11 +164,13 @@ class AntennaSpec:
 
 @dataclass(frozen=True)
 class ServoSpec:
-    """The antenna servo: its URL and the angle range it can reach (degrees, robot frame)."""
+    """The antenna servo: its URL, the angle range it reaches (degrees) and the mounting yaw
+    (degrees CCW from the robot's forward axis to the antenna boresight at servo angle 0)."""
 
     url: str | None
-    min_deg: float = -90.0
-    max_deg: float = 90.0
+    min_deg: float = -60.0
+    max_deg: float = 60.0
+    mount_yaw_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -433,19 +435,12 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
         if "base" in m:
             b = ctx.mapping(m["base"], p + ("base",), {"url": True})
             base_url = ctx.string(b["url"], p + ("base", "url"))
+        calibration = None
+        if "calibration" in m:
+            calibration = str(base / ctx.string(m["calibration"], p + ("calibration",)))
         servo = None
         if "servo" in m:
-            s = ctx.mapping(m["servo"], p + ("servo",), {"url": False, "min_deg": False,
-                                                          "max_deg": False})
-            servo = ServoSpec(
-                url=ctx.string(s["url"], p + ("servo", "url")) if "url" in s else None,
-                min_deg=ctx.number(s.get("min_deg", -90.0), p + ("servo", "min_deg"),
-                                   unit="degrees", min_value=-180, max_value=180),
-                max_deg=ctx.number(s.get("max_deg", 90.0), p + ("servo", "max_deg"),
-                                   unit="degrees", min_value=-180, max_value=180),
-            )
-            if servo.max_deg <= servo.min_deg:
-                raise ctx.error(p + ("servo", "max_deg"), "must be greater than min_deg")
+            servo = _servo(ctx, m["servo"], p + ("servo",), calibration)
         rssi_url, rssi_source = None, "sim"
         if "rssi" in m:
             r = ctx.mapping(m["rssi"], p + ("rssi",), {"url": False, "source": False})
@@ -461,9 +456,6 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
             start_heading = ctx.number(sp.get("heading_deg", 0.0),
                                        p + ("start_pose", "heading_deg"), unit="degrees",
                                        min_value=-360, max_value=360)
-        calibration = None
-        if "calibration" in m:
-            calibration = str(base / ctx.string(m["calibration"], p + ("calibration",)))
         robots[str(name)] = RobotSpec(
             name=str(name), role=role, base_url=base_url, rssi_url=rssi_url,
             rssi_source=rssi_source,
@@ -471,6 +463,54 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
             servo=servo, start_xy_m=start_xy, start_heading_deg=start_heading,
             calibration=calibration)
     return robots
+
+
+def _calibrated_span(ctx: _Ctx, calibration: str | None, path: Path_
+                     ) -> tuple[float, float] | None:
+    """The angle span of the servo table in a robot's calibration file, if it has one."""
+    if calibration is None:
+        return None
+    try:
+        doc = yaml.safe_load(Path(calibration).read_text())
+    except OSError as exc:
+        raise ctx.error(path, f"cannot read the calibration file {calibration}: "
+                        f"{exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ctx.error(path, f"calibration file {calibration} is not valid YAML: {exc}") from exc
+    servo = doc.get("servo") if isinstance(doc, dict) else None
+    if not isinstance(servo, dict) or not isinstance(servo.get("points"), list):
+        return None
+    try:
+        angles = [float(point[1]) for point in servo["points"]]
+    except (TypeError, ValueError, IndexError):
+        raise ctx.error(path, f"{calibration}: servo.points must be [pulse_us, angle_deg] "
+                        f"pairs") from None
+    return (min(angles), max(angles)) if angles else None
+
+
+def _servo(ctx: _Ctx, value: Any, p: Path_, calibration: str | None) -> ServoSpec:
+    s = ctx.mapping(value, p, {"url": False, "min_deg": False, "max_deg": False,
+                               "mount_yaw_deg": False})
+    span = _calibrated_span(ctx, calibration, p)
+    lo_default, hi_default = span if span is not None else (-60.0, 60.0)
+    servo = ServoSpec(
+        url=ctx.string(s["url"], p + ("url",)) if "url" in s else None,
+        min_deg=ctx.number(s.get("min_deg", lo_default), p + ("min_deg",), unit="degrees",
+                           min_value=-180, max_value=180),
+        max_deg=ctx.number(s.get("max_deg", hi_default), p + ("max_deg",), unit="degrees",
+                           min_value=-180, max_value=180),
+        mount_yaw_deg=ctx.number(s.get("mount_yaw_deg", 0.0), p + ("mount_yaw_deg",),
+                                 unit="degrees", min_value=-180, max_value=180),
+    )
+    if servo.max_deg <= servo.min_deg:
+        raise ctx.error(p + ("max_deg",), "must be greater than min_deg")
+    if span is not None:
+        for key, angle in (("min_deg", servo.min_deg), ("max_deg", servo.max_deg)):
+            if not span[0] - 1e-9 <= angle <= span[1] + 1e-9:
+                raise ctx.error(p + (key,), f"{angle:g} degrees is beyond what the servo "
+                                f"reaches: {span[0]:g}..{span[1]:g} degrees per its calibration "
+                                f"{calibration}")
+    return servo
 
 
 def _measurement(ctx: _Ctx, value: Any, path: Path_) -> MeasurementSpec:

@@ -113,7 +113,11 @@ def event_document(
     timestamps: Mapping[str, float] | None = None,
     step_id: str | None = None,
 ) -> dict[str, Any]:
-    """One reading of a stream; `data` keys must all be described by `descriptor`."""
+    """One reading of a stream; `data` keys must all be described by `descriptor`.
+
+    `timestamps` gives per-key reading times (s) for keys read at another time than `time`;
+    a key absent from it was read at `time`.
+    """
     keys = descriptor["data_keys"]
     unknown = [k for k in data if k not in keys]
     if unknown:
@@ -121,14 +125,13 @@ def event_document(
             f"event for stream {descriptor['name']!r} has undescribed key(s) {unknown}; "
             f"described: {sorted(keys)}"
         )
-    stamp = float(time_s)
     return {
         "type": "event",
         "descriptor": descriptor["uid"],
         "seq_num": int(seq_num),
-        "time": stamp,
+        "time": float(time_s),
         "data": {k: _json_value(v) for k, v in data.items()},
-        "timestamps": dict(timestamps) if timestamps is not None else {k: stamp for k in data},
+        "timestamps": dict(timestamps) if timestamps is not None else {},
         "step_id": step_id,
     }
 
@@ -170,7 +173,10 @@ def stop_document(
 
 def _json_value(value: Any) -> Any:
     """Numbers as plain floats/ints; NaN/inf become None (JSON has no NaN)."""
-    if isinstance(value, bool) or value is None or isinstance(value, str):
+    kind = type(value)
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or kind is int or value is None or kind is bool:
         return value
     if isinstance(value, int):
         return value

@@ -4,7 +4,8 @@ A resumed run is exported together with the runs it resumes (found as sibling ru
 so the table covers the whole campaign. Only events of the attempt that a `step_done` in the same
 run confirms are exported: an interrupted step is redone (later in the run, or by the resume)
 and must not appear twice.
-`t_s` is seconds since the start of the earliest run of the chain.
+Rows keep journal order, run by run. `t_s` is seconds since the start of the first run of the
+chain (comparable within a run; a resumed run on a sped-up simulator clock may start "earlier").
 """
 
 from __future__ import annotations
@@ -23,17 +24,19 @@ FORMATS = ("parquet", "csv")
 
 
 def run_chain(run: str | Path) -> list[Journal]:
-    """The journals of `run` and of every run it (transitively) resumes, oldest first."""
+    """The journals of `run` and of every run it (transitively) resumes, oldest first.
+
+    Order follows the `resumes` links (a run comes after the runs it resumes), not start times:
+    simulated runs keep sped-up clocks whose times do not compare across runs.
+    """
     first = read_journal(run)
     runs_root = journal_path(run).parent.parent
-    chain = [first]
-    seen = {first.uid}
+    found = {first.uid: first}
     queue = list(first.start.get("resumes", []))
     while queue:
         uid = queue.pop()
-        if uid in seen:
+        if uid in found:
             continue
-        seen.add(uid)
         candidate = runs_root / uid
         if not journal_path(candidate).exists():
             raise JournalError(
@@ -41,10 +44,21 @@ def run_chain(run: str | Path) -> list[Journal]:
                 f"keep resumed runs next to each other"
             )
         journal = read_journal(candidate)
-        chain.append(journal)
+        found[uid] = journal
         queue.extend(journal.start.get("resumes", []))
-    chain.sort(key=lambda j: float(j.start["time"]))
-    return chain
+    ordered: list[Journal] = []
+    placed: set[str] = set()
+
+    def place(journal: Journal) -> None:
+        if journal.uid in placed:
+            return
+        placed.add(journal.uid)
+        for uid in journal.start.get("resumes", []):
+            place(found[uid])
+        ordered.append(journal)
+
+    place(first)
+    return ordered
 
 
 def _rows(journal: Journal, t0_s: float, include_partial: bool) -> list[dict[str, Any]]:
@@ -82,7 +96,6 @@ def journal_table(run: str | Path, *, include_partial: bool = False) -> pd.DataF
     df = pd.DataFrame(rows)
     if "rssi_dbm" in df:
         df["rssi_dbm"] = pd.to_numeric(df["rssi_dbm"], errors="coerce")  # JSON null = lost
-    df = df.sort_values("t_s", kind="stable").reset_index(drop=True)
     return df
 
 

@@ -22,6 +22,7 @@ from typing import IO, Any
 from daq.store.documents import DocumentError, check_document
 
 JOURNAL_NAME = "journal.jsonl"
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 FSYNC_INTERVAL_S = 2.0
 
 
@@ -84,7 +85,7 @@ class JournalWriter:
 
     def write(self, doc: Mapping[str, Any]) -> None:
         """Append one document and flush it; fsync if unsynced data is older than the interval."""
-        line = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+        line = (_ENCODER.encode(doc) + "\n").encode()
         with self._lock:
             if self._closed:
                 raise JournalError(f"journal {self.path} is closed")

@@ -37,8 +37,8 @@ SWEEP = """\
 campaign: unit-sweep
 floor_plan: {bounds_m: [0, 0, 10, 10]}
 robots:
-  tx1: {role: tx, start_pose: {x_m: 3, y_m: 5}, servo: {}, antenna: {type: grid}}
-  rx1: {role: rx, start_pose: {x_m: 7, y_m: 5}, servo: {}, antenna: {type: grid}}
+  tx1: {role: tx, start_pose: {x_m: 3, y_m: 5}, servo: {mount_yaw_deg: 90}, antenna: {type: grid}}
+  rx1: {role: rx, start_pose: {x_m: 7, y_m: 5}, servo: {mount_yaw_deg: 90}, antenna: {type: grid}}
 measurement: {mode: stop, packets_per_stop: 4, dwell_s: 0.2, sample_rate_hz: 20}
 plan: {kind: sweep, structure_m: [4.5, 4.5, 5.5, 5.5], angles_deg: [0, 90], step_m: 0.5, standoff_m: 1.0, speed_m_s: 0.6}
 """

@@ -54,9 +54,9 @@ floor_plan:
   bounds_m: [0, 0, 8, 8]
   obstacles: [{name: block, polygon: [[3.5, 3.5], [4.5, 3.5], [4.5, 4.5], [3.5, 4.5]], attenuation_db_per_m: 20}]
 robots:
-  tx1: {role: tx, start_pose: {x_m: 2.0, y_m: 3.5, heading_deg: 90}, servo: {min_deg: -90, max_deg: 90},
+  tx1: {role: tx, start_pose: {x_m: 2.0, y_m: 3.5, heading_deg: 90}, servo: {mount_yaw_deg: 90},
         antenna: {type: grid, gain_dbi: 15, beamwidth_deg: 21, height_m: 0.5}}
-  rx1: {role: rx, start_pose: {x_m: 6.0, y_m: 3.5, heading_deg: 90}, servo: {min_deg: -90, max_deg: 90},
+  rx1: {role: rx, start_pose: {x_m: 6.0, y_m: 3.5, heading_deg: 90}, servo: {mount_yaw_deg: 90},
         antenna: {type: grid, gain_dbi: 15, beamwidth_deg: 21, height_m: 0.5}}
 measurement: {mode: stop, packets_per_stop: 5, dwell_s: 0.2, sample_rate_hz: 20}
 sim: {seed: 6, channel: {beta_dbm: -40, eta: 2.0, shadowing: {sigma_db: 0.0}, fading: {nakagami_m: null}}}

@@ -255,3 +255,21 @@ def test_sweep_transit_goes_around_structure() -> None:
     inside = (pts[:, 0] >= 5) & (pts[:, 0] <= 7) & (pts[:, 1] >= 5) & (pts[:, 1] <= 6)
     assert not inside.any()
     assert transit_path(spec, (2.0, 1.0), (2.0, 3.0)) == []
+
+
+def test_servo_range_checked_against_calibration(tmp_path: Path) -> None:
+    calibration = tmp_path / "rx1.yaml"
+    calibration.write_text("robot: rx1\nservo:\n  points: [[750, -61.5], [1500, 0.0], [2250, 60.8]]\n")
+    text = SWEEP.replace("    servo: {min_deg: -90, max_deg: 90}\n  rx1:",
+                         "    servo: {min_deg: -90, max_deg: 90}\n    calibration: rx1.yaml\n  rx1:")
+    (tmp_path / "c.yaml").write_text(text)
+    with pytest.raises(SpecError, match=r"c\.yaml:\d+: robots\.tx1\.servo\.min_deg: -90 degrees is beyond what the servo reaches: -61\.5\.\.60\.8"):
+        load_campaign(tmp_path / "c.yaml")
+    # without explicit limits the calibrated span is the range; a sideways mount makes the sweep
+    text = text.replace("servo: {min_deg: -90, max_deg: 90}\n    calibration", "servo: {mount_yaw_deg: 90}\n    calibration")
+    (tmp_path / "c.yaml").write_text(text)
+    spec = load_campaign(tmp_path / "c.yaml")
+    assert (spec.robots["tx1"].servo.min_deg, spec.robots["tx1"].servo.max_deg) == (-61.5, 60.8)
+    for step in expand(spec):
+        t = step.target("tx1")
+        assert wrap_deg(t.heading_deg + 90 + t.servo_deg - t.antenna_bearing_deg) == pytest.approx(0, abs=1e-6)

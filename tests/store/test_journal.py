@@ -158,7 +158,7 @@ def test_export_only_done_steps_across_resume(tmp_path: Path) -> None:
     df = journal_table(new)
     assert sorted(set(df["step_id"])) == ["s0", "s1", "s2"]
     assert df.groupby("step_id").size().to_dict() == {"s0": 3, "s1": 3, "s2": 3}
-    assert df["t_s"].min() == 0.0 and df["t_s"].is_monotonic_increasing
+    assert df["t_s"].min() == 0.0 and list(df["run_uid"].unique()) == ["old", "new"]
     assert set(df["run_uid"]) == {"old", "new"}
     assert df["rssi_dbm"].isna().sum() == 3
 
