@@ -57,7 +57,7 @@ def servo() -> None:
 def info(url: str, calibration_path: str | None, timeout_s: float) -> None:
     """Print the node's state (status, output pulse, reset cause) as JSON."""
     with _open(url, calibration_path, timeout_s) as node:
-        node._wait(lambda: node.status.output_us is not None, 0.5)
+        node.wait_until(lambda: node.status.output_us is not None, 0.5)
         click.echo(json.dumps(node.info()))
 
 

@@ -477,7 +477,8 @@ class ServoController:
         self._send(self._mav.command_long_encode(self.node_sysid, self.node_compid, SET_SERVO,
                                                  confirmation, 1, float(pulse_us), 0, 0, 0, 0, 0))
 
-    def _wait(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (clock seconds) until `predicate()` holds on the received state; False on timeout."""
         deadline = self.clock.now() + timeout_s
         with self._cond:
             while not predicate():
@@ -500,7 +501,7 @@ class ServoController:
                 self._acks.clear()
                 sor_before = self._sor_seq
             self._send_set_servo(pulse_us, confirmation)
-            if self._wait(lambda: any(a.command == SET_SERVO for _, a in self._acks),
+            if self.wait_until(lambda: any(a.command == SET_SERVO for _, a in self._acks),
                           self.ack_timeout_s):
                 with self._cond:
                     ack = next(a for _, a in self._acks if a.command == SET_SERVO)
@@ -533,7 +534,7 @@ class ServoController:
         slew = max(self.slew_us_per_frame, 1)
         timeout_s = 1.5 * delta / (50.0 * slew) + self.move_margin_s
         seen_from = self._sor_seq if after_output is None else after_output
-        ok = self._wait(lambda: self._sor_seq > seen_from and self.status.output_us == target_us,
+        ok = self.wait_until(lambda: self._sor_seq > seen_from and self.status.output_us == target_us,
                         timeout_s)
         if not ok:
             self.check_link()

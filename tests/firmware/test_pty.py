@@ -47,14 +47,14 @@ def test_driver_against_the_firmware(bridge: SimavrBridge) -> None:
             node.set_pulse_us(3000)
 
         node.pause_heartbeat()
-        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_CRITICAL, 8.0)
+        assert node.wait_until(lambda: node.status.system_status == common.MAV_STATE_CRITICAL, 8.0)
         assert node.status.output_us == 1800  # failsafe holds
         node.resume_heartbeat()
-        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 2.5)
+        assert node.wait_until(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 2.5)
 
         bridge.restart()  # node reset, as DTR does on a real port open
-        assert node._wait(lambda: bool(node.resets), 5.0)
-        assert node._wait(lambda: node.status.output_enabled and node.status.output_us == 1800, 5.0)
+        assert node.wait_until(lambda: bool(node.resets), 5.0)
+        assert node.wait_until(lambda: node.status.output_enabled and node.status.output_us == 1800, 5.0)
     finally:
         node.close()
 

@@ -78,10 +78,10 @@ def test_stopped_heartbeat_makes_the_node_critical_then_recover(served_model) ->
         node.connect()
         node.set_pulse_us(1600)
         node.pause_heartbeat()
-        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_CRITICAL, 6.0)
+        assert node.wait_until(lambda: node.status.system_status == common.MAV_STATE_CRITICAL, 6.0)
         assert node.status.failsafe and served_model.model.logic.current_us == 1600
         node.resume_heartbeat()
-        assert node._wait(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 3.0)
+        assert node.wait_until(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 3.0)
 
 
 def test_node_reset_is_detected_and_the_last_position_resent(served_model) -> None:  # type: ignore[no-untyped-def]
@@ -92,7 +92,7 @@ def test_node_reset_is_detected_and_the_last_position_resent(served_model) -> No
         node.set_pulse_us(1700)
         with served_model.server.lock:
             served_model.model.reset(served_model.clock.now(), reset_cause=0x08)
-        assert node._wait(lambda: bool(node.resets), 3.0)
+        assert node.wait_until(lambda: bool(node.resets), 3.0)
         assert events and "back" in events[0].reason or "STANDBY" in events[0].reason
         model = served_model.model
         deadline = time.monotonic() + 3
@@ -190,6 +190,6 @@ def test_same_driver_over_tcp(fast_clock) -> None:  # type: ignore[no-untyped-de
         with ServoController(open_transport(url), clock=fast_clock, **SLACK) as node:
             node.connect()
             assert node.set_pulse_us(1900) == 1900
-            assert node._wait(lambda: node.info()["system_status"] == "ACTIVE", 3.0)
+            assert node.wait_until(lambda: node.info()["system_status"] == "ACTIVE", 3.0)
     finally:
         server.stop()
