@@ -13,7 +13,6 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
-from typing import Union
 
 __all__ = [
     "ANGLE_CONV_RAD",
@@ -147,7 +146,7 @@ def checksum(body: bytes) -> int:
 
 
 def frame(body: bytes, *, max_count: int = 255) -> bytes:
-    """Wrap ``body`` as ``FA FB N body ck_hi ck_lo``; raises P2osError if N would exceed max_count."""
+    """Wrap ``body`` as ``FA FB N body ck_hi ck_lo``; P2osError if N would exceed max_count."""
     if not body:
         raise P2osError("a P2OS frame needs at least the command/type byte")
     count = len(body) + 2
@@ -177,7 +176,7 @@ def encode_command(
     body = bytearray((_cmd_byte(cmd),))
     if arg is None:
         pass
-    elif isinstance(arg, bool) or isinstance(arg, int):
+    elif isinstance(arg, int):
         v = int(arg)
         if not -MAX_INT_ARG <= v <= MAX_INT_ARG:
             raise P2osError(
@@ -390,8 +389,9 @@ def _fast_constructor(cls: type) -> object:
     then becomes a ``cls`` (``__class__`` assignment between layout-compatible slotted classes):
     a genuine, frozen ``cls`` instance.
     """
+    annotations = {f.name: f.type for f in fields(cls)}
     twin = dataclass(slots=True)(
-        type(f"_{cls.__name__}Builder", (), {"__annotations__": {f.name: f.type for f in fields(cls)}})
+        type(f"_{cls.__name__}Builder", (), {"__annotations__": annotations})
     )
     if twin.__slots__ != cls.__slots__:  # type: ignore[attr-defined]
         raise TypeError(f"{cls.__name__}: builder slots differ")
@@ -644,7 +644,7 @@ def _to_i32(v: int) -> int:
 
 @dataclass(frozen=True, slots=True)
 class GyroPacket:
-    """GYROpac 0x98: readings of (rate_raw 10-bit ADC, ≈512 at rest, above = CW; temperature_raw)."""
+    """GYROpac 0x98: (rate_raw 10-bit ADC, ≈512 at rest, above = CW; temperature_raw) readings."""
 
     readings: tuple[tuple[int, int], ...]
 
@@ -753,15 +753,15 @@ class UnknownPacket:
     data: bytes
 
 
-ServerPacket = Union[
-    SyncReply, Sip, ConfigPacket, EncoderPacket, GyroPacket, SimStatPacket, UnknownPacket
-]
+ServerPacket = (
+    SyncReply | Sip | ConfigPacket | EncoderPacket | GyroPacket | SimStatPacket | UnknownPacket
+)
 
 
 def encode_sync_reply(
     sync: int, name: str = "", robot_class: str = "Pioneer", subclass: str = "p3at"
 ) -> bytes:
-    """SYNC0/SYNC1 -> the echo frame; SYNC2 -> type 2 with name, class, subclass (NUL-terminated)."""
+    """SYNC0/SYNC1 -> the echo frame; SYNC2 -> type 2 with name, class, subclass (NUL-ended)."""
     if sync in (0, 1):
         return frame(bytes((sync,)))
     if sync != 2:

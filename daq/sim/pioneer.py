@@ -17,7 +17,7 @@ from collections import Counter
 from dataclasses import dataclass, fields
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 import yaml
 
@@ -45,16 +45,16 @@ from daq.sim.server import ByteModelServer
 __all__ = [
     "GYRO_LSB_DEG_S",
     "NOMINAL_TRACK_MM",
+    "LinkFaults",
     "PioneerErrors",
     "PioneerErrorsError",
     "PioneerModel",
     "PioneerSimServer",
     "PioneerWire",
-    "LinkFaults",
 ]
 
 NOMINAL_TRACK_MM = 2.0 / DIFF_CONV_FACTOR  # ARIA's effective skid-steer track, ≈ 588 mm
-REV_COUNT_REF = 32550  # RevCount that corresponds to NOMINAL_TRACK_MM (unit unconfirmed: ratio only)
+REV_COUNT_REF = 32550  # RevCount meaning NOMINAL_TRACK_MM (its unit is unconfirmed: ratio only)
 GYRO_SCALER_NOMINAL = 1.626  # ARIA params/p3at*.p GyroScaler
 GYRO_LSB_DEG_S = (5.0 / 1023.0) * (300.0 / 2.5) * GYRO_SCALER_NOMINAL  # ≈ 0.954 °/s per count
 GYRO_CENTRE = 512
@@ -1066,7 +1066,7 @@ class PioneerSimServer:
                 "time_s": m.time_s,
             }
 
-    def __enter__(self) -> PioneerSimServer:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(

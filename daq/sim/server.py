@@ -16,7 +16,7 @@ import threading
 import time
 import tty
 from types import TracebackType
-from typing import Protocol
+from typing import Protocol, Self
 
 from daq.clock import Clock, RealClock
 
@@ -137,7 +137,7 @@ class ByteModelServer:
     def running(self) -> bool:
         return self._thread is not None and not self._done.is_set()
 
-    def __enter__(self) -> ByteModelServer:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(
@@ -163,7 +163,7 @@ class ByteModelServer:
     def _guard(self, target: object) -> None:
         try:
             target()  # type: ignore[operator]
-        except BaseException as exc:  # reported through .error; the thread must not die silently
+        except BaseException as exc:  # noqa: BLE001  (reported through .error, never lost)
             self.error = exc
         finally:
             self._done.set()

@@ -1,4 +1,4 @@
-"""Framing and resync (spec §5, §14): garbage, lone FA, FA FA FB, bad checksums, counts, stalls."""
+"""Framing and resync (spec §5, §14): garbage, lone FA, FA FA FB, bad checksums, stalls."""
 
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
-"""The captured AriaCoda <-> AMRISim session: every packet decodes; SIP/CONFIGpac re-encode exactly."""
+"""The captured AriaCoda <-> AMRISim session: every packet decodes, SIP/CONFIGpac re-encode."""
 
 from __future__ import annotations
 
 from collections import Counter
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -101,7 +102,7 @@ def test_final_pose_and_motion() -> None:
             if isinstance(p, Sip)]
     conv = DIST_CONV_FACTOR_MM["p3at"]
     x = y = 0.0
-    for prev, cur in zip(sips, sips[1:]):
+    for prev, cur in pairwise(sips):
         dx = unwrap_delta_15bit(prev.x_raw, cur.x_raw)
         dy = unwrap_delta_15bit(prev.y_raw, cur.y_raw)
         assert abs(dx) < 0x1000 and abs(dy) < 0x1000

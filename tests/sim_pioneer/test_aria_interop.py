@@ -31,7 +31,7 @@ def test_simple_connect() -> None:
     with PioneerSimServer(model, clock=RealClock()) as server:
         host, port = server.serve_tcp("127.0.0.1", 0)
         r = subprocess.run([str(exe), "-rh", host, "-rrtp", str(port)], capture_output=True,
-                           text=True, timeout=60)
+                           text=True, timeout=60, check=False)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
     assert "Connected to robot." in out
@@ -45,7 +45,7 @@ def test_simple_motion_commands() -> None:
     with PioneerSimServer(model, clock=RealClock()) as server:
         host, port = server.serve_tcp("127.0.0.1", 0)
         r = subprocess.run([str(exe), "-rh", host, "-rrtp", str(port)], capture_output=True,
-                           text=True, timeout=120)
+                           text=True, timeout=120, check=False)
         x, y, th = model.odometry_pose
     assert r.returncode == 0, r.stdout + r.stderr
     # VEL 250 for 5 s, turns of +50° and -100°, VEL 150 for 5 s (cf. the AMRISim trace's end).

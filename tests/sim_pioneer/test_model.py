@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -156,7 +157,7 @@ def test_move_and_headings_on_odometry() -> None:
     h.send(Cmd.SETV, 400)
     h.send(Cmd.MOVE, 1000)
     h.run(5.0)
-    x, y, th = h.m.odometry_pose
+    x, y, _th = h.m.odometry_pose
     assert x == pytest.approx(1000, abs=2) and y == pytest.approx(0, abs=1e-6)
     assert h.m.true_pose[0] == pytest.approx(x, abs=0.5)
     h.send(Cmd.MOVE, -300)
@@ -346,9 +347,9 @@ def test_long_drive_across_15_bit_wrap() -> None:
         h.run(0.3)
         sips = h.sips()
         assert max(s.x_raw & 0x7FFF for s in sips) > 0x7000
-        assert any(b.x_raw & 0x7FFF < a.x_raw & 0x7FFF for a, b in zip(sips, sips[1:]))
+        assert any(b.x_raw & 0x7FFF < a.x_raw & 0x7FFF for a, b in pairwise(sips))
         assert signed == any(s.x_raw > 0x7FFF for s in sips)
-        steps = sum(unwrap_delta_15bit(a.x_raw, b.x_raw) for a, b in zip(sips, sips[1:]))
+        steps = sum(unwrap_delta_15bit(a.x_raw, b.x_raw) for a, b in pairwise(sips))
         x = (sips[0].x_raw + steps) * 0.465
         assert x == pytest.approx(h.m.odometry_pose[0], abs=1)
         assert x > 15_500

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from itertools import pairwise
 
 import pytest
 
@@ -22,7 +23,7 @@ from daq.protocols.p2os import (
 )
 from daq.sim.pioneer import PioneerErrors, PioneerModel
 
-from .conftest import RawClient, Received, Served, load_trace  # noqa: F401  (fixture helpers)
+from .conftest import RawClient, Received, Served, load_trace
 
 
 def handshake(c: RawClient) -> list[Received]:
@@ -73,12 +74,12 @@ def test_replay_of_aria_session_gets_amrisim_shaped_answers(serve) -> None:
     assert abs(len(our_sips) - 301) <= 25
     assert {r.packet.packet_type for r in our_sips} == {0x32, 0x33}
     spacing_sim_s = statistics.median(
-        (b.t_s - a.t_s) * scale for a, b in zip(our_sips, our_sips[1:]))
+        (b.t_s - a.t_s) * scale for a, b in pairwise(our_sips))
     assert spacing_sim_s == pytest.approx(0.1, abs=0.03)
     assert {type(r.packet) for r in ours} == {SyncReply, ConfigPacket, Sip}
     # The motion ends close to where AMRISim's did (1737 mm, -549 mm, -46.9 deg in p3at units).
     x = y = 0.0
-    for a, b in zip(our_sips, our_sips[1:]):
+    for a, b in pairwise(our_sips):
         x += unwrap_delta_15bit(a.packet.x_raw, b.packet.x_raw) * 0.465
         y += unwrap_delta_15bit(a.packet.y_raw, b.packet.y_raw) * 0.465
     last = our_sips[-1].packet
@@ -94,7 +95,7 @@ def test_sips_every_100_ms_motors_disabled_after_open(serve) -> None:
     handshake(c)
     got = sips(c.pump(1.25))
     assert len(got) >= 10
-    gaps = [b.t_s - a.t_s for a, b in zip(got, got[1:])]
+    gaps = [b.t_s - a.t_s for a, b in pairwise(got)]
     assert statistics.median(gaps) == pytest.approx(0.1, abs=0.01)
     assert all(r.packet.packet_type == 0x32 and not r.packet.motors_enabled for r in got)
     assert all(r.packet.flags == 0x1E for r in got)  # sonar arrays on, like AMRISim
