@@ -366,7 +366,9 @@ class ServoController:
 
     def _send(self, msg: Any) -> None:
         with self._write_lock:
-            self.transport.write(msg.pack(self._mav))
+            data = msg.pack(self._mav)
+            self._mav.seq = (self._mav.seq + 1) % 256  # pack() alone does not advance it
+            self.transport.write(data)
 
     def _beat_loop(self) -> None:
         next_s = self.clock.now()

@@ -155,8 +155,8 @@ class ServoNodeModel:
         out = []
         if self.frames % self.config.sor_every == 0:
             time_usec = (self.frames * 20_000) & 0xFFFFFFFF
-            out.append(self._tx.servo_output_raw_encode(time_usec, 0, pulse_us, 0, 0, 0, 0, 0, 0,
-                                                        0).pack(self._tx))
+            out.append(self._pack(self._tx.servo_output_raw_encode(time_usec, 0, pulse_us, 0, 0, 0,
+                                                                   0, 0, 0, 0)))
         if self.frames % self.config.hb_every == 0:
             out.append(self._heartbeat())
         return out
@@ -171,8 +171,9 @@ class ServoNodeModel:
             status = mavlink.MAV_STATE_ACTIVE
         custom_mode = (int(logic.enabled) | int(logic.failsafe) << 1
                        | (self._reset_cause & 0xFF) << 8)
-        return self._tx.heartbeat_encode(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_GENERIC, 0,
-                                         custom_mode, status).pack(self._tx)
+        return self._pack(self._tx.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
+                                                    mavlink.MAV_AUTOPILOT_GENERIC, 0, custom_mode,
+                                                    status))
 
     def _handle(self, msg: mavlink.MAVLink_message) -> list[bytes]:
         if msg.get_type() == "BAD_DATA" or msg.get_msgId() not in KNOWN_MSGIDS:
@@ -193,8 +194,13 @@ class ServoNodeModel:
         else:
             result = mavlink.MAV_RESULT_DENIED
         self.acks_sent += 1
-        return [self._tx.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
-                                            msg.get_srcComponent()).pack(self._tx)]
+        return [self._pack(self._tx.command_ack_encode(msg.command, result, 0, 0,
+                                                       msg.get_srcSystem(), msg.get_srcComponent()))]
+
+    def _pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        data = msg.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256  # as the firmware: one sequence for all frames
+        return data
 
 
 def serve_servo_model(*, clock: Clock | None = None, config: ServoConfig | None = None,

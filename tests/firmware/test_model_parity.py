@@ -56,3 +56,39 @@ def test_long_silence_saturates_identically(logic_lib: ctypes.CDLL) -> None:
     c = fw_logic.Servo(logic_lib)
     py = ServoLogic()
     _run([("cmd", 1234.5), ("frames", 70_000), ("cmd", 2000.0), ("frames", 60)], c, py)
+
+
+def test_node_model_sends_byte_identical_frames(node_lib: ctypes.CDLL) -> None:
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import common
+
+    from daq.sim.servo import ServoNodeModel
+
+    spec = importlib.util.spec_from_file_location("fw_node", Path(__file__).with_name("test_node.py"))
+    assert spec and spec.loader
+    fw_node = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fw_node)
+    c_node = fw_node.Node(node_lib, reset_cause=0x01)
+    model = ServoNodeModel(reset_cause=0x01)
+    mav = common.MAVLink(None, srcSystem=255, srcComponent=190)
+    script: list[tuple[str, object]] = [("frames", 60)]
+    for us, frames in [(1500, 20), (1800, 30), (3000, 5), (1000.4, 80), (float("nan"), 10)]:
+        script += [("cmd", mav.command_long_encode(1, 140, 183, 0, 1, us, 0, 0, 0, 0, 0).pack(mav)),
+                   ("frames", frames)]
+    script += [("frames", 200), ("cmd", mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)),
+               ("frames", 60)]
+    c_out, py_out = bytearray(), bytearray()
+    for op, arg in script:
+        if op == "cmd":
+            c_node.feed(arg)
+            py_out += b"".join(model.on_bytes(arg, now_s=-1.0))  # type: ignore[arg-type]
+        else:
+            for _ in range(arg):  # type: ignore[call-overload]
+                c_node.frame()
+                py_out += b"".join(model.frame())
+        c_out += c_node.out
+        c_node.out.clear()
+        assert bytes(c_out) == bytes(py_out)
+    assert len(c_out) > 1000

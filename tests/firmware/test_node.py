@@ -260,3 +260,21 @@ def test_git_tracks_no_generated_header() -> None:
     tracked = subprocess.run(["git", "ls-files", "firmware"], cwd=repo, capture_output=True,
                              text=True, check=True).stdout.split()
     assert not [p for p in tracked if "mavlink" in Path(p).name or p.startswith("firmware/build")]
+
+
+def test_unknown_messages_are_dropped_and_are_not_host_traffic(node: Node) -> None:
+    node.feed(set_servo(1500))
+    for _ in range(140):
+        node.frame()
+    mav = host()
+    unknown = (mav.system_time_encode(123, 456).pack(mav)
+               + mav.param_request_list_encode(1, 140).pack(mav))
+    dropped_before = node.lib.node_rx_dropped()
+    node.feed(unknown)
+    assert node.lib.node_rx_dropped() == dropped_before + 2
+    for _ in range(10):
+        node.frame()
+    hb = [m for m in node.take() if m.get_type() == "HEARTBEAT"][-1]
+    assert hb.system_status == common.MAV_STATE_CRITICAL  # 150 frames since the command
+    node.feed(set_servo(1600))
+    assert acks(node.take())[0].result == common.MAV_RESULT_ACCEPTED  # parser still in sync

@@ -126,7 +126,8 @@ def test_garbage_flood_and_bad_commands_keep_the_pulse_train_steady(simavr_ready
     garbage = bytes(rng.randrange(256) for _ in range(3000))
     corrupt = bytearray(set_servo(900))
     corrupt[20] ^= 0x10
-    injections = [(100, set_servo(1600)), (200, garbage), (800, bytes(corrupt)),
+    unknown = HOST.system_time_encode(1, 2).pack(HOST) + HOST.param_request_list_encode(1, 140).pack(HOST)
+    injections = [(100, set_servo(1600)), (200, garbage + unknown), (800, bytes(corrupt)),
                   (900, set_servo(3000)), (1000, set_servo(2000) * 20)]
     result = run_batch(simavr_ready, 2000, injections)
     rises = [t for t, _ in result.pulses]
