@@ -98,7 +98,7 @@ def test_two_aligned_robots_beams_point_at_each_other(
     assume(math.hypot(ax - bx, ay - by) > 2.0)
     al_a, al_b = align_pair(Pose2D(ax, ay, ah), ma, Pose2D(bx, by, bh), mb, ta, tb)
     pose_a, pose_b = Pose2D(ax, ay, al_a.heading_deg), Pose2D(bx, by, al_b.heading_deg)
-    assert pose_a.heading_deg == pytest.approx(wrap_deg(ah + al_a.heading_change_deg), abs=1e-9)
+    assert angle_between_deg(pose_a.heading_deg, ah + al_a.heading_change_deg) < 1e-9
     assert ta[0] <= al_a.servo_angle_deg <= ta[1] and tb[0] <= al_b.servo_angle_deg <= tb[1]
     pa, pb = antenna_position(pose_a, ma), antenna_position(pose_b, mb)
     beam_a = beam_direction_deg(pose_a, ma, al_a.servo_angle_deg)
