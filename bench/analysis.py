@@ -6,6 +6,7 @@ bench/results/analysis.json."""
 from __future__ import annotations
 
 import json
+import os
 import math
 import platform
 import statistics
@@ -57,12 +58,13 @@ def survey(seed: int = 0, n: int = N_SAMPLES, routes: int = N_ROUTES) -> pd.Data
 
 def bench_full(repeats: int) -> dict[str, object]:
     table = survey()
-    times = []
+    times, cpu = [], []
     result = None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = analyze_table(table, AnalysisConfig())
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     assert result is not None
     pooled = result.pooled
     return {
@@ -70,6 +72,9 @@ def bench_full(repeats: int) -> dict[str, object]:
         "routes": N_ROUTES,
         "seconds": times,
         "median_s": statistics.median(times),
+        "cpu_seconds": cpu,
+        "median_cpu_s": statistics.median(cpu),
+        "load_average_1min": os.getloadavg()[0],
         "target_s": 20.0,
         "errors": pooled.errors,
         "eta": pooled.path_loss.eta if pooled.path_loss else None,
@@ -119,8 +124,10 @@ def main() -> None:
     naka = bench_nakagami()
     full = bench_full(repeats)
     rows = [
-        ("full analysis, 10^7 samples (median s)", f"{full['median_s']:.2f}", "< 20",
+        ("full analysis, 10^7 samples (median wall s)", f"{full['median_s']:.2f}", "< 20",
          "ok" if full["median_s"] < 20 else "SLOW"),
+        ("  CPU time of the process (median s)", f"{full['median_cpu_s']:.2f}", "", ""),
+        ("  load average during the run", f"{full['load_average_1min']:.1f}", "", ""),
         ("  η / σ_0.4λ / Xc / m recovered",
          f"{full['eta']:.3f} / {full['sigma_0.4lambda_db']:.2f} / {full['xc_m']:.2f} / "
          f"{full['m_all']:.2f}", "3 / ≈4 / ≈2 / ≈1.3", ""),

@@ -32,8 +32,11 @@ def greenwood_durand(delta: np.ndarray | float) -> np.ndarray:
     return np.where(y <= 0.5772, small, large)
 
 
-def gamma_shape_from_delta(delta: np.ndarray | float, iterations: int = 5) -> np.ndarray:
-    """Exact gamma-shape MLE m solving ln m − ψ(m) = Δ (vectorised Newton in ln m, GD start)."""
+def gamma_shape_from_delta(delta: np.ndarray | float, iterations: int = 4) -> np.ndarray:
+    """Exact gamma-shape MLE m solving ln m − ψ(m) = Δ (vectorised Newton in ln m, GD start).
+
+    The Greenwood–Durand start is within 2e-4, so a few Newton steps reach machine precision.
+    """
     y = np.asarray(delta, dtype=float)
     if np.any(~(y > 0)):
         raise AnalysisError(
@@ -42,19 +45,42 @@ def gamma_shape_from_delta(delta: np.ndarray | float, iterations: int = 5) -> np
     m = greenwood_durand(y)
     for _ in range(iterations):
         g = np.log(m) - special.digamma(m) - y
-        dg = 1.0 - m * special.polygamma(1, m)  # d/d(ln m)
+        dg = 1.0 - m * special.zeta(2.0, m)  # d/d(ln m); ψ1(m) = ζ(2, m)
         m = m * np.exp(-g / dg)
     return m
 
 
+def _gamma_shape_scalar(delta: float) -> float:
+    """Scalar fast path of `gamma_shape_from_delta` (Python floats, stops when converged)."""
+    if not delta > 0:
+        raise AnalysisError(
+            "nakagami: Δ = ln(mean p) − mean(ln p) must be > 0 (constant power has no finite m)"
+        )
+    y = delta
+    if y <= 0.5772:
+        m = (0.5000876 + 0.1648852 * y - 0.0544274 * y * y) / y
+    else:
+        m = (8.898919 + 9.059950 * y + 0.9775373 * y * y) / (y * (17.79728 + 11.968477 * y + y * y))
+    for _ in range(6):
+        g = math.log(m) - float(special.digamma(m)) - y
+        step = g / (1.0 - m * float(special.zeta(2.0, m)))
+        m *= math.exp(-step)
+        if abs(step) < 1e-13:
+            break
+    return m
+
+
 def _delta(p: np.ndarray) -> float:
-    return float(math.log(np.mean(p)) - np.mean(np.log(p)))
+    n = p.size
+    return math.log(float(p.sum()) / n) - float(np.log(p).sum()) / n
 
 
 def nakagami_mle(power: np.ndarray) -> tuple[float, float]:
     """(m, Ω) by maximum likelihood from power samples p = r² (gamma shape m, scale Ω/m)."""
-    p = _check_power(power, "nakagami")
-    return float(gamma_shape_from_delta(_delta(p))), float(np.mean(p))
+    p = np.asarray(power, dtype=float)
+    if p.size < 2 or not np.all(np.isfinite(p)) or not p.min() > 0:
+        p = _check_power(power, "nakagami")
+    return _gamma_shape_scalar(_delta(p)), float(p.sum()) / p.size
 
 
 def nakagami_m_by_section(power: np.ndarray, sections: np.ndarray) -> np.ndarray:
@@ -211,7 +237,7 @@ def fit_fading(
     delta = _delta(p)
     if not delta > 0:
         raise AnalysisError(f"{name}: all {n} power samples are equal; fading cannot be fitted")
-    m = float(gamma_shape_from_delta(delta))
+    m = _gamma_shape_scalar(delta)
     omega = float(np.mean(p))
     r = np.sqrt(p)
     mu, s = lognormal_fit(r)

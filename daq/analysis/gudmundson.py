@@ -102,6 +102,36 @@ def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
     return float(np.sum(hi[seen] - lo[seen]))
 
 
+def _subsample(
+    s: np.ndarray,
+    codes: np.ndarray,
+    max_samples: int,
+    bin_m: float,
+    h_max_m: float,
+    rng: np.random.Generator,
+    along_route: bool,
+) -> tuple[np.ndarray, str]:
+    """Indices of a subset that keeps short separations: thin to ≥ bin/2 along each route, then
+    take seeded random contiguous stretches (each ≥ 4·h_max of route) up to `max_samples`."""
+    if not along_route:
+        pick = np.sort(rng.choice(s.size, size=max_samples, replace=False))
+        return pick, "a seeded random subset"
+    order = np.lexsort((s, codes))
+    cell = np.floor(s[order] / (bin_m / 2.0)).astype(np.int64)
+    so = codes[order]
+    first = np.concatenate([[True], (cell[1:] != cell[:-1]) | (so[1:] != so[:-1])])
+    thin = order[first]
+    note = f"thinned to ≥ {bin_m / 2:g} m along the route"
+    if thin.size <= max_samples:
+        return np.sort(thin), note
+    stretch = max(100, int(math.ceil(4.0 * h_max_m / (bin_m / 2.0))))
+    n_stretches = max(1, thin.size // stretch)
+    want = max(1, max_samples // stretch)
+    chosen = np.sort(rng.choice(n_stretches, size=min(want, n_stretches), replace=False))
+    pick = np.concatenate([thin[k * stretch:(k + 1) * stretch] for k in chosen])
+    return np.sort(pick), f"{note}, {chosen.size} seeded random stretches of {stretch} samples"
+
+
 def _pair_sums(
     x: np.ndarray,
     y: np.ndarray,
@@ -170,7 +200,7 @@ def fit_gudmundson(
     window_m: float | None = None,
     n_boot: int = 200,
     block_m: float | None = None,
-    max_samples: int = 8000,
+    max_samples: int = 12000,
     seed: int = 0,
 ) -> GudmundsonFit:
     """Fit Xc (m) to shadowing residuals (dB) at planar positions (m).
@@ -204,11 +234,14 @@ def fit_gudmundson(
         )
     rng = np.random.default_rng(seed)
     n_total = r.size
+    subset_note = None
     if r.size > max_samples:
-        pick = np.sort(rng.choice(r.size, size=max_samples, replace=False))
+        pick, subset_note = _subsample(s, codes, max_samples, bin_m, h_max_m, rng,
+                                       route_s_m is not None)
         x, y, r, s, codes = x[pick], y[pick], r[pick], s[pick], codes[pick]
     r = r - r.mean()
-    fine_m = max(1.0, route_length / MAX_FINE_BLOCKS) if route_s_m is not None else None
+    covered = total_route_length_m(s, codes) if route_s_m is not None else extent
+    fine_m = max(1.0, covered / MAX_FINE_BLOCKS) if route_s_m is not None else None
     if fine_m is not None:
         key = np.column_stack([codes.astype(np.int64), np.floor(s / fine_m).astype(np.int64)])
         _, fine = np.unique(key, axis=0, return_inverse=True)
@@ -250,8 +283,8 @@ def fit_gudmundson(
             f"Xc/W = {xc / window_m:.2f} < 1: Xc is not separable from the {window_m:.3g} m "
             "local-mean window"
         )
-    if n_total > r.size:
-        warnings.append(f"pair sums use a seeded random subset of {r.size} of {n_total} samples")
+    if subset_note:
+        warnings.append(f"pair sums use {r.size} of {n_total} samples: {subset_note}")
     ci: tuple[float, float] | None = None
     ci_method = "none"
     used_block: float | None = None

@@ -51,11 +51,13 @@ def local_mean(
     censored: np.ndarray | None = None,
     average: str = "linear",
     min_samples: int = 10,
+    linear: np.ndarray | None = None,
 ) -> LocalMean:
     """P̄_W(s_i) = 10 log10 mean{10^(P_j/10) : |s_j − s_i| ≤ W/2}, per group (route/link).
 
     `route_s_m` is the route distance (m) of each sample; `power_db` may hold NaN (lost
     samples: they are not averaged). `average="db"` averages dB values, for comparison only.
+    `linear` may pass 10^(P/10) precomputed when several windows share one power array.
     """
     s = np.asarray(route_s_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
@@ -70,7 +72,11 @@ def local_mean(
     window_m = window_lambda * wavelength_m
     half = window_m / 2.0
     valid = np.isfinite(p) & np.isfinite(s)
-    value = np.where(valid, 10.0 ** (p / 10.0) if average == "linear" else p, 0.0)
+    if average == "linear":
+        value = np.power(10.0, p / 10.0) if linear is None else np.asarray(linear, dtype=float)
+    else:
+        value = p
+    value = np.where(valid, value, 0.0)
     # Sort by (group, s); a window never crosses groups because groups are offset far apart.
     span = (np.nanmax(s) - np.nanmin(s) + 10 * window_m + 1.0) if s.size else 1.0
     key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
@@ -81,7 +87,8 @@ def local_mean(
     ks = take(key)
     cum_v = np.concatenate([[0.0], np.cumsum(take(value))])
     cum_n = np.concatenate([[0], np.cumsum(take(valid))])
-    cum_c = np.concatenate([[0], np.cumsum(take(c))])
+    any_censored = bool(c.any())
+    cum_c = np.concatenate([[0], np.cumsum(take(c))]) if any_censored else None
     lo = np.searchsorted(ks, ks - half, side="left")
     hi = np.searchsorted(ks, ks + half, side="right")
     count_sorted = cum_n[hi] - cum_n[lo]
@@ -89,14 +96,16 @@ def local_mean(
         mean = (cum_v[hi] - cum_v[lo]) / count_sorted
         mean_db_sorted = 10.0 * np.log10(mean) if average == "linear" else mean
     if order is None:
-        mean_db, n_window, n_cens = mean_db_sorted, count_sorted, cum_c[hi] - cum_c[lo]
+        mean_db, n_window = mean_db_sorted, count_sorted
+        n_cens = cum_c[hi] - cum_c[lo] if cum_c is not None else np.zeros(s.size, np.int64)
     else:
         mean_db = np.empty(s.size)
         n_window = np.empty(s.size, dtype=np.int64)
-        n_cens = np.empty(s.size, dtype=np.int64)
+        n_cens = np.zeros(s.size, dtype=np.int64)
         mean_db[order] = mean_db_sorted
         n_window[order] = count_sorted
-        n_cens[order] = cum_c[hi] - cum_c[lo]
+        if cum_c is not None:
+            n_cens[order] = cum_c[hi] - cum_c[lo]
     mean_db = np.where(valid, mean_db, np.nan)
     return LocalMean(
         window_lambda=float(window_lambda),

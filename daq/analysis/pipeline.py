@@ -227,8 +227,9 @@ def prepare_table(
                   if present) or "all"
         for a, b in link_u
     )
-    good = np.isfinite(np.column_stack([numeric[c] for c in ("t_s",) + POSITION_COLUMNS])).all(
-        axis=1) if n_in else np.zeros(0, bool)
+    good = np.ones(n_in, dtype=bool)
+    for c in ("t_s",) + POSITION_COLUMNS:
+        good &= np.isfinite(numeric[c])
     n_bad = int(np.count_nonzero(~good))
     if n_bad:
         warnings.append(f"{n_bad} rows with NaN/inf time or position dropped")
@@ -371,12 +372,14 @@ def analyze_group(
     locals_: dict[float, LocalMean] = {}
     windows = sorted(set(config.windows_lambda) | {config.xc_window_lambda,
                                                     config.fading_window_lambda})
+    with np.errstate(invalid="ignore"):
+        linear = np.power(10.0, p / 10.0)
     for w in windows:
         lm = _attempt(
             errors, f"local_mean[{w:g}λ]",
             lambda w=w: local_mean(
                 s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
-                min_samples=config.min_samples,
+                min_samples=config.min_samples, linear=linear,
             ),
         )
         if lm is not None:

@@ -102,3 +102,22 @@ def test_uncorrelated_or_tiny_inputs_say_why() -> None:
     s = np.arange(0.0, 100.0, 0.05)
     with pytest.raises(AnalysisError, match="does not decay"):
         fit_gudmundson(s, np.zeros_like(s), rng.normal(size=s.size), route_s_m=s, n_boot=0)
+
+
+def test_subset_of_a_dense_long_record_keeps_short_separations() -> None:
+    # 1 cm spacing over 300 m (30 000 samples) reduced to 3000: thinning to 5 cm and random
+    # 6 m stretches keep pairs at every lag; the median of 10 seeds stays within ±20 % (the
+    # stretches cover about half of a 200 m record, whose log-fit median is within ±15 %).
+    estimates = []
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        s = np.arange(0.0, 300.0, 0.01)
+        rho = math.exp(-0.01 / XC_M)
+        e = rng.normal(0, SIGMA_DB * math.sqrt(1 - rho * rho), s.size)
+        e[0] = rng.normal(0, SIGMA_DB)
+        r = lfilter([1.0], [1.0, -rho], e) + rng.normal(0, NUGGET_DB, s.size)
+        fit = fit_gudmundson(s, np.zeros_like(s), r, route_s_m=s, n_boot=0, max_samples=3000,
+                             seed=seed)
+        assert fit.n_samples <= 3000 and "stretches" in (fit.warning or "")
+        estimates.append(fit.xc_m)
+    assert np.median(estimates) == pytest.approx(XC_M, rel=0.20)
