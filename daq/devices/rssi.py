@@ -133,7 +133,7 @@ def open_reader(spec: str, *, clock: Clock | None = None) -> RssiReader:
     allowed = {
         "iw": {"peer", "hz", "mode"}, "nl80211": {"peer", "hz"}, "procfs": {"hz", "path"},
         "radiotap": {"ta", "port", "save"}, "pcap": {"ta", "port"},
-        "serial": {"baud", "fmt", "n", "corr", "header", "mac"},
+        "serial": {"baud", "fmt", "n", "corr", "header"},
     }
     if kind not in allowed:
         if kind == "sim":

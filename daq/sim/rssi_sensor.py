@@ -127,7 +127,8 @@ def serve_from_config(path: str | Path, *, clock: Clock | None = None,
         master, slave = open_pty_pair()
         dev = SimRssiSensor(world, poses, master, rate_hz=float(sensor.get("rate_hz", 50.0)), clock=clock,
                             tx_mac=str(sensor.get("tx_mac", "02:00:00:00:00:01")),
-                            channel=int(sensor.get("channel", 6)), noise_dbm=sensor.get("noise_dbm", -95))
+                            channel=int(sensor.get("channel", 6)),
+                            noise_dbm=None if sensor.get("noise_dbm", -95) is None else int(sensor.get("noise_dbm", -95)))
     except (TypeError, ValueError) as exc:
         raise ChannelConfigError(f"{path}: bad sensor settings: {exc}") from None
     return (dev.start() if start else dev), slave
