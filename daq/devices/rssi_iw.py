@@ -9,7 +9,13 @@ from typing import Callable
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, RssiSourceError, host_times
 from daq.devices.rssi_poll import PollReader
-from daq.protocols.iw_text import IwTextError, StationInfo, parse_iw_link, parse_station_dump
+from daq.protocols.iw_text import (
+    PLAUSIBLE_DBM,
+    IwTextError,
+    StationInfo,
+    parse_iw_link,
+    parse_station_dump,
+)
 
 Runner = Callable[[list[str]], tuple[int, str, str]]
 
@@ -21,11 +27,14 @@ def run_command(argv: list[str]) -> tuple[int, str, str]:
 
 
 def station_sample(st: StationInfo, t: tuple[float, int, int], source: str = "iw_text") -> RssiSample:
-    """Map one parsed station entry to a sample."""
+    """Map one parsed station entry to a sample (an implausible signal is kept and flagged)."""
+    sig = st.signal_dbm
+    implausible = sig is not None and not (PLAUSIBLE_DBM[0] <= sig < PLAUSIBLE_DBM[1])
     return RssiSample(
         t_s=t[0], rssi_dbm=st.signal_dbm, source=source, t_host_ns=t[1], t_mono_ns=t[2],
         chain_rssi_dbm=st.chains_dbm, rssi_avg_dbm=st.signal_avg_dbm, rate_mbps=st.rx_bitrate_mbps,
-        iface=st.iface, tx_mac=st.mac, rx_packets=st.rx_packets, inactive_ms=st.inactive_ms, raw=st.text,
+        iface=st.iface, tx_mac=st.mac, rx_packets=st.rx_packets, inactive_ms=st.inactive_ms,
+        flags=("implausible",) if implausible else (), raw=st.text,
     )
 
 
@@ -70,6 +79,11 @@ class IwTextReader(PollReader):
                 link = parse_iw_link(text)
                 if link is None:
                     return []
+                if link.rx_packets is not None and link.bssid is not None:
+                    if self._last_rx.get(link.bssid) == link.rx_packets:
+                        self.duplicates += 1
+                        return []
+                    self._last_rx[link.bssid] = link.rx_packets
                 return [RssiSample(
                     t_s=t[0], rssi_dbm=link.signal_dbm, source=self.source, t_host_ns=t[1], t_mono_ns=t[2],
                     channel_mhz=link.freq_mhz, rate_mbps=link.rx_bitrate_mbps, iface=link.iface or self.iface,
