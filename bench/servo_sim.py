@@ -52,21 +52,21 @@ def ack_latency(controller: ServoController, n: int = 20) -> list[float]:
 
 
 def main() -> None:
-    speed = batch_speed()
+    rows: dict[str, list[float]] = {}
     server, path = serve_servo_model()
     try:
         with ServoController(open_transport(path)) as node:
-            model_ms = ack_latency(node)
+            rows["ack_round_trip_ms_model"] = ack_latency(node)
     finally:
         server.stop()
-    with SimavrBridge(ELF) as bridge:
-        with ServoController(open_transport(f"{bridge.slave_path}?baud=57600")) as node:
-            firmware_ms = ack_latency(node)
-    rows = {
-        "simavr_batch_sim_s_per_wall_s": speed,
-        "ack_round_trip_ms_model": model_ms,
-        "ack_round_trip_ms_firmware_simavr": firmware_ms,
-    }
+    built = all((DEFAULT_BUILD_DIR / name).exists() for name in ("servo.elf", "sim_batch", "sim_pty"))
+    if built:
+        rows["simavr_batch_sim_s_per_wall_s"] = batch_speed()
+        with SimavrBridge(ELF) as bridge:
+            with ServoController(open_transport(f"{bridge.slave_path}?baud=57600")) as node:
+                rows["ack_round_trip_ms_firmware_simavr"] = ack_latency(node)
+    else:
+        print("firmware not built (make -C firmware): simavr measurements skipped")
     print(f"{'measure':40s} {'median':>10s} {'min':>10s} {'max':>10s}")
     for name, values in rows.items():
         print(f"{name:40s} {statistics.median(values):10.2f} {min(values):10.2f} {max(values):10.2f}")
