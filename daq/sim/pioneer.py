@@ -685,8 +685,9 @@ class PioneerModel:
     def _control(self, dt: float) -> None:
         driving = self._motors and not self._watchdog and not self.stop_button
         if self._wheel_mode:
-            tl = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vl_set))
-            tr = max(-self._trans_vel_top(), min(self._trans_vel_top(), self._vr_set))
+            top = self._trans_vel_max
+            tl = max(-top, min(top, self._vl_set))
+            tr = max(-top, min(top, self._vr_set))
             if not driving:
                 tl = tr = 0.0
             self._vl_cmd = _approach(self._vl_cmd, tl, self._trans_accel, self._trans_decel, dt)
@@ -702,7 +703,7 @@ class PioneerModel:
                 speed = min(self._trans_vel_max, math.sqrt(2 * self._trans_decel * abs(remaining)))
                 target = math.copysign(speed, remaining)
         else:
-            top = self._trans_vel_top()
+            top = self._trans_vel_max  # VEL runs up to the SETV limit
             target = max(-top, min(top, self._v_set))
         if not driving:
             target = 0.0
@@ -717,14 +718,10 @@ class PioneerModel:
                 speed = min(self._rot_vel_max, math.sqrt(2 * self._rot_decel * abs(err)))
                 wt = math.copysign(speed, err)
         else:
-            wt = max(-ROT_VEL_TOP_DEG_S, min(ROT_VEL_TOP_DEG_S, self._w_set))
+            wt = max(-self._rot_vel_max, min(self._rot_vel_max, self._w_set))  # SETRV limit
         if not driving:
             wt = 0.0
         self._w_cmd = _approach(self._w_cmd, wt, self._rot_accel, self._rot_decel, dt)
-
-    @staticmethod
-    def _trans_vel_top() -> float:
-        return float(TRANS_VEL_TOP_MM_S)
 
     def _physics(self, dt: float) -> None:
         self._control(dt)

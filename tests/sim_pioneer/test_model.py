@@ -341,6 +341,7 @@ def test_long_drive_across_15_bit_wrap() -> None:
         h = Harness(PioneerModel(signed_positions=signed))
         h.connect()
         h.send(Cmd.SETA, 1000)
+        h.send(Cmd.SETV, 1500)
         h.send(Cmd.VEL, 1200)
         h.run(16.0)  # > 0x7FFF × 0.465 mm ≈ 15.2 m
         h.send(Cmd.E_STOP)
@@ -466,3 +467,26 @@ def test_gyro_bias_walk_grows_with_time_even_between_streams() -> None:
         finals.append((512 - sum(counts) / len(counts)) * GYRO_LSB_DEG_S)
     spread = (sum(f * f for f in finals) / len(finals)) ** 0.5
     assert 0.6 * q * 10 < spread < 1.5 * q * 10
+
+
+def test_vel_and_rvel_run_up_to_the_setv_and_setrv_limits() -> None:
+    h = Harness()
+    h.connect()
+    h.send(Cmd.SETA, 2000)
+    h.send(Cmd.VEL, 1200)
+    h.run(1.0)
+    assert h.sips()[-1].left_vel_mm_s == 750  # CONFIGpac TransVelMax until SETV says otherwise
+    h.send(Cmd.SETV, 400)
+    h.send(Cmd.SETA, -2000)
+    h.run(1.0)
+    assert h.sips()[-1].left_vel_mm_s == 400
+    h.send(Cmd.SETV, 5000)
+    h.run(1.0)
+    assert h.sips()[-1].left_vel_mm_s == 1200
+    assert h.m.config().trans_vel_max == 1500  # clamped to TransVelTop
+    h.send(Cmd.VEL, 0)
+    h.send(Cmd.SETRA, 300)
+    h.send(Cmd.SETRV, 40)
+    h.send(Cmd.RVEL, 90)
+    h.run(2.0)
+    assert h.sips()[-1].rotvel_deg_s == pytest.approx(40, abs=0.5)
