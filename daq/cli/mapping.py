@@ -23,6 +23,7 @@ def map_group() -> None:
 @click.option("--method", type=click.Choice(METHOD_CHOICES), default="tv", show_default=True)
 @click.option("--laser-map", type=click.Path(exists=True, path_type=Path), help="map_server YAML (PGM) occupancy map")
 @click.option("--pathloss", nargs=2, type=float, default=None, help="BETA_DBM ETA (else fitted on line-of-sight links)")
+@click.option("--eta", type=float, default=None, help="path-loss exponent: fit only β on the line-of-sight links")
 @click.option("--sigma-db", type=float, default=None, help="noise σ0 in dB (else from the path-loss fit)")
 @click.option("--alpha-th", type=float, default=None, help="binary threshold in dB/m (default: half the maximum)")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -30,7 +31,7 @@ def map_group() -> None:
 @click.option("--png", "png_path", type=click.Path(path_type=Path), default=None, help="figure of the map")
 def reconstruct_cmd(
     input_path: Path, grid_size: tuple[int, int], cell_m: float, origin: tuple[float, float], method: str,
-    laser_map: Path | None, pathloss: tuple[float, float] | None, sigma_db: float | None, alpha_th: float | None,
+    laser_map: Path | None, pathloss: tuple[float, float] | None, eta: float | None, sigma_db: float | None, alpha_th: float | None,
     seed: int, out_path: Path, png_path: Path | None,
 ) -> None:
     """Reconstruct a map from INPUT (a run directory, or a .csv/.parquet measurement table)."""
@@ -44,7 +45,7 @@ def reconstruct_cmd(
         table = read_measurement_table(input_path)
         laser = index_sets_from_map_file(laser_map, grid) if laser_map else None
         result = reconstruct(
-            table, grid, method, pathloss=pathloss, sigma0_db=sigma_db, laser=laser, alpha_th=alpha_th,
+            table, grid, method, pathloss=pathloss, eta=eta, sigma0_db=sigma_db, laser=laser, alpha_th=alpha_th,
             seed=seed, source=str(input_path),
         )
     except ValueError as exc:

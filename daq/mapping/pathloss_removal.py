@@ -85,7 +85,8 @@ class Links:
 
 
 def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resolution_m: float = 1e-3) -> Links:
-    """Average repeated samples per TX/RX pose pair (poses rounded to `pose_resolution_m`).
+    """Average repeated samples per link: per campaign step (`step_id`) when the table has one,
+    else per TX/RX pose pair (poses rounded to `pose_resolution_m`); poses are averaged too.
 
     Rows with NaN `rssi_dbm` (packet lost) are dropped and counted. An optional boolean `los`
     column marks line-of-sight links; an optional `tx_z_m`/`rx_z_m` gives 3-D distance.
@@ -102,8 +103,12 @@ def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resol
     df = df.loc[~lost]
     if df.empty:
         raise ValueError(f"{source}: no usable rows (every rssi_dbm is missing)")
-    keys = [(df[c].to_numpy(dtype=float) / pose_resolution_m).round().astype(np.int64) for c in REQUIRED[:4]]
-    key_df = pd.DataFrame({f"k{i}": k for i, k in enumerate(keys)})
+    if "step_id" in df.columns and df["step_id"].notna().all():
+        # one stop of a campaign step: the logged poses jitter, the link is the step
+        key_df = pd.DataFrame({"k0": df["step_id"].astype(str).to_numpy(), "k1": 0, "k2": 0, "k3": 0})
+    else:
+        keys = [(df[c].to_numpy(dtype=float) / pose_resolution_m).round().astype(np.int64) for c in REQUIRED[:4]]
+        key_df = pd.DataFrame({f"k{i}": k for i, k in enumerate(keys)})
     extra = [c for c in ("tx_id", "rx_id") if c in df.columns]
     for c in extra:
         key_df[c] = df[c].astype(str).to_numpy()
@@ -130,26 +135,35 @@ def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resol
 
 
 def fit_pathloss(
-    distance_m: np.ndarray, rssi_dbm: np.ndarray, *, weights: np.ndarray | None = None, std_db: np.ndarray | None = None
+    distance_m: np.ndarray, rssi_dbm: np.ndarray, *, weights: np.ndarray | None = None, std_db: np.ndarray | None = None,
+    eta: float | None = None,
 ) -> PathLoss:
     """OLS fit of y = β − 10·η·log10(d); σ (dB) is per sample.
 
     For averaged links give `weights` (samples per link) and `std_db` (their spread): σ then pools
     the within-link spread and the weighted residuals of the means (dof = samples − 2).
+    With `eta` given only β is fitted.
     """
     d = np.asarray(distance_m, dtype=float)
     y = np.asarray(rssi_dbm, dtype=float)
-    if d.size < 3:
-        raise ValueError(f"path-loss fit needs at least 3 line-of-sight links, got {d.size}")
-    if np.ptp(np.log10(np.maximum(d, 1e-3))) < 1e-6:
-        raise ValueError("path-loss fit needs line-of-sight links at more than one distance")
+    if d.size < (1 if eta is not None else 3):
+        raise ValueError(f"path-loss fit needs at least 3 line-of-sight links (1 with a given η), got {d.size}")
+    if eta is None and np.ptp(np.log10(np.maximum(d, 1e-3))) < 0.05:
+        raise ValueError(
+            "path-loss fit needs line-of-sight links over a range of distances (these span "
+            f"{d.min():.2f}–{d.max():.2f} m): give the exponent η (--eta) to fit β alone"
+        )
     w = np.ones_like(y) if weights is None else np.asarray(weights, dtype=float)
     a = np.column_stack([np.ones_like(d), -10.0 * np.log10(np.maximum(d, 1e-3))])
     sw = np.sqrt(w)
-    coef, *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
+    if eta is not None:  # β only, η given
+        beta = float(np.sum(w * (y - a[:, 1] * eta)) / np.sum(w))
+        coef = np.array([beta, float(eta)])
+    else:
+        coef, *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
     resid = y - a @ coef
     within = 0.0 if std_db is None else float(np.sum((w - 1.0) * np.asarray(std_db, dtype=float) ** 2))
-    dof = max(float(w.sum()) - 2.0, 1.0)
+    dof = max(float(w.sum()) - (1.0 if eta is not None else 2.0), 1.0)
     sigma = float(np.sqrt((np.sum(w * resid**2) + within) / dof))
     return PathLoss(float(coef[0]), float(coef[1]), sigma, int(d.size))
 

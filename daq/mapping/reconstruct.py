@@ -113,6 +113,7 @@ def prepare(
     grid: Grid,
     *,
     pathloss: PathLoss | tuple[float, float] | None = None,
+    eta: float | None = None,
     sigma0_db: float | None = None,
     kappa: float = 1.0,
     known_free: np.ndarray | None = None,
@@ -131,14 +132,15 @@ def prepare(
     los = links.los | ~crosses_unfree
     info: dict = {"links": len(links), "samples_lost": links.dropped_lost, "los_links": int(los.sum())}
     if pathloss is None:
-        if los.sum() < 3:
+        if los.sum() < (1 if eta is not None else 3):
             raise ValueError(
                 f"{source}: cannot remove path loss: only {int(los.sum())} line-of-sight link(s) "
                 "(rows with los=True, links missing the grid, or crossing only laser-free cells); "
-                "give the path-loss parameters (--pathloss BETA_DBM ETA) or add line-of-sight links"
+                "give the path-loss parameters (--pathloss BETA_DBM ETA) or add line-of-sight links; "
+                "a grid larger than the structure's box turns rays that miss it into line-of-sight links"
             )
-        pl = fit_pathloss(links.distance_m[los], links.rssi_dbm[los], weights=links.count[los], std_db=links.std_db[los])
-        info["pathloss_source"] = "fit on line-of-sight links"
+        pl = fit_pathloss(links.distance_m[los], links.rssi_dbm[los], weights=links.count[los], std_db=links.std_db[los], eta=eta)
+        info["pathloss_source"] = "fit on line-of-sight links" + (" (η given)" if eta is not None else "")
     elif isinstance(pathloss, PathLoss):
         pl = pathloss
         info["pathloss_source"] = "given"
@@ -146,7 +148,7 @@ def prepare(
         pl = PathLoss(float(pathloss[0]), float(pathloss[1]))
         info["pathloss_source"] = "given"
     if sigma0_db is None:
-        if pl.sigma_db is not None and pl.n_links >= 3:
+        if pl.sigma_db is not None and (pl.n_links >= 3 or (eta is not None and pl.n_links >= 1 and np.any(links.count[los] > 1))):
             sigma0_db = pl.sigma_db
             info["sigma0_source"] = "line-of-sight fit residuals"
         elif np.any(links.count > 1):
@@ -258,6 +260,7 @@ def reconstruct(
     method: str = "tv",
     *,
     pathloss: PathLoss | tuple[float, float] | None = None,
+    eta: float | None = None,
     sigma0_db: float | None = None,
     kappa: float = 1.0,
     laser: "object | None" = None,
@@ -271,7 +274,7 @@ def reconstruct(
     `method`: tv (anisotropic TV-ε, default), tv-iso, bcs (posterior mean and variance), wavelet
     (Haar BP-ε), space-bp, omp, romp (Haar domain unless domain="space"), fourier (sweeps through
     the slice theorem, square grids), tikhonov. `pathloss` = (β dBm, η) or fitted on line-of-sight
-    links; `laser` = `daq.mapping.occupancy.IndexSets` on the same grid (free cells fixed at 0,
+    links (β alone when `eta` is given); `laser` = `daq.mapping.occupancy.IndexSets` on the same grid (free cells fixed at 0,
     occupied cells estimated, unknown cells reconstructed). `alpha_th` (dB/m) defaults to half the
     maximum estimate.
     """
@@ -281,5 +284,5 @@ def reconstruct(
         known_occ = np.asarray(getattr(laser, "occupied")).ravel()
         if known_free.size != grid.n_cells:
             raise ValueError(f"laser map has {known_free.size} cells, the grid has {grid.n_cells}")
-    problem = prepare(table, grid, pathloss=pathloss, sigma0_db=sigma0_db, kappa=kappa, known_free=known_free, source=source)
+    problem = prepare(table, grid, pathloss=pathloss, eta=eta, sigma0_db=sigma0_db, kappa=kappa, known_free=known_free, source=source)
     return solve(problem, grid, method, known_free=known_free, known_occupied=known_occ, alpha_th=alpha_th, seed=seed, **opts)

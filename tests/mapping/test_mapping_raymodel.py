@@ -178,3 +178,15 @@ def test_coverage_is_column_sums_and_errors_are_clear() -> None:
         ray_matrix(np.zeros((1, 2)), np.array([[np.nan, 1.0]]), grid)
     with pytest.raises(ValueError, match="rows"):
         ray_matrix(np.zeros((2, 2)), np.ones((3, 2)), grid)
+
+
+def test_floor_plan_decay_grid_attenuation_equals_psi_alpha() -> None:
+    from daq.floorplan import DecayGrid, FloorPlan
+
+    grid = Grid(20, 14, 0.25, (1.0, 2.0))
+    alpha = np.random.default_rng(9).uniform(0, 30, grid.shape)
+    plan = FloorPlan("grid", (0.0, 0.0, 10.0, 10.0), decay_grid=DecayGrid(grid.origin_m, grid.cell_m, alpha))
+    rng = np.random.default_rng(10)
+    tx, rx = rng.uniform(0, 8, (500, 2)), rng.uniform(0, 8, (500, 2))
+    expected = ray_matrix(tx, rx, grid) @ alpha.ravel()
+    np.testing.assert_allclose(plan.attenuation_db(tx, rx), expected, rtol=1e-9, atol=1e-9)
