@@ -5,7 +5,8 @@ and deg/s, accelerations mm/s^2 and deg/s^2, times seconds of the injected clock
 
 A reader thread owns all reads (framing, SIP bookkeeping, subscriber callbacks); a ticker
 thread sends the keep-alive PULSE, re-sends VEL/RVEL every 0.5 s while a velocity is set and
-watches for missing SIPs; a writer lock serialises writes and keeps >= 4 ms between commands.
+watches for missing SIPs; a writer lock serialises writes and keeps >= 4 ms (real time) between
+commands.
 """
 
 from __future__ import annotations
@@ -676,9 +677,12 @@ class Pioneer:
             self._write_spaced(packet)
 
     def _write_spaced(self, packet: bytes) -> None:
+        # The gap protects the controller's serial input: it is real time, also when the
+        # clock runs a scaled simulation.
+        needed = self.command_gap_s * self.clock.time_scale
         gap = self.clock.now() - self._last_sent_s
-        if gap < self.command_gap_s:
-            self.clock.sleep(self.command_gap_s - gap)
+        if gap < needed:
+            self.clock.sleep(needed - gap)
         self.transport.write(packet)
         self._last_sent_s = self.clock.now()
         self.sent.append((self._last_sent_s, packet))

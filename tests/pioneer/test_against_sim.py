@@ -137,11 +137,12 @@ def test_link_loss_detected_then_reconnect(sim: SimRobot) -> None:
     robot = Pioneer.open(sim.url, clock=sim.clock(), link_timeout_s=3.0)
     try:
         robot.wait_for(Sip)
-        with sim.server.lock:  # the robot goes silent
-            wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
-            wait_until(lambda: robot.link_lost, timeout_s=3)
+        sim.server.set_faults(mute=True)  # the robot goes silent (and keeps running)
+        wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
+        wait_until(lambda: robot.link_lost, timeout_s=3)
         with pytest.raises(LinkLost):
             robot.set_velocity(100)
+        sim.server.set_faults(mute=False)
         robot.reconnect()
         assert robot.connected and not robot.link_lost
         robot.drive_distance(100)
@@ -204,3 +205,38 @@ def test_hostbaud_switch_on_a_serial_line() -> None:
             assert robot.drive_distance(100).x_mm == pytest.approx(100, abs=10)
     finally:
         sim.server.stop()
+
+
+def test_corrupt_frames_are_counted_and_cost_nothing_else(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.wait_for(Sip)
+        sim.server.set_faults(corrupt_next=5)
+        pose = robot.drive_distance(400)
+        assert robot.decoder_stats.bad_checksum == 5
+        assert pose.x_mm == pytest.approx(400, abs=10) and not robot.link_lost
+
+
+def test_dropped_sips_warn_but_keep_the_link(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.wait_for(Sip)
+        sim.server.set_faults(drop_next=4)
+        wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
+        robot.wait_for(Sip, timeout_s=3.0)
+        assert not robot.link_lost
+        assert robot.drive_distance(200).x_mm == pytest.approx(200, abs=10)
+
+
+def test_a_stalling_adapter_bursts_and_the_pose_stays_continuous(sim: SimRobot) -> None:
+    with Pioneer.open(sim.url, clock=sim.clock()) as robot:
+        robot.set_velocity(300)
+        wait_until(lambda: robot.pose.x_mm > 100)
+        sim.server.hold_output(1.5)  # nothing for 1.5 s, then everything at once
+        wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
+        robot.stop()
+        wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=5)
+        robot.wait_for(Sip, timeout_s=3.0)
+        robot.wait_for(Sip, timeout_s=3.0)
+        odo_x = sim.snapshot()["odometry_pose"][0]  # type: ignore[index]
+        assert robot.pose.x_mm == pytest.approx(odo_x, abs=1.0)
+        assert not robot.link_lost and robot.decoder_stats.bad_checksum == 0
+
