@@ -210,5 +210,5 @@ def test_watchdog_stops_the_robot_when_the_supervisor_goes_silent(served_agent, 
     client.close()
     assert wait_until(lambda: not backend.moving, timeout_s=4.0)
     assert time.monotonic() - cut_at < 3.0
+    assert wait_until(lambda: backend.stops >= 1)
     assert agent.counts["watchdog_stops"] == 1
-    assert backend.stops >= 1
