@@ -85,6 +85,16 @@ static void on_pin(avr_irq_t *irq, uint32_t value, void *param)
     pin_high = value != 0;
 }
 
+static volatile int mcu_was_reset;
+
+static void on_reset(avr_io_t *io)
+{
+    (void)io;
+    mcu_was_reset = 1;
+}
+
+static avr_io_t reset_watch = {.kind = "harness-reset-watch", .reset = on_reset};
+
 static void no_sleep(avr_t *avr, avr_cycle_count_t how_long)
 {
     (void)avr;
@@ -158,6 +168,7 @@ int main(int argc, char **argv)
     uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_tx, avr);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), IOPORT_IRQ_PIN1), on_pin, avr);
+    avr_register_io(avr, &reset_watch);
     avr_uart_t *uart0 = find_uart0(avr);
     if (n_injections > 0) {
         avr_cycle_timer_register(avr, injections[0].when > 0 ? injections[0].when : 1, inject, uart0);
@@ -165,11 +176,12 @@ int main(int argc, char **argv)
     avr_cycle_count_t end = (avr_cycle_count_t)(duration_ms * 16000.0);
     int state = cpu_Running;
     while (avr->cycle < end) {
-        /* A watchdog reset clears simavr's cycle timers: schedule the remaining bytes again. */
-        if (next_injection < n_injections && avr_cycle_timer_status(avr, inject, uart0) == 0) {
+        /* An MCU reset (watchdog) clears simavr's cycle timers: schedule the rest again. */
+        if (mcu_was_reset && next_injection < n_injections) {
             avr_cycle_count_t when = injections[next_injection].when;
             avr_cycle_timer_register(avr, when > avr->cycle ? when - avr->cycle : 1, inject, uart0);
         }
+        mcu_was_reset = 0;
         state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) {
             break;
