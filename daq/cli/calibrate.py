@@ -22,7 +22,8 @@ from daq.localization.calibration_file import (
     load_or_default,
     save_odometry_calibration,
 )
-from daq.localization.pilot import PilotConfig
+from daq.localization.pilot import PilotConfig, PilotError
+from daq.localization.tracker import TrackerTimeout
 from daq.localization.truth import OperatorTruth, SimTruth, TruthError, TruthSource
 
 STEPS = ("gyro_bias", "straight", "rotation", "umbmark")
@@ -63,7 +64,8 @@ def _session(url: str, robot_name: str, truth_kind: str, directory: str, time_sc
     path = calibration_path(robot_name, directory)
     clock = RealClock(time_scale)
     try:
-        robot = Pioneer.open(url, clock=clock)
+        # a sped-up simulator: keep the link timeout at ≥ 3 real seconds so a busy host is not a lost link
+        robot = Pioneer.open(url, clock=clock, link_timeout_s=max(8.0, 3.0 * time_scale))
     except Exception as exc:
         raise click.ClickException(f"cannot connect to {url}: {exc}") from exc
     session = None
@@ -167,7 +169,7 @@ def _run(steps: list[str], url: str, robot_name: str, truth: str, directory: str
                     summary["rate_random_walk_deg_s_rt_s"] = a.rrw_deg_s_rt_s
                     summary["temperature_coeff_counts_per_unit"] = a.temperature_coeff_counts_per_unit
             _finish(s, path, robot, robot_name, apply, yes, summary, as_json)
-    except (proc.ProcedureError, TruthError, CalibrationFileError) as exc:
+    except (proc.ProcedureError, TruthError, CalibrationFileError, PilotError, TrackerTimeout) as exc:
         raise click.ClickException(str(exc)) from exc
 
 
@@ -177,7 +179,8 @@ def _procedure_command(name: str, steps: list[str], help_text: str) -> click.Com
     @click.option("--apply", "apply", is_flag=True, help="Write TICKSMM/REVCOUNT/DRIFTFACTOR to the controller.")
     @click.option("--yes", is_flag=True, help="Do not ask before writing to the controller.")
     @click.option("--rest-s", type=float, default=30.0, show_default=True, help="Gyro bias rest, s.")
-    @click.option("--turn-rest-s", type=float, default=10.0, show_default=True, help="Rest before each turn direction, s.")
+    @click.option("--turn-rest-s", type=float, default=15.0, show_default=True,
+                  help="Rest before and after each turn direction (gyro bias), s.")
     @click.option("--distance-mm", type=float, default=3000.0, show_default=True, help="Straight test length, mm.")
     @click.option("--runs", type=int, default=3, show_default=True, help="Straight runs each way.")
     @click.option("--turns", type=int, default=5, show_default=True, help="Full turns each way.")
@@ -217,7 +220,7 @@ def check_command(url: str, robot_name: str, truth: str, directory: str, time_sc
         with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, say=say,
                       seed=seed, nominal=nominal) as (s, _path, _robot):
             res = proc.check(s, n, length_mm, limit_mm_per_m=limit_mm_per_m)
-    except (proc.ProcedureError, TruthError, CalibrationFileError) as exc:
+    except (proc.ProcedureError, TruthError, CalibrationFileError, PilotError, TrackerTimeout) as exc:
         raise click.ClickException(str(exc)) from exc
     out = {"robot": robot_name, "n": n, "max_mm_per_m": round(res.max_mm_per_m, 2),
            "median_mm_per_m": round(res.median_mm_per_m, 2), "heading_resets": res.resets,

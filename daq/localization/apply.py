@@ -25,6 +25,10 @@ from daq.localization.odometry import NOMINAL_WHEELBASE_MM
 DRIFT_FACTOR_SIGN_NOTE = "DriftFactor sign assumed (left count × (1 + DF/8192)); confirm on hardware"
 
 
+MAX_COMMAND_ARG = 32767
+"""P2OS int arguments carry a 15-bit magnitude: larger working values cannot be sent."""
+
+
 @dataclass(frozen=True)
 class ControllerChange:
     """One working value: its name, the value the controller reported, and the one to send."""
@@ -32,6 +36,13 @@ class ControllerChange:
     name: str
     before: int | None
     after: int
+
+    @property
+    def sendable(self) -> bool:
+        """Whether the value fits a P2OS int argument (|v| ≤ 32767, > 0 except DriftFactor)."""
+        if self.name == "drift_factor":
+            return abs(self.after) <= MAX_COMMAND_ARG
+        return 0 < self.after <= MAX_COMMAND_ARG
 
 
 def controller_values(
@@ -90,6 +101,9 @@ def apply_changes(
         say("nothing to write to the controller")
         return False
     say(format_changes(changes))
+    for c in changes:
+        if not c.sendable:
+            say(f"warning: {c.name} = {c.after} cannot be sent as a working value (limit {MAX_COMMAND_ARG})")
     if any(c.name == "drift_factor" for c in changes):
         say(DRIFT_FACTOR_SIGN_NOTE)
     if not confirm("Write these working values to the robot controller?"):
@@ -106,6 +120,10 @@ def apply_changes(
             senders[name] = sender
     for c in changes:
         sender = senders.get(c.name)
+        if not c.sendable:
+            say(f"{c.name} = {c.after} not sent: outside the command's range (1..{MAX_COMMAND_ARG}); "
+                "set it in FLASH with ARCOScf")
+            continue
         if sender is None:
             say(f"{c.name} not sent: this driver has no command for it (recorded in the calibration file)")
             continue

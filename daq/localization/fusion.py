@@ -116,12 +116,14 @@ class FusionFilter:
         config: FusionConfig = FusionConfig(),
         mode: str = MODE_CLIENT,
         start: Pose2D = Pose2D(),
+        cycle_s: float = 0.1,
     ) -> None:
         if mode not in (MODE_CLIENT, MODE_FIRMWARE):
             raise ValueError(f"fusion mode must be {MODE_CLIENT!r} or {MODE_FIRMWARE!r}, got {mode!r}")
         self.calibration = calibration
         self.config = config
         self.mode = mode
+        self.cycle_s = cycle_s
         self.pose = start
         self.encoder = EncoderOdometry(calibration.geometry, start)
         self.gyro_heading_deg = start.th_deg
@@ -166,21 +168,27 @@ class FusionFilter:
             self.gyro_log.extend((t_s, int(c), int(tmp)) for c, tmp in readings)
 
     def on_encoder(self, left_ticks: int, right_ticks: int, t_s: float) -> FusionStep | None:
-        """Integrate one ENCODERpac (accumulated ticks) with the buffered gyro readings."""
+        """Integrate one ENCODERpac (accumulated ticks, one per SIP cycle) with the buffered gyro readings."""
         inc = self.encoder.wheel_increments(left_ticks, right_ticks)
         readings, self._pending_gyro = self._pending_gyro, []
-        last_t, self._last_t = self._last_t, t_s
+        self._last_t = t_s
         if inc is None:
             return None
-        dt = max(t_s - last_t, 1e-3) if last_t is not None else 0.1
+        # One ENCODERpac per SIP cycle: the controller's cycle is the interval, not the receive-time
+        # difference (a busy host receives packets in bursts).
+        dt = self.cycle_s
         ds_l, ds_r = inc
         ds = (ds_l + ds_r) / 2.0
         dth_e = math.degrees((ds_r - ds_l) / self.calibration.wheelbase_mm)
         self.velocity_mm_s = ds / dt
         self.rot_velocity_deg_s = dth_e / dt
+        # ARIA's at-rest test on measured velocities, and nothing commanded: a creeping 1 °/s turn
+        # must neither feed the bias nor fall into the deadband.
         self.at_rest = (
             abs(self.velocity_mm_s) < self.config.at_rest_velocity_mm_s
             and abs(self.rot_velocity_deg_s) < self.config.at_rest_rot_velocity_deg_s
+            and self._command_v_mm_s == 0.0
+            and self._command_rot_deg_s == 0.0
         )
         self.encoder.pose = advance(self.encoder.pose, ds, dth_e)
         self.encoder.distance_mm += abs(ds)
@@ -242,7 +250,10 @@ class FusionFilter:
         total = 0.0
         for i, (counts, temp) in enumerate(readings):
             t_i = t_s - (len(readings) - 1 - i) * GYRO_SAMPLE_PERIOD_S
-            self._bias_estimator.add(counts, t_i, self.velocity_mm_s, self.rot_velocity_deg_s, temp)
+            if self.at_rest:
+                self._bias_estimator.add(counts, t_i, self.velocity_mm_s, self.rot_velocity_deg_s, temp)
+            else:
+                self._bias_estimator.restart()
             if self._rest_stats is not None and self._bias_estimator.n_readings <= 1:
                 self._fold_rest()
             bias = self._bias_now(temp)

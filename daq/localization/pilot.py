@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from daq.localization.odometry import Pose2D, wrap_deg
-from daq.localization.tracker import RobotTracker
+from daq.localization.tracker import RobotTracker, scaled_timeout_s
 
 
 class PilotError(RuntimeError):
@@ -31,6 +31,7 @@ class PilotConfig:
     decel_mm_s2: float = 150.0
     rot_decel_deg_s2: float = 40.0
     heading_gain_per_s: float = 2.0
+    approach_gain_per_s: float = 1.5
     cross_track_lookahead_mm: float = 400.0
     max_correction_deg_s: float = 8.0
     position_tolerance_mm: float = 2.0
@@ -62,7 +63,7 @@ class Pilot:
         """Command zero velocity and wait until the wheels are still; returns the pose then."""
         self._command(0.0, 0.0)
         clock = self.tracker.clock
-        deadline = clock.now() + self.config.settle_timeout_s
+        deadline = clock.now() + scaled_timeout_s(clock, self.config.settle_timeout_s)
         still = 0
         while still < 3:
             self.tracker.wait_update()
@@ -81,7 +82,7 @@ class Pilot:
         return self.pose
 
     def _timeout(self, nominal_s: float) -> float:
-        return 3.0 * nominal_s + 15.0
+        return scaled_timeout_s(self.tracker.clock, 3.0 * nominal_s + 15.0)
 
     def straight(self, distance_mm: float, heading_deg: float | None = None, speed_mm_s: float | None = None) -> Pose2D:
         """Drive `distance_mm` (negative: reverse) along `heading_deg` (default: the present one),
@@ -108,7 +109,7 @@ class Pilot:
             if clock.now() > deadline:
                 self._command(0.0, 0.0)
                 raise PilotError(f"straight of {distance_mm:.0f} mm not finished in time ({along:.0f} mm done): stalled?")
-            v = min(v_max, math.sqrt(2.0 * c.decel_mm_s2 * remaining))
+            v = min(v_max, math.sqrt(2.0 * c.decel_mm_s2 * remaining), c.approach_gain_per_s * remaining)
             v = max(v, c.min_speed_mm_s)
             correction = math.degrees(math.atan2(cross, c.cross_track_lookahead_mm))
             desired = h - sign * correction
@@ -119,7 +120,18 @@ class Pilot:
         return self.stop()
 
     def turn_to(self, heading_deg: float, rot_speed_deg_s: float | None = None) -> Pose2D:
-        """Turn in place to the continuous heading `heading_deg` (not wrapped: +720 is two turns)."""
+        """Turn in place to the continuous heading `heading_deg` (not wrapped: +720 is two turns);
+        an overshoot beyond twice the tolerance is taken back at creep speed."""
+        pose = self._turn_once(heading_deg, rot_speed_deg_s, must_finish=True)
+        for _ in range(2):
+            if abs(heading_deg - pose.th_deg) <= 2.0 * self.config.angle_tolerance_deg:
+                break
+            pose = self._turn_once(heading_deg, self.config.min_rot_speed_deg_s * 2.0, must_finish=False)
+        return pose
+
+    def _turn_once(self, heading_deg: float, rot_speed_deg_s: float | None, *, must_finish: bool) -> Pose2D:
+        """One turn towards `heading_deg`; a correction (`must_finish` False) that cannot converge
+        in its time (a heading drifting faster than the creep speed) stops where it is."""
         c = self.config
         w_max = rot_speed_deg_s or c.rot_speed_deg_s
         clock = self.tracker.clock
@@ -133,9 +145,11 @@ class Pilot:
             if abs(err) <= c.angle_tolerance_deg or remaining <= 0.0 or (w_cmd != 0.0 and math.copysign(1.0, err) != math.copysign(1.0, w_cmd)):
                 break
             if clock.now() > deadline:
+                if not must_finish:
+                    break
                 self._command(0.0, 0.0)
                 raise PilotError(f"turn to {heading_deg:.1f}° not finished in time (at {self.pose.th_deg:.1f}°): stalled?")
-            w = min(w_max, math.sqrt(2.0 * c.rot_decel_deg_s2 * remaining))
+            w = min(w_max, math.sqrt(2.0 * c.rot_decel_deg_s2 * remaining), c.approach_gain_per_s * remaining)
             w = max(w, c.min_rot_speed_deg_s)
             w_cmd = math.copysign(w, err)
             self._command(0.0, w_cmd)

@@ -226,11 +226,12 @@ class RotationResult:
     calibration: OdometryCalibration
 
 
-def _turn_run(session: Session, direction: float, turns: int, rot_speed_deg_s: float | None, rest_s: float) -> dict[str, float]:
-    """Re-zero the bias, turn `turns` full turns by encoder odometry, measure true and gyro angles."""
+def _turn_run(session: Session, direction: float, turns: int, rot_speed_deg_s: float | None, rest_s: float,
+              bias_before: float) -> tuple[dict[str, float], float]:
+    """Turn `turns` full turns by encoder odometry, rest, and measure true and gyro angles; the
+    gyro bias is the mean of the rests before and after (spec §8.2). Returns (run, bias after)."""
     name = "ccw" if direction > 0 else "cw"
     label = f"rotation {name}"
-    bias = gyro_bias_quick(session, rest_s)
     pilot = session.pilot("encoder")
     session.truth.mark(label)
     start = pilot.pose
@@ -239,11 +240,15 @@ def _turn_run(session: Session, direction: float, turns: int, rot_speed_deg_s: f
     log = session.tracker.gyro_log(log_start)
     theta_odo = end.th_deg - start.th_deg
     theta_true = session.truth.rotation_deg(label, theta_odo)
+    bias_after = gyro_bias_quick(session, rest_s)
+    bias = (bias_before + bias_after) / 2.0
     scaler = session.calibration.gyro_scale_ccw if direction > 0 else session.calibration.gyro_scale_cw
     theta_gyro = integrate_counts_deg([c for _, c, _ in log], bias, scaler)
     session.say(f"{label}: odometry {theta_odo:.1f}°, true {theta_true:.1f}°, gyro {theta_gyro:.1f}°")
-    return {"direction": direction, "theta_odo_deg": theta_odo, "theta_true_deg": theta_true,
-            "theta_gyro_deg": theta_gyro, "bias_counts": bias, "scaler_used": scaler, "n_gyro": len(log)}
+    run = {"direction": direction, "theta_odo_deg": theta_odo, "theta_true_deg": theta_true,
+           "theta_gyro_deg": theta_gyro, "bias_before_counts": bias_before, "bias_after_counts": bias_after,
+           "scaler_used": scaler, "n_gyro": len(log)}
+    return run, bias_after
 
 
 def gyro_bias_quick(session: Session, rest_s: float) -> float:
@@ -255,13 +260,17 @@ def gyro_bias_quick(session: Session, rest_s: float) -> float:
 
 
 def rotation_test(
-    session: Session, turns: int = 5, rot_speed_deg_s: float | None = None, rest_s: float = 10.0,
+    session: Session, turns: int = 5, rot_speed_deg_s: float | None = None, rest_s: float = 15.0,
     update_wheelbase: bool = True, update_gyro: bool = True,
 ) -> RotationResult:
     """N full turns each way: b₁ = b·θ_odo/θ_true (spec §6) and k̂ = k·θ_true/θ_gyro (spec §8.2)."""
     if turns < 1:
         raise ProcedureError("the rotation test needs at least one full turn each way (5 recommended)")
-    runs = [_turn_run(session, d, turns, rot_speed_deg_s, rest_s) for d in (1.0, -1.0)]
+    bias = gyro_bias_quick(session, rest_s)
+    runs = []
+    for d in (1.0, -1.0):
+        run, bias = _turn_run(session, d, turns, rot_speed_deg_s, rest_s, bias)
+        runs.append(run)
     b = session.calibration.wheelbase_mm
     b_dir = [b * r["theta_odo_deg"] / r["theta_true_deg"] for r in runs]
     try:

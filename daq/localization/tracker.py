@@ -17,6 +17,15 @@ from daq.localization.odometry import Pose2D
 from daq.protocols.p2os import EncoderPacket, GyroPacket, Sip
 
 
+MIN_REAL_TIMEOUT_S = 2.0
+"""A sped-up clock still waits at least this long in real seconds (a busy host stalls threads)."""
+
+
+def scaled_timeout_s(clock: Clock, timeout_s: float) -> float:
+    """`timeout_s` clock seconds, but never less than MIN_REAL_TIMEOUT_S of real time."""
+    return max(timeout_s, MIN_REAL_TIMEOUT_S * clock.time_scale)
+
+
 class TrackerTimeout(RuntimeError):
     """No odometry update arrived in time."""
 
@@ -39,7 +48,8 @@ class RobotTracker:
         cfg = getattr(robot, "config", None)
         self.gyro_type = getattr(cfg, "gyro_type", None)
         self.mode = mode or mode_for_gyro_type(self.gyro_type)
-        self.filter = FusionFilter(calibration, config, self.mode)
+        cycle_ms = getattr(cfg, "sip_cycle_ms", 0) or 100
+        self.filter = FusionFilter(calibration, config, self.mode, cycle_s=cycle_ms / 1000.0)
         self.update_timeout_s = update_timeout_s
         self._cond = threading.Condition()
         self._seq = 0
@@ -48,6 +58,13 @@ class RobotTracker:
             robot.subscribe(GyroPacket, self._on_gyro),
             robot.subscribe(Sip, self._on_sip),
         ]
+        self._link_error: BaseException | None = None
+        try:
+            from daq.devices.pioneer import LinkLost  # the driver's link-loss event, when it has one
+        except ImportError:  # pragma: no cover - a driver without link events
+            LinkLost = None  # noqa: N806
+        if LinkLost is not None:
+            self._unsubscribe.append(robot.subscribe(LinkLost, self._on_link_lost))
         robot.request_encoder_packets(True)
         if self.mode == MODE_CLIENT:
             robot.request_gyro_packets(True)
@@ -59,6 +76,11 @@ class RobotTracker:
         self._unsubscribe = []
 
     # --- packet callbacks (reader thread) --------------------------------------------------
+
+    def _on_link_lost(self, error: BaseException, _t_s: float) -> None:
+        with self._cond:
+            self._link_error = error
+            self._cond.notify_all()
 
     def _on_encoder(self, packet: EncoderPacket, t_s: float) -> None:
         with self._cond:
@@ -84,11 +106,13 @@ class RobotTracker:
 
     def wait_update(self, timeout_s: float | None = None) -> int:
         """Block until the next odometry update (clock seconds); returns its sequence number."""
-        timeout = self.update_timeout_s if timeout_s is None else timeout_s
+        timeout = scaled_timeout_s(self.clock, self.update_timeout_s if timeout_s is None else timeout_s)
         deadline = self.clock.now() + timeout
         with self._cond:
             start = self._seq
             while self._seq == start:
+                if self._link_error is not None:
+                    raise TrackerTimeout(f"no odometry: {self._link_error}")
                 remaining = deadline - self.clock.now()
                 if remaining <= 0:
                     what = "ENCODERpac (ENCODER #19)" if self.mode == MODE_CLIENT else "SIP"

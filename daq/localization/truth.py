@@ -99,7 +99,7 @@ class SimTruth:
 
     def _fresh(self, n: int = 2) -> tuple[SimStatPacket, float]:
         """Wait for `n` SIMSTAT packets newer than now; returns the last and the unwrapped heading."""
-        deadline = self.clock.now() + self.timeout_s
+        deadline = self.clock.now() + max(self.timeout_s, 2.0 * self.clock.time_scale)
         with self._cond:
             target = self._seq + n
             while self._seq < target:

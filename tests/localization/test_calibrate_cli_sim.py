@@ -1,0 +1,76 @@
+"""`daq calibrate all --truth sim` on a simulated robot with errors from the spec's ranges writes a
+file that makes `daq calibrate check` pass; the same check with nominal values fails."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from click.testing import CliRunner
+
+sys.path.insert(0, str(Path(__file__).parent))
+from simrig import SPEC_ERRORS, TIME_SCALE, served_process, truth_of  # noqa: E402
+
+from daq.cli import main  # noqa: E402
+
+
+def _invoke(args: list[str]) -> tuple[int, str]:
+    result = CliRunner().invoke(main, args, catch_exceptions=False)
+    return result.exit_code, result.stdout
+
+
+def test_calibrate_all_then_check_passes_and_nominal_check_fails(tmp_path: Path) -> None:
+    truth = truth_of(SPEC_ERRORS)
+    cal_file = tmp_path / "rx1.yaml"
+    cal_file.write_text("robot: rx1\nservo:\n  points: [[1000, -90.0], [2000, 90.0]]\n  min_us: 900\n")
+    with served_process(SPEC_ERRORS) as url:
+        common = ["--url", url, "--robot", "rx1", "--truth", "sim", "--dir", str(tmp_path),
+                  "--time-scale", str(TIME_SCALE), "--json"]
+        code, out = _invoke(["calibrate", "all", *common, "--speed", "400", "--rot-speed", "45",
+                             "--runs", "1", "--square-runs", "2",
+                             "--rest-s", "20", "--turn-rest-s", "10"])
+        assert code == 0, out
+        summary = json.loads(out[out.index("{"):])
+        doc = yaml.safe_load(cal_file.read_text())
+        assert doc["servo"] == {"points": [[1000, -90.0], [2000, 90.0]], "min_us": 900}
+        odo = doc["odometry"]
+        assert abs(odo["distance_scale"] - truth.distance_scale) <= 1e-3
+        assert abs(odo["wheel_ratio"] - truth.wheel_ratio) <= 1e-3
+        assert abs(odo["wheelbase_mm"] / truth.wheelbase_mm - 1) <= 3e-3
+        assert abs(odo["gyro_scale_ccw"] / truth.gyro_scale_ccw - 1) <= 2e-3
+        assert abs(odo["gyro_scale_cw"] / truth.gyro_scale_cw - 1) <= 2e-3
+        assert abs(odo["gyro_bias_counts"] - truth.gyro_bias_counts) <= 0.05
+        assert odo["procedure"] == ["gyro_bias", "straight", "rotation", "umbmark_pass_1", "umbmark_pass_2"]
+        assert set(odo["raw"]) >= {"gyro_bias", "straight", "rotation", "umbmark_pass_1", "umbmark_pass_2"}
+        pass1, pass2 = summary["umbmark_pass1"], summary["umbmark_pass2"]
+        # ≤ 10 % of before (spec §11.3). The absolute residual after one pass depends on E_d: the
+        # noise-free square model predicts 14.8 mm for E_d = 1.0203 at L = 2 m (146 mm at 4 m), so the
+        # spec's 20 mm (stated for milder errors) is not asserted here; pass 2 fixes the rest (above).
+        assert pass2["e_max_syst_mm"] <= 0.1 * pass1["e_max_syst_mm"], (odo["raw"]["umbmark_pass_2"], pass1)
+
+        code, out = _invoke(["calibrate", "check", *common, "--n", "20"])
+        report = json.loads(out[out.index("{"):])
+        assert code == 0 and report["passed"], (report["errors_mm"], report["heading_resets"], odo)
+        assert all(e < 25.0 for e in report["errors_mm"])
+        assert report["heading_resets"] >= 1
+
+        code, out = _invoke(["calibrate", "check", *common, "--n", "6", "--nominal"])
+        report = json.loads(out[out.index("{"):])
+        assert code == 1 and not report["passed"]
+        assert report["max_mm_per_m"] > 25.0
+
+
+def test_unknown_url_is_a_clear_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(main, ["calibrate", "check", "--url", "socket://127.0.0.1:1", "--robot", "rx1",
+                                       "--truth", "sim", "--dir", str(tmp_path)])
+    assert result.exit_code != 0
+    assert "cannot connect to socket://127.0.0.1:1" in result.output
+
+
+@pytest.mark.parametrize("name", ["straight", "rotation", "umbmark", "gyro", "allan", "all", "check"])
+def test_every_subcommand_has_help(name: str) -> None:
+    result = CliRunner().invoke(main, ["calibrate", name, "--help"])
+    assert result.exit_code == 0 and "--url" in result.output and "--robot" in result.output
