@@ -21,8 +21,10 @@ Reply = Callable[[object, common.MAVLink], list[bytes]]
 class ScriptedNode:
     """Heartbeats as the node does; answers each COMMAND_LONG with `reply(msg, mav)`."""
 
-    def __init__(self, master: Transport, reply: Reply) -> None:
+    def __init__(self, master: Transport, reply: Reply, time_offset_us: int = 0) -> None:
         self.master, self.reply = master, reply
+        self.time_offset_us = time_offset_us
+        self.started = time.monotonic()
         self.mav = common.MAVLink(None, srcSystem=1, srcComponent=140)
         self.commands: list[object] = []
         self.stop = threading.Event()
@@ -43,8 +45,9 @@ class ScriptedNode:
                 self.master.write(self.heartbeat())
                 next_hb = now + 0.2
             if now >= next_sor and self.output_us:
+                time_usec = (self.time_offset_us + int((now - self.started) * 1e6)) & 0xFFFFFFFF
                 self.master.write(self.mav.servo_output_raw_encode(
-                    int(now * 1e6) & 0xFFFFFFFF, 0, self.output_us, 0, 0, 0, 0, 0, 0, 0).pack(self.mav))
+                    time_usec, 0, self.output_us, 0, 0, 0, 0, 0, 0, 0).pack(self.mav))
                 next_sor = now + 0.05
             try:
                 data = self.master.read(4096, timeout_s=0.01)
@@ -58,13 +61,13 @@ class ScriptedNode:
 
 
 @pytest.fixture
-def scripted() -> Iterator[Callable[[Reply], tuple[ScriptedNode, ServoController]]]:
+def scripted() -> Iterator[Callable[..., tuple[ScriptedNode, ServoController]]]:
     made: list[tuple[ScriptedNode, ServoController, Transport]] = []
 
-    def make(reply: Reply) -> tuple[ScriptedNode, ServoController]:
+    def make(reply: Reply, time_offset_us: int = 0) -> tuple[ScriptedNode, ServoController]:
         master, slave = open_pty_pair()
         controller = ServoController(open_transport(slave), settle_s=0.0)
-        node = ScriptedNode(master, reply)
+        node = ScriptedNode(master, reply, time_offset_us)
         node.thread.start()
         controller.connect(timeout_s=2, resume=False)
         made.append((node, controller, master))
@@ -120,3 +123,16 @@ def test_output_that_never_arrives_times_out(scripted) -> None:  # type: ignore[
     with pytest.raises(ServoTimeout, match="did not reach 1500"):
         controller.set_pulse_us(1500)
     assert 0.9 < time.monotonic() - started < 3
+
+
+def test_node_time_wrap_is_unwrapped_not_a_reset(scripted) -> None:  # type: ignore[no-untyped-def]
+    def reply(msg: object, mav: common.MAVLink) -> list[bytes]:
+        node.output_us = int(msg.param2)  # type: ignore[attr-defined]
+        return [ack(msg, mav, common.MAV_RESULT_ACCEPTED)]
+
+    node, controller = scripted(reply, time_offset_us=2**32 - 1_000_000)  # wraps after 1 s
+    controller.set_pulse_us(1500)
+    first = controller.status.node_time_s
+    time.sleep(1.3)
+    assert controller.resets == []
+    assert controller.status.node_time_s > 2**32 / 1e6 > first
