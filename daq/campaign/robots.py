@@ -1,8 +1,9 @@
 """`LocalRobot`: the robot seam over the real device drivers on this machine.
 
 The base is a `daq.devices.pioneer.Pioneer` on its URL; go-to and turn are closed-loop on its
-odometry (a pure-pursuit style controller sending VEL/RVEL), transformed into the campaign
-frame by the robot's start pose. The antenna servo and the RSSI reader are optional parts
+fused odometry (`daq.localization.tracker`: gyro + encoders with the robot's calibration file),
+a pure-pursuit style controller sending VEL/RVEL, transformed into the campaign frame by the
+robot's start pose. The antenna servo and the RSSI reader are optional parts
 behind two small protocols (`AntennaServo`, `RssiReader`), opened from their URLs.
 """
 
@@ -31,12 +32,13 @@ log = logging.getLogger(__name__)
 
 CONTROL_PERIOD_S = 0.05
 POSITION_TOLERANCE_M = 0.01
-SETTLE_TOLERANCE_M = 0.02  # after coming to rest
+SETTLE_TOLERANCE_M = 0.03  # after coming to rest
 HEADING_TOLERANCE_DEG = 0.5
 MAX_ROT_SPEED_DEG_S = 40.0
 ROT_GAIN_PER_S = 2.0  # rotational velocity per degree of heading error (deg/s per deg)
 DECEL_M_S2 = 0.2      # planned deceleration towards a target (the P3-AT brakes at 0.3)
 REVERSE_LIMIT_M = 1.5  # targets behind the robot closer than this are reached in reverse
+MAX_SEQ_GAP = 100_000  # a larger jump in sensor sequence numbers is a restart, not losses
 
 
 class AntennaServo(Protocol):
@@ -109,14 +111,32 @@ class RssiPart:
             raise DeviceNotResponding(f"the RSSI source {source_spec} cannot be opened: "
                                       f"{exc}") from exc
         self._queue: deque[RssiSample] = deque()
+        self._last_heard: tuple[int, float] | None = None
         self.error: str | None = None
         self._thread = threading.Thread(target=self._run, name="rssi-reader", daemon=True)
         self._thread.start()
+
+    def _lost_between(self, seq: int | None, t_s: float) -> None:
+        """NaN samples for the sequence numbers skipped since the last heard packet (a sensor
+        writes nothing for a packet it did not hear), at interpolated times."""
+        last = self._last_heard
+        if seq is not None:
+            self._last_heard = (seq, t_s)
+        if seq is None or last is None:
+            return
+        gap = (seq - last[0]) & 0xFFFFFFFF
+        if gap <= 1 or gap > MAX_SEQ_GAP:
+            return
+        for k in range(1, gap):
+            t = last[1] + (t_s - last[1]) * k / gap
+            self._queue.append(RssiSample(t_s=t, rssi_dbm=float("nan"),
+                                          seq=(last[0] + k) & 0xFFFFFFFF, source="lost"))
 
     def _run(self) -> None:
         try:
             for s in self.reader.samples():
                 t_s = self._sample_time_s(s)
+                self._lost_between(s.seq, t_s)
                 self._queue.append(RssiSample(
                     t_s=t_s, rssi_dbm=float("nan") if s.rssi_dbm is None else float(s.rssi_dbm),
                     seq=s.seq, channel_mhz=None if s.channel_mhz is None else float(s.channel_mhz),
@@ -222,6 +242,7 @@ class LocalRobot(Robot):
         self.pioneer_options = dict(pioneer_options or {})
         self.servo_options = dict(servo_options or {})
         self.base: Any = None
+        self.tracker: Any = None
         self._origin: tuple[float, float, float] | None = None  # odometry at connect (mm, mm, deg)
         self._lock = threading.Lock()
 
@@ -235,7 +256,13 @@ class LocalRobot(Robot):
         except (PioneerError, TransportError, OSError) as exc:
             raise DeviceNotResponding(
                 f"robot {self.name}: the base at {self.base_url} does not answer: {exc}") from exc
-        pose = self.base.pose
+        try:
+            self.tracker = self._start_tracker()
+        except Exception as exc:
+            self.close()
+            raise DeviceNotResponding(
+                f"robot {self.name}: no odometry from the base at {self.base_url}: {exc}") from exc
+        pose = self.tracker.pose()
         self._origin = (pose.x_mm, pose.y_mm, pose.th_deg)
         try:
             if self.servo is None and self.servo_url is not None:
@@ -251,8 +278,23 @@ class LocalRobot(Robot):
             self.close()
             raise DeviceNotResponding(f"robot {self.name}: {exc}") from exc
 
+    def _start_tracker(self) -> Any:
+        """Fused odometry (gyro + encoders, `daq.localization`) with the robot's calibration."""
+        from daq.localization.calibration_file import OdometryCalibration, load_or_default
+        from daq.localization.tracker import RobotTracker
+
+        calibration = (load_or_default(self.spec.calibration) if self.spec.calibration
+                       else OdometryCalibration())
+        tracker = RobotTracker(self.base, calibration, clock=self.clock)
+        tracker.wait_update()
+        return tracker
+
     def close(self) -> None:
         self.stop()
+        tracker = getattr(self, "tracker", None)
+        if tracker is not None:
+            tracker.close()
+            self.tracker = None
         for part in (self.servo, self.rssi):
             if part is not None:
                 try:
@@ -298,9 +340,9 @@ class LocalRobot(Robot):
         return self.base
 
     def pose(self) -> RobotPose:
-        base = self._require_base()
-        assert self._origin is not None
-        p = base.pose
+        self._require_base()
+        assert self._origin is not None and self.tracker is not None
+        p = self.tracker.pose()
         ox, oy, oth = self._origin
         # odometry displacement since connect, rotated into the campaign frame
         rot = math.radians(self.start_heading_deg - oth)
@@ -336,8 +378,16 @@ class LocalRobot(Robot):
 
     # ---- motion ----------------------------------------------------------------------------
     def _command(self, velocity_m_s: float, rot_velocity_deg_s: float) -> None:
+        from daq.devices.pioneer import PioneerError
+        from daq.transport import TransportError
+
         base = self._require_base()
-        base.set_velocity(velocity_m_s * 1000.0, rot_velocity_deg_s)
+        if self.tracker is not None:
+            self.tracker.set_command(velocity_m_s * 1000.0, rot_velocity_deg_s)
+        try:
+            base.set_velocity(velocity_m_s * 1000.0, rot_velocity_deg_s)
+        except (PioneerError, TransportError) as exc:
+            raise RobotLinkLost(f"robot {self.name}: base at {self.base_url}: {exc}") from exc
 
     def _at_rest(self) -> bool:
         sip = self._require_base().latest_sip

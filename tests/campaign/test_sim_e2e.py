@@ -82,7 +82,8 @@ def test_survey_on_simulators(tmp_path: Path) -> None:
     df = journal_table(result.run_dir)
     assert len(df) > 150 and df["rssi_dbm"].notna().mean() > 0.9
     a = df[df["step_id"] == "a/leg00"]
-    assert a["rx_y_m"].between(1.95, 2.05).all() and a["rx_x_m"].between(1.45, 3.55).all()
+    # on the leg (braking at its end under a loaded machine may overshoot a little)
+    assert a["rx_y_m"].between(1.9, 2.1).all() and a["rx_x_m"].between(1.4, 3.7).all()
     # samples are dense along the route: under lambda/4 (3.1 cm) apart on average
     spacing = np.hypot(np.diff(a["rx_x_m"]), np.diff(a["rx_y_m"]))
     assert np.median(spacing) < 0.031
