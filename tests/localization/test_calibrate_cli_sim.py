@@ -74,3 +74,39 @@ def test_unknown_url_is_a_clear_error(tmp_path: Path) -> None:
 def test_every_subcommand_has_help(name: str) -> None:
     result = CliRunner().invoke(main, ["calibrate", name, "--help"])
     assert result.exit_code == 0 and "--url" in result.output and "--robot" in result.output
+
+
+def test_straight_with_apply_writes_the_working_ticks_mm(tmp_path: Path) -> None:
+    from daq.sim.pioneer import PioneerErrors
+
+    from simrig import served
+
+    errors = PioneerErrors(left_wheel_scale=1.03, right_wheel_scale=1.03, gyro_noise_deg_s=0.5)
+    with served(errors) as (server, url):
+        code, out = _invoke(["calibrate", "straight", "--url", url, "--robot", "rx2", "--truth", "sim",
+                             "--dir", str(tmp_path), "--time-scale", str(TIME_SCALE), "--runs", "1",
+                             "--distance-mm", "1500", "--apply", "--yes"])
+        assert code == 0, out
+        with server.lock:
+            ticks_mm = server.model.ticks_mm
+    assert "ticks_mm" in out and "before" in out and "after" in out
+    assert ticks_mm == round(138 / 1.03)
+    odo = yaml.safe_load((tmp_path / "rx2.yaml").read_text())["odometry"]
+    assert odo["ticks_mm"] == ticks_mm and odo["procedure"] == ["straight"]
+
+
+def test_a_robot_without_gyro_is_told_to_enable_it(tmp_path: Path) -> None:
+    from daq.sim.pioneer import PioneerModel, PioneerSimServer
+
+    from daq.clock import RealClock
+
+    server = PioneerSimServer(PioneerModel(gyro=False, physics_dt_s=0.025), clock=RealClock(TIME_SCALE))
+    host, port = server.serve_tcp("127.0.0.1", 0)
+    try:
+        result = CliRunner().invoke(main, ["calibrate", "gyro", "--url", f"socket://{host}:{port}", "--robot", "rx3",
+                                           "--truth", "sim", "--dir", str(tmp_path), "--time-scale", str(TIME_SCALE),
+                                           "--rest-s", "5"])
+    finally:
+        server.stop()
+    assert result.exit_code != 0
+    assert "GYROpac" in result.output and "HasGyro" in result.output
