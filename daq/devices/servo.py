@@ -294,6 +294,7 @@ class ServoController:
         `resume`, the last recorded pulse is commanded first (soft start from there).
         """
         url = self.transport.url
+        self._discard_input()
         deadline = self.clock.now() + timeout_s
         seen_bytes, others = 0, []
         while self.clock.now() < deadline:
@@ -326,6 +327,18 @@ class ServoController:
         raise NoHeartbeat(
             f"{url}: no HEARTBEAT from the servo node in {timeout_s:g} s: is it powered, flashed and "
             f"on this port?")
+
+    def _discard_input(self, max_bytes: int = 1 << 16) -> None:
+        """Drop bytes queued before we opened (a stale HEARTBEAT would hide a reset)."""
+        dropped = 0
+        try:
+            while dropped < max_bytes:
+                data = self.transport.read(4096, timeout_s=0)
+                if not data:
+                    return
+                dropped += len(data)
+        except TransportClosed:
+            return
 
     def _check_identity(self, msg: Any) -> None:
         if msg.type != mavlink.MAV_TYPE_GENERIC or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:

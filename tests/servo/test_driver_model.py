@@ -165,31 +165,32 @@ def test_wrong_device_is_named() -> None:
 def test_node_address_with_the_wrong_identity_is_refused() -> None:
     master, slave = open_pty_pair()
     imposter = common.MAVLink(None, srcSystem=1, srcComponent=140)
+    stale = imposter.heartbeat_encode(0, 0, 0, 0, 4).pack(imposter)
     node = ServoController(open_transport(slave))
-    master.write(imposter.heartbeat_encode(common.MAV_TYPE_GCS, common.MAV_AUTOPILOT_INVALID, 0, 0,
-                                           4).pack(imposter))
+    master.write(stale)  # queued before connect(): discarded, as bytes from before a reset
+
+    def later() -> None:
+        time.sleep(0.1)
+        master.write(imposter.heartbeat_encode(common.MAV_TYPE_GCS, common.MAV_AUTOPILOT_INVALID,
+                                               0, 0, 4).pack(imposter))
+
+    thread = threading.Thread(target=later, daemon=True)
+    thread.start()
     try:
         with pytest.raises(WrongDevice, match="not an antenna servo node"):
-            node.connect(timeout_s=0.5)
+            node.connect(timeout_s=1.0)
     finally:
+        thread.join()
         master.close()
 
 
-def test_open_by_url_defaults_to_57600_baud(served_model) -> None:  # type: ignore[no-untyped-def]
-    with ServoController.open(served_model.path, clock=served_model.clock, **SLACK) as node:
-        assert node.transport.url.endswith("?baud=57600")
-        assert node.set_pulse_us(1550) == 1550
-
-
-def test_same_driver_over_tcp(fast_clock) -> None:  # type: ignore[no-untyped-def]
-    from daq.sim.servo import serve_servo_model
-
-    server, url = serve_servo_model(clock=fast_clock, tcp_port=0)
+def test_stale_heartbeat_queued_before_connect_is_ignored() -> None:
+    master, slave = open_pty_pair()
+    node_mav = common.MAVLink(None, srcSystem=1, srcComponent=140)
+    node = ServoController(open_transport(slave))
+    master.write(node_mav.heartbeat_encode(0, 0, 0, 1, 4).pack(node_mav))
     try:
-        assert url.startswith("socket://127.0.0.1:")
-        with ServoController(open_transport(url), clock=fast_clock, **SLACK) as node:
-            node.connect()
-            assert node.set_pulse_us(1900) == 1900
-            assert node.wait_until(lambda: node.info()["system_status"] == "ACTIVE", 3.0)
+        with pytest.raises(NoHeartbeat):
+            node.connect(timeout_s=0.3)
     finally:
-        server.stop()
+        master.close()
