@@ -13,6 +13,7 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 __all__ = [
     "ANGLE_CONV_RAD",
@@ -139,7 +140,7 @@ def checksum(body: bytes) -> int:
     """P2OS checksum of ``body`` (type/command byte + data): sum of big-endian words mod 2^16,
     an odd last byte XORed into the low byte."""
     n = len(body)
-    c = sum(_words(n >> 1).unpack_from(body)) & 0xFFFF
+    c: int = sum(_words(n >> 1).unpack_from(body)) & 0xFFFF
     if n & 1:
         c ^= body[n - 1]
     return c
@@ -390,13 +391,13 @@ def _fast_constructor(cls: type) -> object:
     a genuine, frozen ``cls`` instance.
     """
     annotations = {f.name: f.type for f in fields(cls)}
-    twin = dataclass(slots=True)(
+    twin: type = dataclass(slots=True)(
         type(f"_{cls.__name__}Builder", (), {"__annotations__": annotations})
     )
     if twin.__slots__ != cls.__slots__:  # type: ignore[attr-defined]
         raise TypeError(f"{cls.__name__}: builder slots differ")
 
-    def make(values: tuple) -> object:
+    def make(values: tuple[Any, ...]) -> object:
         obj = twin(*values)
         obj.__class__ = cls
         return obj
@@ -717,7 +718,7 @@ def _parse_simstat(data: bytes) -> SimStatPacket:
         off = nul + 1
     fixed = _SIMSTAT_FIXED.unpack_from(data, off)
     off += _SIMSTAT_FIXED.size
-    opt: dict[str, float] = {}
+    opt: dict[str, Any] = {}
     for name, scale in _SIMSTAT_OPTIONAL:
         if off + 4 > len(data):
             break

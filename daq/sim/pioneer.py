@@ -183,6 +183,11 @@ def _wrap_rad(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def _clamp(v: float, bound: int) -> int:
+    """Round and clamp to ±bound (a wire field's range)."""
+    return max(-bound, min(bound, round(v)))
+
+
 def _sign8(b: int) -> int:
     b &= 0xFF
     return b - 0x100 if b & 0x80 else b
@@ -206,6 +211,11 @@ class PioneerModel:
     ``true_pose`` is where the robot really is; ``odometry_pose`` is what the controller
     believes and reports in SIPs; commands (MOVE, HEAD, DHEAD) are executed on odometry.
     """
+
+    _watchdog: bool
+    _trans_mode: str  # "vel" | "move"
+    _rot_mode: str  # "vel" | "head"
+    _gyro_readings: list[tuple[int, int]]
 
     def __init__(
         self,
@@ -503,7 +513,7 @@ class PioneerModel:
             self._sonar_on = v != 0
             return []
         if c == BATTEST and v is not None:
-            self.battery_v = DEFAULT_BATTERY_V if v == 0 else v / 10.0
+            self.battery_v = DEFAULT_BATTERY_V if v == 0 else min(max(v, 0), 255) / 10.0
             return []
         if c == Cmd.TICKSMM and v is not None and v > 0:
             self.ticks_mm = v
@@ -616,7 +626,8 @@ class PioneerModel:
         self._il = self._ir = 0
         self._gyro_dth = 0.0
         self._bias_walk = 0.0
-        self._bias_walk_t = self._t if getattr(self, "_t", None) is not None else 0.0
+        t = getattr(self, "_t", None)
+        self._bias_walk_t = t if t is not None else 0.0
 
     def _reset_controller(self) -> None:
         self._motors = False
@@ -630,7 +641,7 @@ class PioneerModel:
         self._sonar_on = False
         self._encoder_mode = 0
         self._gyro_stream = False
-        self._gyro_readings: list[tuple[int, int]] = []
+        self._gyro_readings = []
         self._simstat_mode = 0
         self._next_sip_s = 0.0
         self._last_sip_s = 0.0
@@ -834,14 +845,15 @@ class PioneerModel:
         rotvel = math.degrees((rv - lv) / self._odo_track())
         sonar = tuple((i, SONAR_MAX_RANGE_MM) for i in range(SONAR_COUNT)) if self._sonar_on \
             else ()
+        battery_v = round(min(max(self.battery_v, 0.0), 25.5), 1)  # one byte of 0.1 V
         return Sip(
             packet_type=0x33 if moving else 0x32,
             x_raw=round(self._ox / self.dist_conv) & mask,
             y_raw=round(self._oy / self.dist_conv) & mask,
             th_raw=deg_to_th_raw(math.degrees(self._oth)),
-            left_vel_mm_s=round(lv),
-            right_vel_mm_s=round(rv),
-            battery_v=round(self.battery_v, 1),
+            left_vel_mm_s=_clamp(lv, 32767),
+            right_vel_mm_s=_clamp(rv, 32767),
+            battery_v=battery_v,
             stall_bumpers=stall,
             control=0,
             flags=flags,
@@ -852,9 +864,9 @@ class PioneerModel:
             analog=0,
             digin=0xFF,
             digout=0xFF,
-            battery_x10_v=round(self.battery_v, 1),
+            battery_x10_v=battery_v,
             charge_state=0,
-            rotvel_deg_s=round(rotvel, 1),
+            rotvel_deg_s=_clamp(rotvel * 10, 32767) / 10,
             fault_flags=0,
             latvel_mm_s=0,
             temperature_c=-127,
@@ -869,8 +881,8 @@ class PioneerModel:
             sim_interval_ms=round(self.dt * 1000),
             real_interval_ms=interval,
             last_interval_ms=interval,
-            true_x_mm=round(x),
-            true_y_mm=round(y),
+            true_x_mm=_clamp(x, 2**31 - 1),
+            true_y_mm=_clamp(y, 2**31 - 1),
             true_z_mm=0,
             true_th_deg=round(th),
         ))

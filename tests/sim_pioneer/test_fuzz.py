@@ -59,3 +59,32 @@ def test_wire_adapter_never_raises_on_any_bytes(chunks: list[bytes]) -> None:
         wire.poll(t)
     wire.on_disconnect(t, persistent_link=False)
     assert not wire.model.connected
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    noise=st.floats(0, 1e7),
+    slip=st.floats(0, 5),
+    scale=st.floats(1e-3, 1e3),
+    pose=st.tuples(st.floats(-1e12, 1e12), st.floats(-1e12, 1e12), st.floats(-1e6, 1e6)),
+)
+def test_extreme_errors_and_poses_still_encode(
+    noise: float, slip: float, scale: float, pose: tuple[float, float, float]
+) -> None:
+    from daq.sim.pioneer import PioneerErrors
+
+    errors = PioneerErrors(encoder_noise_ticks=noise, slip_fraction=slip, left_wheel_scale=scale,
+                           gyro_noise_deg_s=noise)
+    m = PioneerModel(errors=errors, seed=3)
+    t = 0.0
+    for n in (0, 1, 2):
+        m.handle(CommandPacket(n, None, None, b""), t)
+    for c, v in ((1, 1), (4, 1), (58, 1), (19, 2), (237, 2), (11, 500), (21, 30)):
+        m.handle(CommandPacket(c, 0x3B if v >= 0 else 0x1B, v, b""), t)
+    m.set_true_pose(*pose)
+    dec = ServerPacketDecoder()
+    for _ in range(5):
+        t += 0.1
+        for f in m.step(t):
+            dec.feed(f)
+    assert dec.stats.frames >= 10 and dec.stats.malformed == 0
