@@ -77,8 +77,9 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, time_scale: float
             robot.drive_distance(side_mm, speed_mm_s)
             leg[0] = 2 * side + 2
             robot.rotate(90.0)
-        robot.request_sim_stat(1)
-        robot.wait_for(SimStatPacket, timeout_s=2.0)
+        asked_s = robot.clock.now()
+        robot.request_sim_stat(1)  # one last truth sample, taken at rest
+        robot.wait_for(SimStatPacket, timeout_s=robot.link_timeout_s, after_s=asked_s)
         robot.request_sim_stat(0)
         identity = robot.identity
     with lock:

@@ -97,7 +97,7 @@ def info(url: str, time_scale: float, record: str | None, subclasses: tuple[str,
     """Print one JSON object: identity, CONFIGpac fields, pose and battery."""
     with robot_on(url, time_scale, record, subclasses, enable=False) as robot:
         if robot.latest_sip is None:
-            robot.wait_for(Sip, timeout_s=2.0)
+            robot.wait_for(Sip, timeout_s=robot.link_timeout_s)
         ident = robot.identity
         assert ident is not None
         cfg = robot.config
@@ -163,7 +163,7 @@ def monitor(url: str, time_scale: float, record: str | None, subclasses: tuple[s
 def _sips(robot: Pioneer, count: int) -> Iterator[Sip]:
     n = 0
     while count <= 0 or n < count:
-        sip = robot.wait_for(Sip, timeout_s=2.0)
+        sip = robot.wait_for(Sip, timeout_s=robot.link_timeout_s)
         assert isinstance(sip, Sip)
         n += 1
         yield sip

@@ -856,7 +856,7 @@ class Pioneer:
         if speed_mm_s <= 0:
             raise ValueError(f"speed_mm_s must be > 0, got {speed_mm_s}")
         self._check_usable()
-        self.wait_for(Sip, timeout_s=2.0)
+        self.wait_for(Sip, timeout_s=self.link_timeout_s)
         restore = self._max_velocity_mm_s
         self.set_limits(max_velocity_mm_s=speed_mm_s)
         try:
@@ -895,7 +895,7 @@ class Pioneer:
         if rot_speed_deg_s <= 0:
             raise ValueError(f"rot_speed_deg_s must be > 0, got {rot_speed_deg_s}")
         self._check_usable()
-        self.wait_for(Sip, timeout_s=2.0)
+        self.wait_for(Sip, timeout_s=self.link_timeout_s)
         restore = self._max_rot_velocity_deg_s
         self.set_limits(max_rot_velocity_deg_s=rot_speed_deg_s)
         goal = self.heading_continuous_deg + delta_deg
@@ -929,7 +929,7 @@ class Pioneer:
         deadline = self.clock.now() + budget_s
         rest_since: float | None = None
         while True:
-            sip = self.wait_for(Sip, timeout_s=2.0)
+            sip = self.wait_for(Sip, timeout_s=self.link_timeout_s)
             assert isinstance(sip, Sip)
             now = self.clock.now()
             at_rest = sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0

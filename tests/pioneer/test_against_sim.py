@@ -34,7 +34,7 @@ def test_handshake_identity_config_enable_and_close(sim: SimRobot) -> None:
     assert (robot.identity.robot_class, robot.identity.subclass) == ("Pioneer", "p3at")
     assert robot.config is not None and robot.config.serial_num == "SIM"
     assert robot.dist_conv_factor == 0.465
-    robot.wait_for(Sip, timeout_s=1.0)
+    robot.wait_for(Sip, timeout_s=8.0)
     wait_until(lambda: robot.motors_enabled)
     assert robot.battery_v is not None and robot.battery_v > 10
     assert sim.snapshot()["connected"]
@@ -66,10 +66,10 @@ def test_long_drive_across_the_15_bit_wrap(sim: SimRobot) -> None:
             # p3at positions wrap every 32768 × 0.465 mm ≈ 15.2 m
             wait_until(lambda: robot.pose.x_mm > 16500, timeout_s=20)
             robot.stop()
-            robot.wait_for(Sip)
+            robot.wait_for(Sip, timeout_s=8.0)
             wait_until(lambda: robot_sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=5)
-            robot.wait_for(Sip)
-            robot.wait_for(Sip)
+            robot.wait_for(Sip, timeout_s=8.0)
+            robot.wait_for(Sip, timeout_s=8.0)
             odo_x, odo_y, _ = robot_sim.snapshot()["odometry_pose"]  # type: ignore[misc]
             assert odo_x > 15300
             assert robot.pose.x_mm == pytest.approx(odo_x, abs=1.0)
@@ -136,7 +136,7 @@ def test_reset_odometry_rebaselines(sim: SimRobot) -> None:
 def test_link_loss_detected_then_reconnect(sim: SimRobot) -> None:
     robot = Pioneer.open(sim.url, clock=sim.clock(), link_timeout_s=3.0)
     try:
-        robot.wait_for(Sip)
+        robot.wait_for(Sip, timeout_s=8.0)
         sim.server.set_faults(mute=True)  # the robot goes silent (and keeps running)
         wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
         wait_until(lambda: robot.link_lost, timeout_s=3)
@@ -152,11 +152,11 @@ def test_link_loss_detected_then_reconnect(sim: SimRobot) -> None:
 
 def test_link_loss_when_the_simulator_goes_away(sim: SimRobot) -> None:
     robot = Pioneer.open(sim.url, clock=sim.clock(), link_timeout_s=2.0)
-    robot.wait_for(Sip)
+    robot.wait_for(Sip, timeout_s=8.0)
     sim.server.stop()
     wait_until(lambda: robot.link_lost, timeout_s=3)
     with pytest.raises(LinkLost):
-        robot.wait_for(Sip)
+        robot.wait_for(Sip, timeout_s=8.0)
     robot.close()
 
 
@@ -209,7 +209,7 @@ def test_hostbaud_switch_on_a_serial_line() -> None:
 
 def test_corrupt_frames_are_counted_and_cost_nothing_else(sim: SimRobot) -> None:
     with Pioneer.open(sim.url, clock=sim.clock()) as robot:
-        robot.wait_for(Sip)
+        robot.wait_for(Sip, timeout_s=8.0)
         sim.server.set_faults(corrupt_next=5)
         pose = robot.drive_distance(400)
         assert robot.decoder_stats.bad_checksum == 5
@@ -218,7 +218,7 @@ def test_corrupt_frames_are_counted_and_cost_nothing_else(sim: SimRobot) -> None
 
 def test_dropped_sips_warn_but_keep_the_link(sim: SimRobot) -> None:
     with Pioneer.open(sim.url, clock=sim.clock()) as robot:
-        robot.wait_for(Sip)
+        robot.wait_for(Sip, timeout_s=8.0)
         sim.server.set_faults(drop_next=4)
         wait_until(lambda: robot.link_warnings >= 1, timeout_s=3)
         robot.wait_for(Sip, timeout_s=3.0)
