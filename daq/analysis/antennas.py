@@ -50,6 +50,8 @@ def compare_antennas(
     d_min_m: float = 1.0,
     n_boot: int = 1000,
     seed: int = 0,
+    devices: np.ndarray | None = None,
+    device_names: Sequence[str] | None = None,
 ) -> tuple[list[AntennaFit], dict[str, str]]:
     """One path-loss fit per antenna setup (`antenna_codes` index `antenna_names`).
 
@@ -69,11 +71,13 @@ def compare_antennas(
         if sel.size == 0:
             continue
         dk, pk = d[sel], p[sel]
+        devk = None if devices is None else np.asarray(devices)[sel]
         try:
-            fit = fit_path_loss(dk, pk, d0_m=d0_m, d_min_m=d_min_m)
+            fit = fit_path_loss(dk, pk, d0_m=d0_m, d_min_m=d_min_m, devices=devk,
+                                device_names=device_names)
             if blocks is not None and n_boot > 0:
                 fit = bootstrap_path_loss(fit, dk, pk, np.asarray(blocks)[sel], block_m=block_m,
-                                          n_boot=n_boot, seed=seed)
+                                          n_boot=n_boot, seed=seed, devices=devk)
         except AnalysisError as exc:
             errors[f"antennas[{label}]"] = str(exc)
             continue
@@ -89,7 +93,7 @@ def compare_antennas(
                 sigma_ci_db=ci,
                 ci_method=fit.ci_method,
                 warnings=fit.warnings,
-                residual_db=pk[ok] - fit.predict_db(dk[ok]),
+                residual_db=pk[ok] - fit.predict_db(dk[ok], None if devk is None else devk[ok]),
             )
         )
     return fits, errors

@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import special
+from scipy import optimize, special, stats
 
 from daq.analysis.errors import AnalysisError
 from daq.analysis.fit_quality import gof_sample, ks_distance, mse_cdf, nmse_pdf
@@ -92,6 +92,34 @@ def nakagami_m_by_section(power: np.ndarray, sections: np.ndarray) -> np.ndarray
     mean_p = np.bincount(code, p, k) / n
     mean_log = np.bincount(code, np.log(p), k) / n
     return gamma_shape_from_delta(np.log(mean_p) - mean_log)
+
+
+def nakagami_m_profile_ci(
+    m_hat: float, delta: float, n_eff: float, level: float = 0.95
+) -> tuple[float, float] | None:
+    """Profile-likelihood CI of the gamma shape m with Ω profiled out, scaled to `n_eff`
+    independent samples: {m : 2 n_eff [g(m̂) − g(m)] ≤ χ²₁(level)}, g(m) = m ln m − ln Γ(m)
+    − m(1 + Δ). None when n_eff is too small for a two-sided interval."""
+    if not (n_eff > 1 and m_hat > 0 and delta > 0):
+        return None
+    crit = float(stats.chi2.ppf(level, 1)) / (2.0 * n_eff)
+
+    def g(m: float) -> float:
+        return m * math.log(m) - float(special.gammaln(m)) - m * (1.0 + delta)
+
+    top = g(m_hat)
+    drop = lambda m: top - g(m) - crit  # noqa: E731
+    lo_edge = m_hat
+    while drop(lo_edge) < 0 and lo_edge > 1e-6:
+        lo_edge /= 2.0
+    hi_edge = m_hat
+    while drop(hi_edge) < 0 and hi_edge < 1e7:
+        hi_edge *= 2.0
+    if drop(lo_edge) < 0 or drop(hi_edge) < 0:
+        return None
+    lo = optimize.brentq(drop, lo_edge, m_hat) if lo_edge < m_hat else m_hat
+    hi = optimize.brentq(drop, m_hat, hi_edge) if hi_edge > m_hat else m_hat
+    return float(lo), float(hi)
 
 
 def bias_corrected_m(m: float, n_eff: float) -> float:
@@ -180,6 +208,7 @@ class FadingFit:
     window_lambda: float | None
     m: float
     m_corrected: float
+    m_ci: tuple[float, float] | None  # 95 % profile likelihood with n_eff samples
     m_inv: float
     omega: float
     k_rice: float
@@ -211,6 +240,7 @@ class FadingFit:
     def to_dict(self) -> dict[str, object]:
         out = asdict(self)
         out["warnings"] = list(self.warnings)
+        out["m_ci"] = list(self.m_ci) if self.m_ci else None
         out["preferred"] = self.preferred
         return out
 
@@ -270,6 +300,7 @@ def fit_fading(
         window_lambda=window_lambda,
         m=m,
         m_corrected=bias_corrected_m(m, n_eff_v),
+        m_ci=nakagami_m_profile_ci(m, delta, n_eff_v),
         m_inv=moment_m(p),
         omega=omega,
         k_rice=k,

@@ -7,6 +7,7 @@ d the 3-D TX–RX distance in metres, η dimensionless, σ in dB.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -55,15 +56,28 @@ class PathLossFit:
     block_m: float | None = None
     n_blocks: int | None = None
     dual: DualSlopeFit | None = None
+    beta_by_device_db: dict[str, float] | None = None  # one β per device, common η
+    device_index: dict[str, int] | None = field(default=None, repr=False)
     warnings: tuple[str, ...] = ()
 
-    def predict_db(self, distance_m: np.ndarray | float) -> np.ndarray:
-        """Mean received power (dB) of the single-slope line at `distance_m`."""
+    def predict_db(
+        self, distance_m: np.ndarray | float, devices: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Mean received power (dB) of the single-slope line at `distance_m`; with per-device
+        β, `devices` (the integer codes the fit was given) selects each sample's β."""
         d = np.asarray(distance_m, dtype=float)
-        return self.beta_db - 10.0 * self.eta * np.log10(d / self.d0_m)
+        slope = 10.0 * self.eta * np.log10(d / self.d0_m)
+        if devices is None or not self.beta_by_device_db or not self.device_index:
+            return self.beta_db - slope
+        table = np.full(max(self.device_index.values()) + 1, self.beta_db)
+        for name, code in self.device_index.items():
+            table[code] = self.beta_by_device_db[name]
+        codes = np.clip(np.asarray(devices, dtype=np.int64), 0, table.size - 1)
+        return table[codes] - slope
 
     def to_dict(self) -> dict[str, object]:
         out = asdict(self)
+        out.pop("device_index", None)
         out["ci"] = {k: list(v) for k, v in self.ci.items()}
         out["d_range_m"] = list(self.d_range_m)
         out["warnings"] = list(self.warnings)
@@ -85,6 +99,12 @@ def _prepare(
     ok = np.isfinite(d) & np.isfinite(p) & (d > 0)
     keep = ok & (d >= d_min_m)
     return d[keep], p[keep], int(np.count_nonzero(ok & (d < d_min_m)))
+
+
+def _keep_mask(distance_m: np.ndarray, power_db: np.ndarray, d_min_m: float) -> np.ndarray:
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    return np.isfinite(d) & np.isfinite(p) & (d > 0) & (d >= d_min_m)
 
 
 def _check_spread(d: np.ndarray, n_min: int, name: str, n_excluded: int, d_min_m: float) -> None:
@@ -125,17 +145,28 @@ def fit_path_loss(
     d_min_m: float = 1.0,
     min_decades: float = 0.7,
     weights: str | None = None,
+    devices: np.ndarray | None = None,
+    device_names: Sequence[str] | None = None,
 ) -> PathLossFit:
     """OLS of power (dB) on −10 log10(d/d0); σ = residual std with ddof = 2.
 
     `weights="log_distance_bins"` gives each 0.1-decade distance bin equal total weight.
-    Samples closer than `d_min_m` (m) are excluded and counted.
+    Samples closer than `d_min_m` (m) are excluded and counted. With `devices` (integer code
+    per sample, labels in `device_names`) and more than one device, each device gets its own
+    β (RSSI scales differ) and η is common; `beta_db` is then their sample-weighted mean.
     """
     name = "path loss"
+    dev_kept = None
+    if devices is not None:
+        dev_kept = np.asarray(devices, dtype=np.int64)[_keep_mask(distance_m, power_db, d_min_m)]
     d, p, n_excluded = _prepare(distance_m, power_db, d_min_m, name)
     _check_spread(d, 3, name, n_excluded, d_min_m)
     if weights not in (None, "log_distance_bins"):
         raise ValueError(f"weights must be None or 'log_distance_bins', got {weights!r}")
+    if dev_kept is not None and np.unique(dev_kept).size > 1:
+        if weights:
+            raise ValueError("weights are not supported together with per-device β")
+        return _fit_devices(d, p, dev_kept, device_names, d0_m, d_min_m, n_excluded, min_decades)
     x = log_distance(d, d0_m)
     n = d.size
     if weights:
@@ -166,6 +197,58 @@ def fit_path_loss(
         weights=weights,
         se_ols={"beta_db": float(math.sqrt(cov[0, 0])), "eta": float(math.sqrt(cov[1, 1]))},
         sigma_ols_db=sigma,
+        warnings=tuple(warnings),
+    )
+
+
+def _fit_devices(
+    d: np.ndarray,
+    p: np.ndarray,
+    dev: np.ndarray,
+    names: Sequence[str] | None,
+    d0_m: float,
+    d_min_m: float,
+    n_excluded: int,
+    min_decades: float,
+) -> PathLossFit:
+    """Common η with one intercept per device (within-device least squares)."""
+    x = log_distance(d, d0_m)
+    k = int(dev.max()) + 1
+    n_k = np.bincount(dev, minlength=k).astype(float)
+    used = n_k > 0
+    sx, sy = np.bincount(dev, x, k), np.bincount(dev, p, k)
+    sxx, sxy = np.bincount(dev, x * x, k), np.bincount(dev, x * p, k)
+    nk = np.where(used, n_k, 1.0)
+    within_xx = float(np.sum(sxx - sx * sx / nk))
+    if not within_xx > 0:
+        raise AnalysisError("path loss: every device sees a single distance; η is not determined")
+    eta = float(np.sum(sxy - sx * sy / nk)) / within_xx
+    beta_k = (sy - eta * sx) / nk
+    resid = p - beta_k[dev] - eta * x
+    n, n_dev = d.size, int(used.sum())
+    if n <= n_dev + 1:
+        raise AnalysisError(f"path loss: {n} samples for {n_dev} device intercepts and η")
+    sigma = math.sqrt(float(resid @ resid) / (n - n_dev - 1))
+    labels = list(names) if names is not None else [str(i) for i in range(k)]
+    by_device = {labels[i]: float(beta_k[i]) for i in np.flatnonzero(used)}
+    warnings = _range_warnings(d, min_decades)
+    warnings.append("OLS standard errors assume independent residuals (too small for shadowing)")
+    return PathLossFit(
+        beta_db=float(np.sum(beta_k[used] * n_k[used]) / n),
+        eta=eta,
+        sigma_db=sigma,
+        d0_m=d0_m,
+        n=n,
+        n_excluded=n_excluded,
+        d_min_m=d_min_m,
+        d_range_m=(float(d.min()), float(d.max())),
+        method="ols",
+        weights=None,
+        se_ols={"eta": sigma / math.sqrt(within_xx),
+                "beta_db": sigma * math.sqrt(1.0 / n + (float(x.mean()) ** 2) / within_xx)},
+        sigma_ols_db=sigma,
+        beta_by_device_db=by_device,
+        device_index={labels[i]: int(i) for i in np.flatnonzero(used)},
         warnings=tuple(warnings),
     )
 
@@ -373,16 +456,23 @@ def bootstrap_path_loss(
     n_boot: int = 1000,
     seed: int = 0,
     level: float = 0.95,
+    devices: np.ndarray | None = None,
 ) -> PathLossFit:
     """Route-block bootstrap percentile CIs of β, η, σ for an OLS fit (blocks resampled whole).
 
     Uses per-block sufficient statistics, so each resample costs O(blocks), not O(samples).
+    For a fit with per-device β, pass the same `devices` codes: each resample is refitted
+    with one intercept per device and a common η.
     """
     d = np.asarray(distance_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
-    b = np.asarray(blocks)
+    b = np.asarray(blocks, dtype=np.int64)
     keep = np.isfinite(d) & np.isfinite(p) & (d > 0) & (d >= fit.d_min_m)
+    per_device = devices is not None and bool(fit.beta_by_device_db)
+    dev = np.asarray(devices, dtype=np.int64)[keep] if per_device else None
     d, p, b = d[keep], p[keep], b[keep]
+    if dev is not None:
+        b = b * (int(dev.max()) + 1) + dev  # a block never spans two devices
     b = _compact(b)
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
@@ -407,13 +497,12 @@ def bootstrap_path_loss(
     draws = rng.integers(0, n_blocks, size=(n_boot, n_blocks))
     counts = np.zeros((n_boot, n_blocks))
     np.add.at(counts, (np.repeat(np.arange(n_boot), n_blocks), draws.ravel()), 1.0)
-    n_, sx, sy, sxx, sxy, syy = (counts @ stats_per_block).T
-    det = n_ * sxx - sx * sx
-    ok = (det > 1e-9 * np.maximum(n_ * sxx, 1.0)) & (n_ > 2)
-    eta = (n_ * sxy - sx * sy) / np.where(ok, det, 1.0)
-    beta = (sy - eta * sx) / np.where(ok, n_, 1.0)
-    rss = syy - 2 * beta * sy - 2 * eta * sxy + beta**2 * n_ + 2 * beta * eta * sx + eta**2 * sxx
-    sigma = np.sqrt(np.maximum(rss, 0.0) / np.where(ok, n_ - 2, 1.0))
+    if dev is not None:
+        block_dev = np.zeros(n_blocks, dtype=np.int64)
+        block_dev[b] = dev
+        beta, eta, sigma, ok = _resampled_devices(counts, stats_per_block, block_dev)
+    else:
+        beta, eta, sigma, ok = _resampled_single(counts @ stats_per_block)
     alpha = (1.0 - level) / 2.0
     q = [100 * alpha, 100 * (1 - alpha)]
     ci = {
@@ -424,8 +513,47 @@ def bootstrap_path_loss(
     return replace(
         fit,
         ci=ci,  # type: ignore[arg-type]
-        ci_method=f"route-block bootstrap, {n_boot} resamples, {level:.0%} percentile",
+        ci_method=f"route-block bootstrap, {n_boot} resamples, {level:.0%} percentile"
+        + (", one β per device" if dev is not None else ""),
         block_m=float(block_m),
         n_blocks=n_blocks,
         warnings=tuple(w for w in fit.warnings if not w.startswith("OLS standard errors")),
     )
+
+
+def _resampled_single(
+    sums: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n_, sx, sy, sxx, sxy, syy = sums.T
+    det = n_ * sxx - sx * sx
+    ok = (det > 1e-9 * np.maximum(n_ * sxx, 1.0)) & (n_ > 2)
+    eta = (n_ * sxy - sx * sy) / np.where(ok, det, 1.0)
+    beta = (sy - eta * sx) / np.where(ok, n_, 1.0)
+    rss = syy - 2 * beta * sy - 2 * eta * sxy + beta**2 * n_ + 2 * beta * eta * sx + eta**2 * sxx
+    sigma = np.sqrt(np.maximum(rss, 0.0) / np.where(ok, n_ - 2, 1.0))
+    return beta, eta, sigma, ok
+
+
+def _resampled_devices(
+    counts: np.ndarray, stats_per_block: np.ndarray, block_dev: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Within-device least squares on every resample: common η, one β per device."""
+    n_dev = int(block_dev.max()) + 1
+    sums = np.stack([counts[:, block_dev == j] @ stats_per_block[block_dev == j]
+                     for j in range(n_dev)], axis=1)  # (n_boot, devices, 6)
+    n_, sx, sy, sxx, sxy, syy = np.moveaxis(sums, 2, 0)
+    present = n_ > 0
+    nk = np.where(present, n_, 1.0)
+    wxx = np.sum(np.where(present, sxx - sx * sx / nk, 0.0), axis=1)
+    wxy = np.sum(np.where(present, sxy - sx * sy / nk, 0.0), axis=1)
+    total = n_.sum(axis=1)
+    used = present.sum(axis=1)
+    ok = (wxx > 0) & (total > used + 1)
+    eta = wxy / np.where(ok, wxx, 1.0)
+    beta_k = (sy - eta[:, None] * sx) / nk
+    e = eta[:, None]
+    rss = np.sum(np.where(present, syy - 2 * beta_k * sy - 2 * e * sxy + beta_k**2 * n_
+                          + 2 * beta_k * e * sx + e**2 * sxx, 0.0), axis=1)
+    beta = np.sum(np.where(present, beta_k * n_, 0.0), axis=1) / np.where(ok, total, 1.0)
+    sigma = np.sqrt(np.maximum(rss, 0.0) / np.where(ok, total - used - 1, 1.0))
+    return beta, eta, sigma, ok

@@ -346,8 +346,10 @@ def analyze_group(
     s = frame["route_s_m"].to_numpy()
     cens = frame["censored"].to_numpy()
     n_links = int(frame["_link"].nunique()) if len(frame) else 0
+    devices = frame["_link"].to_numpy() if n_links > 1 else None
+    device_names = names.get("_link")
     if n_links > 1:
-        warnings.append(f"pooled over {n_links} links with one β (β differs between devices)")
+        warnings.append(f"pooled over {n_links} links: one β per link, common η")
     stream = frame["_route"].to_numpy() * 100_000 + frame["_link"].to_numpy()
 
     def path_loss() -> PathLossFit:
@@ -361,12 +363,16 @@ def analyze_group(
             )
         return fit_path_loss(
             d, p, d0_m=config.d0_m, d_min_m=config.d_min_m, min_decades=config.min_decades,
-            weights=config.weights,
+            weights=config.weights, devices=None if config.weights else devices,
+            device_names=device_names,
         )
 
     pl = _attempt(errors, "path_loss", path_loss)
     dual = None
-    if config.dual_slope:
+    if config.dual_slope and devices is not None:
+        errors["dual_slope"] = (f"dual slope is fitted per link, not pooled over {n_links} links "
+                                "with different β (see groups)")
+    elif config.dual_slope:
         dual = _attempt(errors, "dual_slope", lambda: fit_dual_slope(d, p, d_min_m=config.d_min_m))
 
     locals_: dict[float, LocalMean] = {}
@@ -391,7 +397,8 @@ def analyze_group(
             continue
         sh = _attempt(
             errors, f"shadowing[{w:g}λ]",
-            lambda w=w: fit_shadowing(d, locals_[w], d0_m=config.d0_m, d_min_m=config.d_min_m),
+            lambda w=w: fit_shadowing(d, locals_[w], d0_m=config.d0_m, d_min_m=config.d_min_m,
+                                      devices=devices, device_names=device_names),
         )
         if sh is not None:
             shadow_by_w[w] = sh
@@ -429,7 +436,7 @@ def analyze_group(
     blocks = route_blocks(stream, s, block_m)
     if pl is not None and config.n_boot > 0:
         pl = _attempt(errors, "path_loss.ci", lambda: _path_loss_ci(pl, frame, blocks, block_m,
-                                                                      config)) or pl
+                                                                      config, devices)) or pl
 
     fading: list[FadingFit] = []
     fading_all: FadingFit | None = None
@@ -448,6 +455,7 @@ def analyze_group(
         fits, errs = compare_antennas(
             d, p, frame["_antenna"].to_numpy(), antenna_names, blocks=blocks, block_m=block_m,
             d0_m=config.d0_m, d_min_m=config.d_min_m, n_boot=config.n_boot, seed=config.seed,
+            devices=devices, device_names=device_names,
         )
         errors.update(errs)
         return tuple(fits)
@@ -481,13 +489,13 @@ def _figure_frame(frame: pd.DataFrame, locals_: dict[float, LocalMean]) -> pd.Da
 
 def _path_loss_ci(
     pl: PathLossFit, frame: pd.DataFrame, blocks: np.ndarray, block_m: float,
-    config: AnalysisConfig,
+    config: AnalysisConfig, devices: np.ndarray | None,
 ) -> PathLossFit:
     d = frame["distance_m"].to_numpy()
     p = frame["power_db"].to_numpy()
     if pl.method == "ols":
         return bootstrap_path_loss(pl, d, p, blocks, block_m=block_m, n_boot=config.n_boot,
-                                   seed=config.seed)
+                                   seed=config.seed, devices=devices)
     # Tobit: refit on resampled blocks (fewer resamples: each is an optimisation).
     cens = frame["censored"].to_numpy()
     rng = np.random.default_rng(config.seed)

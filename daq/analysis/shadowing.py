@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,20 +75,25 @@ def fit_shadowing(
     *,
     d0_m: float = 1.0,
     d_min_m: float = 1.0,
+    devices: np.ndarray | None = None,
+    device_names: Sequence[str] | None = None,
 ) -> ShadowingFit:
     """σ_W = std(P̄_W − PL_fit,W(d), ddof = 2) with the path loss refitted on the local means (dB).
 
     The residual per sample (NaN where unusable) is kept in `residual_db` for Gudmundson.
+    `devices` gives each device its own β (see `fit_path_loss`).
     """
     d = np.asarray(distance_m, dtype=float)
     if d.shape != local.mean_db.shape:
         raise AnalysisError("shadowing: distance and local mean must have the same length")
     try:
-        line = fit_path_loss(d, local.mean_db, d0_m=d0_m, d_min_m=d_min_m, min_decades=0.0)
+        line = fit_path_loss(d, local.mean_db, d0_m=d0_m, d_min_m=d_min_m, min_decades=0.0,
+                             devices=devices, device_names=device_names)
     except AnalysisError as exc:
         raise AnalysisError(f"shadowing at {local.window_lambda:g}λ: {exc}") from exc
     usable = np.isfinite(d) & np.isfinite(local.mean_db) & (d > 0) & (d >= d_min_m)
-    residual = np.where(usable, local.mean_db - line.predict_db(np.where(d > 0, d, 1.0)), np.nan)
+    expected = line.predict_db(np.where(d > 0, d, 1.0), devices)
+    residual = np.where(usable, local.mean_db - expected, np.nan)
     r = residual[usable]
     sigma = line.sigma_db
     mu = float(np.mean(r))

@@ -97,6 +97,11 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
                    + (f", B = {pl.block_m:.2f} m, {pl.n_blocks} blocks" if pl.block_m else "")
                    + f". OLS SE (independent residuals assumed, too small): β ±"
                    f"{pl.se_ols['beta_db']:.3f}, η ±{pl.se_ols['eta']:.3f}.</p>")
+        if pl.beta_by_device_db:
+            out.append("<p class=note>One β per device, common η (β above is their "
+                       "sample-weighted mean): " + ", ".join(
+                           f"{_esc(k)}: {v:.2f} dBm" for k, v in pl.beta_by_device_db.items())
+                       + ".</p>")
     out.append("<h3>Shadowing per window</h3>")
     xc = g.gudmundson.xc_m if g.gudmundson else None
     out.append(_table(
@@ -129,10 +134,11 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     out.append("<h3>Small-scale fading</h3>")
     fits = ([g.fading_all] if g.fading_all else []) + list(g.fading)
     out.append(_table(
-        ["section", "W (λ)", "n", "n_eff", "m̂", "m̂_bc", "m̂_INV", "K̂", "K clipped",
+        ["section", "W (λ)", "n", "n_eff", "m̂", "m̂ 95% CI", "m̂_bc", "m̂_INV", "K̂", "K clipped",
          "LL Nakagami", "LL lognormal", "KS Nak.", "KS logn.", "p_boot Nak.", "p_boot logn.",
          "NMSE_pdf Nak.", "MSE_cdf Nak."],
-        [[f.section, f.window_lambda, f.n, f.n_eff, f.m, f.m_corrected, f.m_inv, f.k_rice,
+        [[f.section, f.window_lambda, f.n, f.n_eff, f.m, _ci(f.m_ci), f.m_corrected, f.m_inv,
+          f.k_rice,
           f.k_clipped, f.loglik_nakagami, f.loglik_lognormal, f.ks_nakagami, f.ks_lognormal,
           f.p_boot_nakagami, f.p_boot_lognormal, f.nmse_pdf_nakagami, f.mse_cdf_nakagami]
          for f in fits[:40]],
@@ -140,7 +146,8 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     if len(fits) > 40:
         out.append(f"<p class=note>{len(fits) - 40} more sections in the JSON file.</p>")
     out.append(f"<p class=note>{_esc(NMSE_DEFINITION)}; {_esc(MSE_CDF_DEFINITION)}; KS D = sup|F̂−F|;"
-               " p_boot: parametric bootstrap of D with refitted parameters. m̂_bc = (n−3)/n·m̂ + "
+               " p_boot: parametric bootstrap of D with refitted parameters. m̂ CI: profile likelihood"
+               " of the gamma shape with n_eff samples. m̂_bc = (n−3)/n·m̂ + "
                "2/(3n) with n = n_eff = min(n, section length/(λ/2)). RSSI quantisation to 1 dB "
                "hardly matters and is not corrected.</p>")
     out.append("<h3>Antennas</h3>")

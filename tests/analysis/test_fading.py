@@ -174,3 +174,22 @@ def test_no_module_calls_scipy_nakagami_fit() -> None:
             ):
                 offenders.append(f"{path}:{node.lineno}")
     assert offenders == []
+
+
+def test_profile_likelihood_ci_covers_m_at_the_nominal_rate() -> None:
+    # 400 replications at n = 100: coverage SE ≈ 1.1 %, so [0.92, 0.98] is about ±3 SE.
+    rng = np.random.default_rng(10)
+    hits = 0
+    for _ in range(400):
+        fit = fit_fading(rng.gamma(1.25, 1 / 1.25, 100))
+        assert fit.m_ci is not None and fit.m_ci[0] < fit.m < fit.m_ci[1]
+        hits += fit.m_ci[0] <= 1.25 <= fit.m_ci[1]
+    assert 0.92 <= hits / 400 <= 0.98
+
+
+def test_fewer_effective_samples_widen_the_ci() -> None:
+    p = np.random.default_rng(11).gamma(1.25, 1 / 1.25, 2000)
+    full = fit_fading(p).m_ci
+    thin = fit_fading(p, n_eff=100.0).m_ci
+    assert full is not None and thin is not None
+    assert (thin[1] - thin[0]) > 3 * (full[1] - full[0])

@@ -153,3 +153,28 @@ def test_bootstrap_with_too_few_blocks_warns_instead() -> None:
     boot = bootstrap_path_loss(fit, d, p, blocks, block_m=100.0)
     assert boot.ci == {}
     assert any("route blocks" in w for w in boot.warnings)
+
+
+def test_pooled_devices_get_their_own_beta_and_a_common_eta() -> None:
+    # Two receivers whose RSSI scales differ by 12 dB: one β would inflate σ; per-device β
+    # recovers the common η = 3 and σ = 4 dB (n = 4000: SE(η) ≈ 0.03).
+    d1, p1 = _iid(21)
+    d2, p2 = _iid(22)
+    d = np.concatenate([d1, d2])
+    p = np.concatenate([p1, p2 - 12.0])
+    dev = np.repeat([0, 1], d1.size)
+    single = fit_path_loss(d, p)
+    pooled = fit_path_loss(d, p, devices=dev, device_names=["a", "b"])
+    assert single.sigma_db > 6.0
+    assert pooled.eta == pytest.approx(3.0, abs=0.1)
+    assert pooled.sigma_db == pytest.approx(4.0, abs=0.2)
+    assert pooled.beta_by_device_db["a"] - pooled.beta_by_device_db["b"] == pytest.approx(
+        12.0, abs=0.5)
+    assert np.allclose(pooled.predict_db(d[:3], dev[:3]), pooled.beta_by_device_db["a"]
+                       - 30 * np.log10(d[:3]), atol=0.2)
+    s = np.concatenate([np.sort(np.random.default_rng(1).uniform(0, 100, d1.size))] * 2)
+    blocks = route_blocks(dev, s, 5.0)
+    boot = bootstrap_path_loss(pooled, d, p, blocks, block_m=5.0, n_boot=300, devices=dev)
+    lo, hi = boot.ci["eta"]
+    assert lo < pooled.eta < hi and hi - lo < 0.5
+    assert "one β per device" in boot.ci_method

@@ -193,4 +193,11 @@ def test_kolakowski_reference_recipe_through_the_pipeline(kolakowski: pd.DataFra
         lo, hi = g.path_loss.ci["eta"]
         assert hi - lo > 6 * g.path_loss.se_ols["eta"]
         assert g.fading_all.loglik_nakagami > g.fading_all.loglik_lognormal
-    assert any("pooled over 6 links" in w for w in result.pooled.warnings)
+    assert any("pooled over 6 links: one β per link" in w for w in result.pooled.warnings)
+    pooled = result.pooled.path_loss
+    assert sorted(pooled.beta_by_device_db) == [f"tx_id={k}, rx_id=tag" for k in "123456"]
+    # The common η lies between the anchors' own exponents, and separate β per anchor explain
+    # more than a single β (σ 6.97 dB with one β).
+    assert 1.515 < pooled.eta < 3.124
+    assert pooled.sigma_db < 6.9
+    assert "dual slope is fitted per link" in result.pooled.errors["dual_slope"]
