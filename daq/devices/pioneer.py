@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 from daq.clock import Clock, RealClock
 from daq.devices.pioneer_odometry import Pose, PoseTracker
@@ -184,7 +184,7 @@ class Pioneer:
     # ------------------------------------------------------------------ lifecycle
 
     @classmethod
-    def open(cls, url: str, *, record: str | Path | None = None, **kwargs: Any) -> "Pioneer":
+    def open(cls, url: str, *, record: str | Path | None = None, **kwargs: Any) -> Self:
         """Open `url` (see `daq.transport.open_transport`) and connect; closes it on failure."""
         transport = open_transport(url, record=record)
         robot = cls(transport, **kwargs)
@@ -250,7 +250,7 @@ class Pioneer:
             except TransportError:
                 pass
 
-    def __enter__(self) -> "Pioneer":
+    def __enter__(self) -> Self:
         if not self.connected:
             self.connect()
         return self

@@ -24,11 +24,11 @@ from daq.transport.recording import RecordingTransport
 from daq.transport.wirelog import WireChunk, WireLogError, read_wire_log
 
 __all__ = [
+    "LoopTransport",
+    "RecordingTransport",
     "Transport",
     "TransportClosed",
     "TransportError",
-    "LoopTransport",
-    "RecordingTransport",
     "WireChunk",
     "WireLogError",
     "open_pty_pair",
@@ -68,8 +68,7 @@ def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
         return "replay", target, options
     if text.startswith("serial:"):
         text = text[len("serial:"):]
-        if text.startswith("//"):
-            text = text[2:]
+        text = text.removeprefix("//")
     if text.startswith("/") or text.upper().startswith("COM"):
         target, options = _split_query(text, url, {"baud"})
         return "serial", target, options

@@ -28,7 +28,7 @@ class LoopTransport:
         self._closed = False
 
     @classmethod
-    def pair(cls, url: str = "loop://pair") -> tuple["LoopTransport", "LoopTransport"]:
+    def pair(cls, url: str = "loop://pair") -> tuple[LoopTransport, LoopTransport]:
         """Two connected ends: bytes written to one are read from the other."""
         a_to_b, b_to_a = _Buffer(), _Buffer()
         return cls(url, rx=b_to_a, tx=a_to_b), cls(url, rx=a_to_b, tx=b_to_a)

@@ -26,7 +26,7 @@ class SocketTransport:
         self._init_socket(sock)
 
     @classmethod
-    def from_socket(cls, sock: _socket.socket, url: str) -> "SocketTransport":
+    def from_socket(cls, sock: _socket.socket, url: str) -> SocketTransport:
         """Wrap an already connected socket (e.g. one accepted by a server)."""
         self = cls.__new__(cls)
         self.url = url

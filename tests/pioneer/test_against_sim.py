@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -100,7 +101,7 @@ def test_idle_driver_keeps_a_set_velocity_alive(sim: SimRobot) -> None:
             time.sleep(0.05)
             assert not sim.snapshot()["watchdog_tripped"]
         times = [t for t, _ in robot.sent if t >= start]
-        gaps = sorted(b - a for a, b in zip(times, times[1:]) if b - a > 0.1)  # VEL+RVEL pairs
+        gaps = sorted(b - a for a, b in itertools.pairwise(times) if b - a > 0.1)  # VEL+RVEL pairs
         assert gaps[len(gaps) // 2] == pytest.approx(0.5, abs=0.06)
         assert gaps[-1] < robot.watchdog_s  # even on a loaded machine
         assert sim.snapshot()["wheel_velocities_mm_s"][0] == pytest.approx(200, abs=1)  # type: ignore[index]
@@ -199,9 +200,9 @@ def test_hostbaud_switch_on_a_serial_line() -> None:
     sim = serve("pty", seed=6)
     try:
         with Pioneer.open(f"{sim.url}?baud=9600", clock=sim.clock()) as robot:
-            assert getattr(robot.transport, "baud") == 9600  # the simulator says AutoBaud 0
+            assert robot.transport.baud == 9600  # the simulator says AutoBaud 0
             assert robot.switch_baud(115200)
-            assert getattr(robot.transport, "baud") == 115200
+            assert robot.transport.baud == 115200
             assert robot.drive_distance(100).x_mm == pytest.approx(100, abs=10)
     finally:
         sim.server.stop()

@@ -110,7 +110,7 @@ def test_commands_against_daq_sim_pioneer_on_a_pty(sim_subprocess: str) -> None:
     url = sim_subprocess
     assert url.startswith("/dev/")
     out = subprocess.run([DAQ, "pioneer", "drive", "--url", url, "--time-scale", str(TIME_SCALE),
-                          "--distance-mm", "300"], capture_output=True, text=True, timeout=60)
+                          "--distance-mm", "300"], capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["x_mm"] == pytest.approx(300, abs=15)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -188,9 +189,9 @@ def test_velocity_is_resent_every_half_second_while_set() -> None:
     resend = [(h("fafb060b3b2c01373c"), b""), (RVEL0, b"")]
     robot, t, clock = connected(resend * 3)
     robot.set_velocity(300)
-    for _ in range(2):
+    for left in (2, 0):
         clock.advance(0.5)
-        wait_until(lambda: len(t.script) == len(CLOSE_SCRIPT) + 2 * (1 - _))
+        wait_until(lambda left=left: len(t.script) == len(CLOSE_SCRIPT) + left)
     robot.close()
     t.assert_done()
     assert PULSE not in t.written[len(handshake_script()):]
@@ -209,7 +210,7 @@ def test_after_a_gap_longer_than_the_watchdog_setpoints_go_out_first() -> None:
 
 
 def test_link_loss_warns_after_two_missed_sips_then_raises(caplog: pytest.LogCaptureFixture) -> None:
-    robot, t, clock = connected([])
+    robot, _t, clock = connected([])
     events: list[object] = []
     robot.subscribe(LinkLost, lambda e, _t: events.append(e))
     with caplog.at_level(logging.WARNING, logger="daq.devices.pioneer"):
@@ -314,20 +315,19 @@ def test_commands_before_connect_are_refused() -> None:
 
 def test_context_manager_stops_on_exception() -> None:
     robot, t, _ = connected([(h("fafb060b3b2c01373c"), b""), (RVEL0, b"")])
-    with pytest.raises(KeyboardInterrupt):
-        with robot:
-            robot.set_velocity(300)
-            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt), robot:
+        robot.set_velocity(300)
+        raise KeyboardInterrupt
     t.assert_done()
     assert t.written[-4:] == [VEL0, RVEL0, ENABLE0, CLOSE1]
 
 
 def test_writes_keep_a_gap_between_commands() -> None:
-    robot, t, clock = connected([(encode_command(Cmd.MOVE, 10), b"")] * 5)
+    robot, t, _clock = connected([(encode_command(Cmd.MOVE, 10), b"")] * 5)
     for _ in range(5):
         robot.move(10)
     times = [ts for ts, _ in robot.sent]
-    assert all(b - a >= 0.004 - 1e-9 for a, b in zip(times, times[1:]))
+    assert all(b - a >= 0.004 - 1e-9 for a, b in itertools.pairwise(times))
     robot.close()
     t.assert_done()
 

@@ -132,7 +132,7 @@ def test_only_serial_ports_take_a_baud_rate(pair: tuple[Transport, Transport]) -
     for t in (a, b):
         if t.is_serial:
             t.set_baud(38400)
-            assert getattr(t, "baud") == 38400
+            assert t.baud == 38400
         else:
             with pytest.raises(TransportError):
                 t.set_baud(38400)

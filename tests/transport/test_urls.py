@@ -60,7 +60,7 @@ def test_refused_socket_names_the_url() -> None:
 def test_serial_url_opens_a_pty_slave_at_the_given_baud() -> None:
     master, slave_path = open_pty_pair()
     port = open_transport(f"serial:{slave_path}?baud=57600")
-    assert port.is_serial and getattr(port, "baud") == 57600
+    assert port.is_serial and port.baud == 57600
     assert port.url == f"serial:{slave_path}?baud=57600"
     port.close()
     master.close()

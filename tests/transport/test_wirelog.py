@@ -8,7 +8,13 @@ from pathlib import Path
 import pytest
 
 from daq.clock import ManualClock
-from daq.transport import LoopTransport, RecordingTransport, TransportClosed, TransportError, open_transport
+from daq.transport import (
+    LoopTransport,
+    RecordingTransport,
+    TransportClosed,
+    TransportError,
+    open_transport,
+)
 from daq.transport.replay import ReplayTransport
 from daq.transport.wirelog import WireLogError, format_chunk, parse_line, read_wire_log
 
