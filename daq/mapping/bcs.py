@@ -84,6 +84,7 @@ class Posterior:
     variance: np.ndarray
     trace_term: float  # tr(ΨΣΨᵀ)
     residual: np.ndarray  # ỹ − Ψα̂
+    log_evidence: float = float("nan")  # ln p(ỹ | σ, σ0) up to the constant −M/2·ln 2π
 
 
 def posterior_woodbury(psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, corr: ExpCorrelation, noise_var: float) -> Posterior:
@@ -105,7 +106,8 @@ def posterior_woodbury(psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, cor
     s = noise_var
     trace_term = s * m - s * s * tr_cinv
     residual = s * cinv_y
-    return Posterior(mean, variance, float(max(trace_term, 0.0)), residual)
+    log_evidence = -0.5 * float(y @ cinv_y) - float(np.sum(np.log(np.diag(lower))))
+    return Posterior(mean, variance, float(max(trace_term, 0.0)), residual, log_evidence)
 
 
 def posterior_direct(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float) -> Posterior:
@@ -126,7 +128,13 @@ def _posterior_direct_fast(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_
     variance = np.einsum("ij,ij->j", linv, linv)
     pl = psi @ linv.T
     trace_term = float(np.einsum("ij,ij->", pl, pl))
-    return Posterior(mean, variance, trace_term, y - psi @ mean)
+    # evidence by the determinant lemma: ln det C = ln det Σ⁻¹ + ln det R + M ln σ0²
+    s_logdet = -np.linalg.slogdet(s_inv)[1]
+    logdet_c = 2.0 * float(np.sum(np.log(np.diag(lower)))) + s_logdet + 2.0 * float(np.sum(np.log(sigma))) + psi.shape[0] * np.log(noise_var)
+    residual = y - psi @ mean
+    prior_quad = float((mean / sigma) @ (s_inv @ (mean / sigma)))
+    quad = float(residual @ residual) / noise_var + prior_quad  # = ỹᵀC⁻¹ỹ
+    return Posterior(mean, variance, trace_term, residual, -0.5 * quad - 0.5 * logdet_c)
 
 
 @dataclass
@@ -153,12 +161,15 @@ def bcs_reconstruct(
     tol: float = 1e-3,
     update: str = "em",
     estimate_noise: bool = True,
+    guard: bool = True,
 ) -> BCSResult:
     """BCS with EM hyperparameters ([GR] Algorithm 1 without the laser part).
 
     `unknown` (bool mask or cell indices) restricts the unknowns to I_o ∪ I_u; other cells are 0
     with zero variance. `update="mackay"` uses the sparse-Bayesian fixed point γ ← α̂²/(1 − Σ/γ).
     σ0 = 0 runs stay noise-free. Returns the posterior mean (may be negative) and diag Σ.
+    `guard` stops the EM when an update lowers the evidence ln p(ỹ) (it can diverge when ζ > 0,
+    where the M-step is not exact) and keeps the best estimate; `info["stopped"]` says why.
     """
     t0 = time.perf_counter()
     if update not in ("em", "mackay"):
@@ -188,6 +199,7 @@ def bcs_reconstruct(
         return _posterior_direct_fast(psi_dense, y, sig, s_inv, nv)  # type: ignore[arg-type]
 
     post = posterior(sigma, noise_var)
+    stopped = "max_iter"
     for it in range(1, max_iter + 1):
         if update == "em":
             new_sigma = np.sqrt(post.variance + post.mean**2)
@@ -198,14 +210,22 @@ def bcs_reconstruct(
         floor = 1e-6 * float(new_sigma.max()) if new_sigma.size else 0.0
         floored = new_sigma <= floor
         new_sigma = np.maximum(new_sigma, max(floor, 1e-300))
+        prev_noise = noise_var
         if estimate_noise and noise_var > 0:
             noise_var = float((post.trace_term + post.residual @ post.residual) / m)
         active = ~floored & (sigma > floor)
         change = float(np.max(np.abs(np.log(new_sigma[active] / sigma[active])))) if active.any() else 0.0
-        sigma = new_sigma
-        post = posterior(sigma, noise_var)
+        candidate = posterior(new_sigma, noise_var)
+        if guard and np.isfinite(post.log_evidence) and candidate.log_evidence < post.log_evidence - 1e-9 * abs(post.log_evidence):
+            # the M-step is exact only for ζ → 0; with a correlated prior it can lower the
+            # evidence and then diverge: keep the best estimate
+            stopped = "evidence decreased"
+            noise_var = prev_noise
+            break
+        sigma, post = new_sigma, candidate
         if change < tol:
             converged = True
+            stopped = "tolerance"
             break
     alpha = np.zeros(n)
     variance = np.zeros(n)
@@ -215,6 +235,8 @@ def bcs_reconstruct(
     sigma_full[cells] = sigma
     info = {
         "method": "bcs", "update": update, "iterations": it, "converged": converged, "zeta_m": zeta_m,
+        "stopped": stopped,
+        "log_evidence": post.log_evidence,
         "sigma0_db": float(np.sqrt(noise_var)), "n_unknown": int(cells.size),
         "s_dense": corr.dense is not None, "form": "direct" if direct else "woodbury",
         "solve_s": time.perf_counter() - t0,

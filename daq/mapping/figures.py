@@ -59,3 +59,26 @@ def save_panels(panels: list[tuple[np.ndarray, str]], path: str | Path, *, size:
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
+
+
+def save_panel_rows(rows: list[list[tuple[np.ndarray, str]]], path: str | Path, *, size: float = 2.0) -> Path:
+    """Rows of maps with titles (one structure per row: truth, then reconstructions)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ncol = max(len(r) for r in rows)
+    fig, axes = plt.subplots(len(rows), ncol, figsize=(size * ncol, size * len(rows)), squeeze=False)
+    for i, row in enumerate(rows):
+        for j in range(ncol):
+            ax = axes[i][j]
+            if j < len(row):
+                show(ax, row[j][0], row[j][1])
+            else:
+                ax.axis("off")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=70)
+    plt.close(fig)
+    return path

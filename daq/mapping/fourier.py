@@ -4,8 +4,8 @@ Ideal sampling: A_f = P_Ω F, F the unitary 2-D DFT of an m×m map, Ω the grid 
 radial lines (index (kx, ky) = (round(r·cosθ/c), round(r·sinθ/c)) mod m, c = max(|cosθ|, |sinθ|), so
 each line has m points). The map is real, so the data hold one (Re, Im) pair per conjugate pair,
 scaled by √2 (the DC and Nyquist terms are real, unscaled): A_f is then a partial isometry.
-Non-ideal sampling: the 1-D DFT of n_t parallel ray sums per angle, scaled by Δ/(m·h²) (1/(m·h) at Δ = h), placed at
-the nearest grid frequency along (cosθ, sinθ) (the discrete slice theorem is exact at 0° and 90°).
+Non-ideal sampling: the Fourier sum of n_t parallel ray sums per angle, scaled by Δ/(m·h²) (1/(m·h)
+at Δ = h), at the radial grid frequencies (the discrete slice theorem is exact at 0° and 90°).
 """
 
 from __future__ import annotations
@@ -81,8 +81,12 @@ def projection_spectrum(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Non-ideal samples of one angle: (points (n, 2) as (ky, kx), complex values, unitary scale).
 
-    `ray_sums` are the n_t parallel ray sums (dB·m/m: Σℓα) at offsets t_j (m, from the map centre,
-    evenly spaced). Samples that round to the same grid frequency are averaged.
+    `ray_sums` are the parallel ray sums Σℓα (dB) at offsets t_j (m, from the map centre, evenly
+    spaced). The projection's Fourier sum Σ_j p_j·e^{−2πiρ(t_j − t_ref)}·Δ/(m·h²) is evaluated at the
+    radial line's grid points, at ρ = their frequency projected on the line (cycles/m), so the only
+    approximations are the Riemann sum and the rounding across the line (**DECISION**: this
+    replaces nearest-point placement of the DFT bins r/(n_t·Δ), which is exact only when
+    n_t·Δ = m·h). With Δ = h, n_t = m at 0° or 90° this is the discrete slice theorem, exactly.
     """
     if grid.nx != grid.ny:
         raise ValueError(f"Fourier slice sampling needs a square grid, got {grid.ny}×{grid.nx}")
@@ -91,22 +95,23 @@ def projection_spectrum(
     t = np.asarray(offsets_m, float)
     order = np.argsort(t)
     p, t = p[order], t[order]
-    n_t = p.size
-    dt = float(np.mean(np.diff(t))) if n_t > 1 else h
+    dt = float(np.median(np.diff(t))) if p.size > 1 else h
     theta = np.deg2rad(theta_deg)
     c, s = np.cos(theta), np.sin(theta)
     centre = np.array(grid.centre_m)
     c00 = np.array(grid.origin_m) + 0.5 * h
     t_ref = float((c00 - centre) @ np.array([c, s]))
-    r = np.arange(-(n_t // 2), n_t - n_t // 2)
-    phase = np.exp(-2j * np.pi * np.outer(r, t - t_ref) / (n_t * dt))
+    r = np.arange(-(m // 2), m - m // 2)
+    dom = max(abs(c), abs(s))
+    kx = np.round(r * c / dom).astype(np.int64)
+    ky = np.round(r * s / dom).astype(np.int64)
+    rho = (kx * c + ky * s) / (m * h)
+    # the projection must span the map, and its sampling must resolve ρ: |ρ|·Δ < ½
+    inband = np.abs(rho) * dt < 0.5
+    phase = np.exp(-2j * np.pi * np.outer(rho[inband], t - t_ref))
     spec = phase @ p * dt / (m * h * h)  # Riemann sum of the projection: Σ_j p_j·Δ/h ≈ Σ_columns
-    radius = r * m * h / (n_t * dt)
-    inband = np.abs(radius) * max(abs(c), abs(s)) <= m / 2 - 0.5 + 1e-9
-    kx = np.round(radius * c).astype(np.int64)
-    ky = np.round(radius * s).astype(np.int64)
-    pts = np.column_stack([ky % m, kx % m])[inband]
-    return pts, spec[inband]
+    pts = np.column_stack([ky[inband] % m, kx[inband] % m])
+    return pts, spec
 
 
 def nonideal_samples(

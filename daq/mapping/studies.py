@@ -105,13 +105,15 @@ def study_lemmas(out: Path, seed: int, quick: bool) -> dict:
 
 def study_methods(out: Path, seed: int, quick: bool) -> dict:
     """T64 and the reference's wider T: TV-ε, Haar BP, space BP, Tikhonov, OMP/ROMP at M = 600 random rays, 1 % noise."""
-    rows, maps = [], []
+    from daq.mapping.figures import save_panel_rows
+
+    rows, map_rows = [], []
     structures = {"T64": t64_map(), "reference T": reference_t_map()} if not quick else {"T32": t_column_map(32)}
     for label, truth in structures.items():
         r, mp = _methods_on(truth, 600 if not quick else 150, seed)
         rows += [dict(x, structure=label) for x in r]
-        maps += [(m_, f"{label} {t}") for m_, t in mp]
-    _plot_maps(out / "methods.png", maps)
+        map_rows.append([(m_, f"{label} {t}" if i == 0 else t) for i, (m_, t) in enumerate(mp)])
+    save_panel_rows(map_rows, out / "methods.png")
     by = {(r["structure"], r["method"]): r["nmse"] for r in rows}
     findings = {}
     for label in structures:

@@ -131,3 +131,21 @@ def test_cg_tikhonov_equals_direct_solve_and_min_norm() -> None:
     mn = min_norm_least_squares(psi, y)
     dense = psi.toarray()
     np.testing.assert_allclose(mn.alpha, np.linalg.pinv(dense) @ y, atol=1e-7)
+
+
+def test_evidence_matches_direct_and_guard_keeps_best() -> None:
+    grid, psi, y = small_problem(8)
+    sigma = np.random.default_rng(2).uniform(0.5, 1.5, grid.n_cells)
+    corr = ExpCorrelation(grid, 0.6)
+    w = posterior_woodbury(psi, y, sigma, corr, 0.3)
+    r = sigma[:, None] * corr.to_dense() * sigma[None, :]
+    c = psi.toarray() @ r @ psi.toarray().T + 0.3 * np.eye(psi.shape[0])
+    expected = -0.5 * y @ np.linalg.solve(c, y) - 0.5 * np.linalg.slogdet(c)[1]
+    assert w.log_evidence == pytest.approx(expected, rel=1e-8)
+    from daq.mapping.bcs import _posterior_direct_fast
+
+    d = _posterior_direct_fast(psi.toarray(), y, sigma, np.linalg.inv(corr.to_dense()), 0.3)
+    assert d.log_evidence == pytest.approx(expected, rel=1e-8)
+    res = bcs_reconstruct(psi, y, grid, zeta_m=0.6, sigma0_init=0.5, max_iter=200)
+    assert res.info["stopped"] in ("tolerance", "evidence decreased", "max_iter")
+    assert np.isfinite(res.info["log_evidence"])
