@@ -34,7 +34,8 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
             start_heading_deg=pose[2] if pose else None,
             link_timeout_s=spec.suspenders.link_timeout_s,
             servo_options={"ack_timeout_s": 0.2 * slack, "link_timeout_s": 3.0 * slack}
-            if urls is not None else None)
+            if urls is not None else None,
+            pioneer_options={"link_timeout_s": 8.0 * slack} if urls is not None else None)
         if urls is not None:  # simulated: only what the world serves
             local.servo_url = device.get("servo")
             local.rssi_url = device.get("rssi")

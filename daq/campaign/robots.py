@@ -243,6 +243,8 @@ class LocalRobot(Robot):
         self.servo_options = dict(servo_options or {})
         self.base: Any = None
         self.tracker: Any = None
+        self._pose_time_s: float | None = None
+        self._unsubscribe: list[Any] = []
         self._origin: tuple[float, float, float] | None = None  # odometry at connect (mm, mm, deg)
         self._lock = threading.Lock()
 
@@ -285,7 +287,12 @@ class LocalRobot(Robot):
 
         calibration = (load_or_default(self.spec.calibration) if self.spec.calibration
                        else OdometryCalibration())
+        from daq.protocols.p2os import EncoderPacket, Sip
+
         tracker = RobotTracker(self.base, calibration, clock=self.clock)
+        # subscribed after the tracker, so these run once it has taken the packet
+        self._unsubscribe = [self.base.subscribe(kind, self._on_odometry)
+                             for kind in (EncoderPacket, Sip)]
         tracker.wait_update()
         return tracker
 
@@ -295,6 +302,9 @@ class LocalRobot(Robot):
         if tracker is not None:
             tracker.close()
             self.tracker = None
+        for unsubscribe in self._unsubscribe:
+            unsubscribe()
+        self._unsubscribe = []
         for part in (self.servo, self.rssi):
             if part is not None:
                 try:
@@ -339,7 +349,13 @@ class LocalRobot(Robot):
             raise RobotLinkLost(f"robot {self.name}: link to the base at {self.base_url} lost")
         return self.base
 
+    def _on_odometry(self, _packet: Any, t_s: float) -> None:
+        """After each odometry packet (the tracker has just taken it): note when it was valid."""
+        self._pose_time_s = t_s
+
     def pose(self) -> RobotPose:
+        """The fused pose in the campaign frame, stamped with the receive time of the packet
+        that produced it (so samples can be placed between odometry updates)."""
         self._require_base()
         assert self._origin is not None and self.tracker is not None
         p = self.tracker.pose()
@@ -350,7 +366,8 @@ class LocalRobot(Robot):
         x = self.start_xy_m[0] + (math.cos(rot) * dx - math.sin(rot) * dy) / 1000.0
         y = self.start_xy_m[1] + (math.sin(rot) * dx + math.cos(rot) * dy) / 1000.0
         heading = wrap_deg(self.start_heading_deg + p.th_deg - oth)
-        return RobotPose(x, y, heading, self.clock.now())
+        stamp = self._pose_time_s if self._pose_time_s is not None else self.clock.now()
+        return RobotPose(x, y, heading, stamp)
 
     def health(self) -> RobotHealth:
         base = self.base

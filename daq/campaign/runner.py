@@ -176,6 +176,7 @@ class RunEngine:
         self._distance_m: dict[str, float] = {name: 0.0 for name in self.robots}
         self._write_lock = threading.Lock()
         self._cancel = threading.Event()  # set when one robot's action failed mid-step
+        self._waiting: list[RssiSample] = []  # samples newer than the latest odometry
         self._robots_closed = False
         self.n_rssi = 0
 
@@ -531,7 +532,9 @@ class RunEngine:
         if last is not None:
             self._distance_m[name] += math.dist(last.xy_m, pose.xy_m)
         self._last_pose[name] = pose
-        self._history[name].append(pose)
+        history = self._history[name]
+        if not history or pose.t_s > history[-1].t_s:
+            history.append(pose)
         return pose
 
     def _pose_at(self, name: str, t_s: float) -> RobotPose:
@@ -630,12 +633,31 @@ class RunEngine:
                         "antenna": f"{tx.antenna.type}/{rx.antenna.type}"})
         return row
 
-    def _record(self, samples: list[RssiSample], step: Step, attempt: int) -> int:
-        for sample in samples:
+    def _record(self, samples: list[RssiSample], step: Step, attempt: int, *,
+                wait_for_pose: bool = False, final: bool = False) -> int:
+        """Journal RSSI samples with the robots' poses at their times.
+
+        With `wait_for_pose` (moving robots) a sample waits until an odometry update later than
+        it has arrived, so its position is interpolated, not the last one known; `final`
+        flushes whatever waits (the robots are at rest).
+        """
+        if not wait_for_pose:
+            ready = list(samples)
+        else:
+            self._waiting.extend(samples)
+            names = [t.robot for t in step.targets]
+            if final:
+                horizon = math.inf
+            else:
+                horizon = min((self._history[n][-1].t_s if self._history[n] else -math.inf)
+                              for n in names)
+            ready = [s for s in self._waiting if s.t_s <= horizon]
+            self._waiting = [s for s in self._waiting if s.t_s > horizon]
+        for sample in ready:
             self._event("rssi", self._sample_row(sample, step), step_id=step.step_id,
                         attempt=attempt, time_s=self._wall_of(sample.t_s))
-        self.n_rssi += len(samples)
-        return len(samples)
+        self.n_rssi += len(ready)
+        return len(ready)
 
     def _wall_of(self, t_s: float) -> float:
         """Wall time of a sample stamped on the run clock's monotonic scale."""
@@ -691,18 +713,23 @@ class RunEngine:
         driver = threading.Thread(target=drive, name="leg", daemon=True)
         driver.start()
         n = 0
+        self._waiting = []
         try:
             while not done.is_set():
                 for name in legs:
                     self._track(name)
-                n += self._record(rx.read_rssi(), step, attempt)
+                n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True)
                 self.clock.sleep(POLL_S)
         except BaseException:
             self._stop_all()
             driver.join()
+            self._waiting = []
             raise
         driver.join()
         if "error" in outcome:
+            self._waiting = []
             raise outcome["error"]
-        n += self._record(rx.read_rssi(), step, attempt)
+        for name in legs:
+            self._track(name)
+        n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True, final=True)
         return n
