@@ -210,12 +210,15 @@ class Pioneer:
         self._sip_warned = False
         self.connected = True
         self._start_threads()
-        self._maybe_switch_baud()
-        self._apply_config_limits()
-        if self.enable_on_connect:
-            self.enable_motors(True)
-        if self._setpoint is not None:  # reconnected while a velocity was set
-            self._send_setpoints()
+        try:
+            self._maybe_switch_baud()
+            self._apply_config_limits()
+            if self.enable_on_connect:
+                self.enable_motors(True)
+        except BaseException:
+            self._stop_threads()
+            self.connected = False
+            raise
         self._session_ready = True
 
     def reconnect(self) -> None:
@@ -223,6 +226,7 @@ class Pioneer:
         self._stop_threads()
         self.connected = False
         self._session_ready = False
+        self._setpoint = None  # a fresh OPEN starts at rest: the caller sets motion again
         if self._url is not None:
             try:
                 self.transport.close()
@@ -235,11 +239,14 @@ class Pioneer:
     def close(self, *, close_transport: bool = True) -> None:
         """Stop, ENABLE 0, CLOSE (int 1), stop the threads and close the transport."""
         self._stop_threads()  # no keep-alive or SIP-gap warnings while closing
-        if self.connected and not self.link_lost:
+        if self.connected:
+            # Also after a lost link: SIPs may have stopped while commands still get through.
             try:
                 self._stop_motion()
                 self._send(encode_command(Cmd.ENABLE, 0), internal=True)
                 self._send(self._close_packet(), internal=True)
+            except TransportClosed:
+                log.info("closing %s: the link is already closed", self.transport.url)
             except (TransportError, PioneerError) as exc:
                 log.warning("closing %s: %s", self.transport.url, exc)
         self.connected = False
@@ -946,6 +953,9 @@ class Pioneer:
                                      f"({off:+.1f} {unit} to go)")
 
     def _stop_if_possible(self) -> None:
-        if self.connected and not self.link_lost:
-            self._stop_motion()
+        if self.connected:
+            try:
+                self._stop_motion()
+            except TransportError as exc:
+                log.warning("could not send stop to %s: %s", self.transport.url, exc)
 

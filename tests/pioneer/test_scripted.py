@@ -218,7 +218,7 @@ def test_link_loss_warns_after_two_missed_sips_then_raises(caplog: pytest.LogCap
         wait_until(lambda: robot.link_warnings == 1)
         assert not robot.link_lost
         clock.advance(8.0)
-        wait_until(lambda: robot.link_lost)
+        wait_until(lambda: robot.link_lost and bool(events))
     assert "2 cycles missed" in caplog.text
     assert len(events) == 1 and isinstance(events[0], LinkLost)
     with pytest.raises(LinkLost, match="call reconnect"):
