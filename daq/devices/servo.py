@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -265,6 +266,7 @@ class ServoController:
         self._write_lock = threading.Lock()
         self._reader_error: BaseException | None = None
         self._connected = False
+        self._last_heartbeat_real = 0.0
 
     @classmethod
     def open(cls, url: str, **kwargs: Any) -> ServoController:
@@ -441,6 +443,7 @@ class ServoController:
         st.rx_overflows = (msg.custom_mode >> 16) & 0xFF
         st.heartbeats += 1
         st.last_heartbeat_s = self.clock.now()
+        self._last_heartbeat_real = time.monotonic()
         if self._was_enabled and not st.output_enabled:
             self._note_reset(f"node reports STANDBY (output off) after ACTIVE; reset cause "
                              f"MCUSR=0x{st.reset_cause:02x}")
@@ -479,7 +482,9 @@ class ServoController:
         if self._reader_error is not None:
             raise LinkLost(f"{self.transport.url}: link failed: {self._reader_error}")
         last = self.status.last_heartbeat_s
-        if last is None or self.clock.now() - last > self.link_timeout_s:
+        real_silence_s = time.monotonic() - self._last_heartbeat_real
+        if last is None or (self.clock.now() - last > self.link_timeout_s
+                            and real_silence_s > min(self.link_timeout_s, 1.0)):
             raise LinkLost(
                 f"{self.transport.url}: no HEARTBEAT from the servo node for more than "
                 f"{self.link_timeout_s:g} s: check cable and power")
@@ -492,15 +497,23 @@ class ServoController:
         self._send(self._mav.command_long_encode(self.node_sysid, self.node_compid, SET_SERVO,
                                                  confirmation, 1, float(pulse_us), 0, 0, 0, 0, 0))
 
-    def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Wait (clock seconds) until `predicate()` holds on the received state; False on timeout."""
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float, *,
+                   min_real_s: float = 0.0) -> bool:
+        """Wait until `predicate()` holds on the received state; False on timeout.
+
+        `timeout_s` is clock time; with a sped-up clock, `min_real_s` keeps a floor of real
+        seconds, since bytes on a pipe take real time whatever the clock says.
+        """
         deadline = self.clock.now() + timeout_s
+        real_deadline = time.monotonic() + min_real_s
         with self._cond:
             while not predicate():
                 remaining = deadline - self.clock.now()
-                if remaining <= 0 or self._reader_error is not None:
+                real_remaining = real_deadline - time.monotonic()
+                if (remaining <= 0 and real_remaining <= 0) or self._reader_error is not None:
                     return predicate()
-                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+                wait_real = max(remaining / self.clock.time_scale, real_remaining)
+                self._cond.wait(min(max(wait_real, 0.001), 0.05))
         return True
 
     def set_pulse_us(self, pulse_us: float, *, wait: bool = True) -> int:
@@ -517,7 +530,7 @@ class ServoController:
                 sor_before = self._sor_seq
             self._send_set_servo(pulse_us, confirmation)
             if self.wait_until(lambda: any(a.command == SET_SERVO for _, a in self._acks),
-                          self.ack_timeout_s):
+                               self.ack_timeout_s, min_real_s=self.ack_timeout_s):
                 with self._cond:
                     ack = next(a for _, a in self._acks if a.command == SET_SERVO)
                 break
@@ -550,7 +563,7 @@ class ServoController:
         timeout_s = 1.5 * delta / (50.0 * slew) + self.move_margin_s
         seen_from = self._sor_seq if after_output is None else after_output
         ok = self.wait_until(lambda: self._sor_seq > seen_from and self.status.output_us == target_us,
-                        timeout_s)
+                             timeout_s, min_real_s=self.move_margin_s)
         if not ok:
             self.check_link()
             raise ServoTimeout(
