@@ -94,10 +94,12 @@ def _summary(result: AnalysisResult) -> str:
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--floor-plan", "floor_plan_path", type=click.Path(exists=True, path_type=Path),
               help="Floor-plan YAML to draw under the power map.")
+@click.option("--figure-groups", type=int, default=6, show_default=True,
+              help="Draw figures for this many groups (the pooled data always).")
 def analyze(
     input_path: Path, json_out: Path | None, report_out: Path | None, by: tuple[str, ...],
     windows: tuple[float, ...], d_min_m: float, censoring: str, sensitivity_dbm: float | None,
-    loss_model: str, n_boot: int, seed: int, floor_plan_path: Path | None,
+    loss_model: str, n_boot: int, seed: int, floor_plan_path: Path | None, figure_groups: int,
 ) -> None:
     """Fit path loss, shadowing, Xc, fading and antennas; write a JSON file and an HTML report.
 
@@ -132,7 +134,7 @@ def analyze(
         json_out = None
     else:
         click.echo(_summary(result), file=sys.stdout)
-    write_report(result, report_out, json_out, floor_plan=plan)
+    write_report(result, report_out, json_out, floor_plan=plan, figure_groups=figure_groups)
     for label, path in (("json", json_out), ("report", report_out)):
         if path is not None:
             click.echo(f"{label}: {path}", err=True)

@@ -220,17 +220,25 @@ def render_html(result: AnalysisResult, *, floor_plan: Any | None = None,
         name = ", ".join(f"{a}={b}" for a, b in g.label.items())
         figs = render_figures(g, floor_plan) if k < figure_groups else {}
         parts.append(_group_section(name, g, figs, lam))
+        if k >= figure_groups:
+            parts.append("<p class=note>Figures are drawn for the first "
+                         f"{figure_groups} groups only.</p>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
 def write_report(result: AnalysisResult, html_path: str | Path | None = None,
-                 json_path: str | Path | None = None, *, floor_plan: Any | None = None) -> None:
-    """Write the HTML report and/or the JSON file with every number (atomic rename)."""
+                 json_path: str | Path | None = None, *, floor_plan: Any | None = None,
+                 figure_groups: int = 6) -> None:
+    """Write the HTML report and/or the JSON file with every number (atomic rename).
+
+    Figures are drawn for the pooled data and the first `figure_groups` groups.
+    """
     if json_path is not None:
         _atomic_write(Path(json_path), json.dumps(result.to_dict(), indent=1, allow_nan=False))
     if html_path is not None:
-        _atomic_write(Path(html_path), render_html(result, floor_plan=floor_plan))
+        _atomic_write(Path(html_path), render_html(result, floor_plan=floor_plan,
+                                                   figure_groups=figure_groups))
 
 
 def _atomic_write(path: Path, text: str) -> None:

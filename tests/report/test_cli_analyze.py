@@ -29,15 +29,15 @@ def _run(args: list[str]) -> object:
 
 def test_csv_to_json_and_report(tmp_path: Path, survey_table: pd.DataFrame) -> None:
     csv = tmp_path / "t.csv"
-    survey_table.to_csv(csv, index=False)
+    survey_table.iloc[::2].to_csv(csv, index=False)
     result = _run([str(csv), "--json", str(tmp_path / "a.json"), "--report",
-                   str(tmp_path / "a.html"), "--by", "route", *FAST])
+                   str(tmp_path / "a.html"), "--by", "antenna", *FAST])
     assert result.exit_code == 0, result.output
-    assert "[pooled] β =" in result.output and "[route=r0]" in result.output
+    assert "[pooled] β =" in result.output and "[antenna=omni-dir]" in result.output
     doc = json.loads((tmp_path / "a.json").read_text())
     assert doc["path_loss"]["eta"] > 2.0
     assert doc["provenance"]["sha256"]
-    assert len(doc["groups"]) == 4
+    assert [g["group"]["antenna"] for g in doc["groups"]] == ["omni-dir", "omni-omni"]
     assert (tmp_path / "a.html").stat().st_size > 100_000
 
 

@@ -53,15 +53,17 @@ def test_a_figure_that_cannot_be_drawn_is_named(survey_table: pd.DataFrame) -> N
 
 
 def test_write_report_writes_json_and_html(tmp_path: Path, survey_table: pd.DataFrame) -> None:
-    result = analyze_table(survey_table, AnalysisConfig(n_boot=50, xc_boot=0, gof_boot=0,
-                                                        by=("antenna",)))
-    write_report(result, tmp_path / "out" / "r.html", tmp_path / "out" / "r.json")
+    result = analyze_table(survey_table.iloc[::3], AnalysisConfig(n_boot=50, xc_boot=0,
+                                                                  gof_boot=0, by=("route",)))
+    write_report(result, tmp_path / "out" / "r.html", tmp_path / "out" / "r.json",
+                 figure_groups=1)
     doc = json.loads((tmp_path / "out" / "r.json").read_text())
-    assert [g["group"] for g in doc["groups"]] == [{"antenna": "omni-dir"},
-                                                   {"antenna": "omni-omni"}]
+    assert [g["group"] for g in doc["groups"]] == [{"route": f"r{k}"} for k in range(4)]
     assert {a["antenna"] for a in doc["antennas"]} == {"omni-dir", "omni-omni"}
     html = (tmp_path / "out" / "r.html").read_text()
     assert html.startswith("<!DOCTYPE html>") and html.rstrip().endswith("</html>")
+    assert len(_images(html)) == 12  # pooled and the first group
+    assert "Figures are drawn for the first 1 groups only" in html
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
 
