@@ -283,6 +283,9 @@ class Pioneer:
         step = 0
         misses = 0
         restarts = 0
+        if self.transport.is_serial:  # ARIA flushes the input before syncing
+            while self.transport.read(4096, timeout_s=0):
+                pass
         self._send(encode_command(Cmd.SYNC0), internal=True)
         while True:
             got = self._next_packet(self.reply_timeout_s)
@@ -569,7 +572,8 @@ class Pioneer:
 
     def subscribe(self, packet_type: type, callback: Callback) -> Callable[[], None]:
         """Call `callback(packet, receive_time_s)` from the reader thread for each packet of
-        `packet_type` (or `LinkLost` for link-loss events); returns an unsubscribe function."""
+        `packet_type` (or `LinkLost` for link-loss events); returns an unsubscribe function.
+        Callbacks must return quickly and must not wait for packets themselves."""
         with self._sub_lock:
             self._subscribers.setdefault(packet_type, []).append(callback)
 
@@ -586,6 +590,9 @@ class Pioneer:
         """The next packet of `packet_type` received after this call (or, with `after_s`, the
         latest one received at or after that clock time, so a reply to a request sent at
         `after_s` is not missed); waits up to `timeout_s` clock seconds."""
+        if self._threads and threading.current_thread() is self._threads[0]:
+            raise PioneerError("wait_for() called from a subscriber callback: the reader thread "
+                               "cannot wait for the packets it delivers")
         deadline = self.clock.now() + timeout_s
         with self._cond:
             got = self._latest.get(packet_type)

@@ -386,3 +386,20 @@ def test_hostbaud_switch_happens_in_connect_when_autobaud_is_2() -> None:
     robot.connect()
     assert t.bauds == [38400]
     t.assert_done()
+
+
+def test_wait_for_inside_a_callback_is_refused() -> None:
+    robot, t, clock = connected([])
+    errors: list[BaseException] = []
+
+    def callback(_packet: object, _t_s: float) -> None:
+        try:
+            robot.wait_for(Sip)
+        except PioneerError as exc:
+            errors.append(exc)
+
+    robot.subscribe(Sip, callback)
+    t.push(trace_r2c(0x32))
+    wait_until(lambda: bool(errors))
+    assert "subscriber callback" in str(errors[0])
+    robot.close()
