@@ -389,7 +389,7 @@ def test_hostbaud_switch_happens_in_connect_when_autobaud_is_2() -> None:
 
 
 def test_wait_for_inside_a_callback_is_refused() -> None:
-    robot, t, clock = connected([])
+    robot, t, _clock = connected([])
     errors: list[BaseException] = []
 
     def callback(_packet: object, _t_s: float) -> None:
