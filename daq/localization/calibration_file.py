@@ -118,7 +118,7 @@ class OdometryCalibration:
 
     def stamped(self, procedure: str) -> OdometryCalibration:
         """A copy with today's UTC date and `procedure` appended to the procedure list."""
-        now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+        now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
         return dataclasses.replace(self, date=now, procedure=[*self.procedure, procedure])
 
 

@@ -12,10 +12,15 @@ from typing import Any
 
 from daq.clock import Clock
 from daq.localization.calibration_file import OdometryCalibration
-from daq.localization.fusion import MODE_CLIENT, MODE_FIRMWARE, FusionConfig, FusionFilter, mode_for_gyro_type
+from daq.localization.fusion import (
+    MODE_CLIENT,
+    MODE_FIRMWARE,
+    FusionConfig,
+    FusionFilter,
+    mode_for_gyro_type,
+)
 from daq.localization.odometry import Pose2D
 from daq.protocols.p2os import EncoderPacket, GyroPacket, Sip
-
 
 MIN_REAL_TIMEOUT_S = 2.0
 """A sped-up clock still waits at least this long in real seconds (a busy host stalls threads)."""
@@ -60,9 +65,11 @@ class RobotTracker:
         ]
         self._link_error: BaseException | None = None
         try:
-            from daq.devices.pioneer import LinkLost  # the driver's link-loss event, when it has one
+            from daq.devices.pioneer import (
+                LinkLost,  # the driver's link-loss event, when it has one
+            )
         except ImportError:  # pragma: no cover - a driver without link events
-            LinkLost = None  # noqa: N806
+            LinkLost = None
         if LinkLost is not None:
             self._unsubscribe.append(robot.subscribe(LinkLost, self._on_link_lost))
         robot.request_encoder_packets(True)

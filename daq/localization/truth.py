@@ -84,8 +84,8 @@ class SimTruth:
         self._unsubscribe()
         try:
             self.robot.request_sim_stat(0)
-        except Exception:  # the link may already be gone; nothing to stop then
-            pass
+        except (OSError, RuntimeError):  # the link may already be gone; nothing to stop then
+            return
 
     def _on_simstat(self, packet: SimStatPacket, _t_s: float) -> None:
         with self._cond:

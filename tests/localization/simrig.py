@@ -10,7 +10,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from daq.clock import RealClock
-from daq.sim.pioneer import GYRO_LSB_DEG_S, NOMINAL_TRACK_MM, PioneerErrors, PioneerModel, PioneerSimServer
+from daq.sim.pioneer import (
+    GYRO_LSB_DEG_S,
+    NOMINAL_TRACK_MM,
+    PioneerErrors,
+    PioneerModel,
+    PioneerSimServer,
+)
 
 TIME_SCALE = 25.0
 GYRO_SCALER = 1.626

@@ -12,9 +12,9 @@ import yaml
 from click.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).parent))
-from simrig import SPEC_ERRORS, TIME_SCALE, served_process, truth_of  # noqa: E402
+from simrig import SPEC_ERRORS, TIME_SCALE, served_process, truth_of
 
-from daq.cli import main  # noqa: E402
+from daq.cli import main
 
 
 def _invoke(args: list[str]) -> tuple[int, str]:
@@ -77,9 +77,9 @@ def test_every_subcommand_has_help(name: str) -> None:
 
 
 def test_straight_with_apply_writes_the_working_ticks_mm(tmp_path: Path) -> None:
-    from daq.sim.pioneer import PioneerErrors
-
     from simrig import served
+
+    from daq.sim.pioneer import PioneerErrors
 
     errors = PioneerErrors(left_wheel_scale=1.03, right_wheel_scale=1.03, gyro_noise_deg_s=0.5)
     with served(errors) as (server, url):
@@ -96,9 +96,8 @@ def test_straight_with_apply_writes_the_working_ticks_mm(tmp_path: Path) -> None
 
 
 def test_a_robot_without_gyro_is_told_to_enable_it(tmp_path: Path) -> None:
-    from daq.sim.pioneer import PioneerModel, PioneerSimServer
-
     from daq.clock import RealClock
+    from daq.sim.pioneer import PioneerModel, PioneerSimServer
 
     server = PioneerSimServer(PioneerModel(gyro=False, physics_dt_s=0.025), clock=RealClock(TIME_SCALE))
     host, port = server.serve_tcp("127.0.0.1", 0)

@@ -13,17 +13,17 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from simrig import SPEC_ERRORS, TIME_SCALE, Truth, served, truth_of  # noqa: E402
+from simrig import SPEC_ERRORS, TIME_SCALE, Truth, served, truth_of
 
-from daq.clock import RealClock  # noqa: E402
-from daq.devices.pioneer import Pioneer  # noqa: E402
-from daq.localization import procedures as proc  # noqa: E402
-from daq.localization.apply import apply_changes, controller_values, plan_changes  # noqa: E402
-from daq.localization.calibration_file import OdometryCalibration  # noqa: E402
-from daq.localization.odometry import Pose2D  # noqa: E402
-from daq.localization.truth import OperatorTruth, SimTruth  # noqa: E402
-from daq.protocols.p2os import Sip  # noqa: E402
-from daq.sim.pioneer import PioneerErrors, PioneerSimServer  # noqa: E402
+from daq.clock import RealClock
+from daq.devices.pioneer import Pioneer
+from daq.localization import procedures as proc
+from daq.localization.apply import apply_changes, controller_values, plan_changes
+from daq.localization.calibration_file import OdometryCalibration
+from daq.localization.odometry import Pose2D
+from daq.localization.truth import OperatorTruth, SimTruth
+from daq.protocols.p2os import Sip
+from daq.sim.pioneer import PioneerErrors, PioneerSimServer
 
 
 def calibrated(truth: Truth, ticks_mm: float = 138.0) -> OdometryCalibration:

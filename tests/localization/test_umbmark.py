@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
-from squaremodel import square_error, wheel_scales  # noqa: E402
+from squaremodel import square_error, wheel_scales
 
-from daq.localization.umbmark import (  # noqa: E402
+from daq.localization.umbmark import (
     SquareRun,
     UmbmarkError,
     apply_correction,
