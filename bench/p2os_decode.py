@@ -9,6 +9,7 @@ bench/results/p2os_decode.json. Run: .venv/bin/python bench/p2os_decode.py
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import platform
@@ -62,9 +63,12 @@ def synthetic_log(gyro_packets_per_sip: int = 1) -> tuple[bytes, int]:
     return bytes(out), packets
 
 
-def time_decode(log: bytes, chunk: int | None, framing_only: bool) -> tuple[float, int]:
+def time_decode(log: bytes, chunk: int | None, framing_only: bool,
+                gc_off: bool = False) -> tuple[float, int]:
     dec = FrameDecoder() if framing_only else ServerPacketDecoder()
     n = 0
+    if gc_off:
+        gc.disable()
     t0 = time.perf_counter()
     if chunk is None:
         n = len(dec.feed(log))
@@ -72,39 +76,43 @@ def time_decode(log: bytes, chunk: int | None, framing_only: bool) -> tuple[floa
         feed = dec.feed
         for i in range(0, len(log), chunk):
             n += len(feed(log[i:i + chunk]))
-    return time.perf_counter() - t0, n
+    dt = time.perf_counter() - t0
+    gc.enable()
+    return dt, n
 
 
 def main() -> None:
     rows = []
     for gyro_split, label in ((1, "GYROpac 4 readings/SIP"), (4, "GYROpac 1 reading, 40/s")):
         log, packets = synthetic_log(gyro_split)
-        for framing_only in (False, True):
-            for chunk in CHUNKS:
-                times = []
-                for _ in range(REPEATS):
-                    dt, n = time_decode(log, chunk, framing_only)
-                    if n != packets:
-                        sys.exit(f"decoded {n} packets, expected {packets}")
-                    times.append(dt)
-                med = statistics.median(times)
-                rows.append({
-                    "log": label,
-                    "stage": "framing" if framing_only else "framing+parse",
-                    "chunk_bytes": chunk if chunk is not None else len(log),
-                    "packets": packets,
-                    "log_bytes": len(log),
-                    "median_s": round(med, 4),
-                    "packets_per_s": round(packets / med),
-                    "mb_per_s": round(len(log) / med / 1e6, 2),
-                    "ratio_to_target": round(packets / med / TARGET_PACKETS_S, 2),
-                })
-    header = f"{'log':26} {'stage':14} {'chunk B':>9} {'packets':>8} {'median s':>9} " \
+        cases = [(False, c, False) for c in CHUNKS] + [(False, None, True)]
+        cases += [(True, c, False) for c in CHUNKS]
+        for framing_only, chunk, gc_off in cases:
+            times = []
+            for _ in range(REPEATS):
+                dt, n = time_decode(log, chunk, framing_only, gc_off)
+                if n != packets:
+                    sys.exit(f"decoded {n} packets, expected {packets}")
+                times.append(dt)
+            med = statistics.median(times)
+            rows.append({
+                "log": label,
+                "stage": ("framing" if framing_only else "framing+parse")
+                + (", gc off" if gc_off else ""),
+                "chunk_bytes": chunk if chunk is not None else len(log),
+                "packets": packets,
+                "log_bytes": len(log),
+                "median_s": round(med, 4),
+                "packets_per_s": round(packets / med),
+                "mb_per_s": round(len(log) / med / 1e6, 2),
+                "ratio_to_target": round(packets / med / TARGET_PACKETS_S, 2),
+            })
+    header = f"{'log':26} {'stage':22} {'chunk B':>9} {'packets':>8} {'median s':>9} " \
              f"{'packets/s':>10} {'MB/s':>6} {'x target':>8}"
     print(header)
     print("-" * len(header))
     for r in rows:
-        print(f"{r['log']:26} {r['stage']:14} {r['chunk_bytes']:>9} {r['packets']:>8} "
+        print(f"{r['log']:26} {r['stage']:22} {r['chunk_bytes']:>9} {r['packets']:>8} "
               f"{r['median_s']:>9.3f} {r['packets_per_s']:>10,} {r['mb_per_s']:>6} "
               f"{r['ratio_to_target']:>8}")
     result = {
@@ -118,6 +126,8 @@ def main() -> None:
         "min_packets_per_s_full_parse": min(
             r["packets_per_s"] for r in rows if r["stage"] == "framing+parse"),
     }
+    print("chunk = whole log: every decoded packet stays alive until the end, so CPython's cyclic "
+          "GC\nrescans them (the 'gc off' row); a live link feeds small chunks and keeps nothing.")
     out = Path(__file__).parent / "results" / "p2os_decode.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")

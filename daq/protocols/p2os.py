@@ -836,7 +836,7 @@ class FrameDecoder:
         self.inter_byte_timeout_s = inter_byte_timeout_s
         self.max_count = max_count
         self.stats = FrameStats()
-        self._buf = bytearray()
+        self._buf = b""
         self._last_rx_s: float | None = None
 
     @property
@@ -857,16 +857,13 @@ class FrameDecoder:
             ):
                 stats.timeouts += 1
                 stats.garbage_bytes += 1
-                del buf[:1]  # drop the stale 0xFA; the rest is rescanned
+                buf = buf[1:]  # drop the stale 0xFA; the rest is rescanned
             if data:
                 self._last_rx_s = now_s
-        if buf:
-            buf += data
-            work = bytes(buf)
-        else:
-            work = bytes(data)
+        work = buf + bytes(data) if buf else bytes(data)
         n = len(work)
         if n == 0:
+            self._buf = b""
             return []
         out: list[bytes] = []
         pos = 0
@@ -903,13 +900,14 @@ class FrameDecoder:
                 continue
             out.append(body)
             pos = end
-        self._buf = bytearray(work[pos:]) if pos < n else bytearray()
-        stats.frames += len(out)
+        self._buf = work[pos:] if pos < n else b""
+        if out:
+            stats.frames += len(out)
         return out
 
     def reset(self) -> None:
         """Forget any partial frame (counters are kept)."""
-        self._buf.clear()
+        self._buf = b""
         self._last_rx_s = None
 
 
