@@ -14,7 +14,7 @@ from daq.cli import main
 from daq.mapping.geometry import Rays, angle_set, coordinated_rays, occluded_column_map, random_pair_rays
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import nmse
-from daq.mapping.pathloss_removal import fit_pathloss, links_from_table
+from daq.mapping.pathloss_removal import links_from_table
 from daq.mapping.raymodel import ray_matrix
 from daq.mapping.reconstruct import load_map_result, prepare, reconstruct
 
@@ -157,3 +157,29 @@ def test_cli_study_writes_json_and_png(tmp_path: Path) -> None:
     assert "coordinated_vs_random" in listed.output
     bad = CliRunner().invoke(main, ["map", "study", "nope", "--out", str(tmp_path)])
     assert bad.exit_code != 0 and "unknown study" in bad.output
+
+
+def test_cli_laser_map_fixes_free_cells(column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path) -> None:
+    from daq.mapping.occupancy import OccupancyMap, write_map_yaml
+
+    grid, truth, table = column_case
+    fine = Grid(64, 64, 0.125, grid.origin_m)  # a finer laser grid, resampled conservatively
+    fine_truth = np.kron(truth > 0, np.ones((2, 2))) > 0
+    prob = np.where(fine_truth, 1.0, 0.0)
+    prob[24:40, 24:40] = np.nan  # the column's surroundings unknown to the laser
+    write_map_yaml(tmp_path / "laser.yaml", OccupancyMap(fine, prob))
+    table.to_csv(tmp_path / "sweep.csv", index=False)
+    out = tmp_path / "m.npz"
+    args = ["map", "reconstruct", str(tmp_path / "sweep.csv"), "--grid", "32", "32", "--cell-m", "0.25",
+            "--origin", "2", "1", "--laser-map", str(tmp_path / "laser.yaml"), "--out", str(out)]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    with np.load(out) as data:
+        alpha, binary = data["alpha"], data["binary"]
+    free = (truth == 0)
+    free[12:20, 12:20] = False
+    assert np.all(alpha[free] == 0.0) and np.all(binary[free] == 0)
+    occupied = truth > 0
+    occupied[12:20, 12:20] = False
+    assert np.all(binary[occupied] == 1)  # laser decisions are final
+    assert nmse(alpha, truth) < 0.05
