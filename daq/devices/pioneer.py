@@ -317,13 +317,14 @@ class Pioneer:
                 step = 0
                 self._send(encode_command(Cmd.SYNC0), internal=True)
                 continue
-            if not isinstance(pkt, SyncReply):
-                continue
-            if pkt.sync != step:
-                log.info("Syncing %d: got reply %d, restarting", step, pkt.sync)
+            if not isinstance(pkt, SyncReply) or pkt.sync != step:
+                got_what = (f"reply {pkt.sync}" if isinstance(pkt, SyncReply)
+                            else f"a {type(pkt).__name__}")
+                log.info("Syncing %d: got %s, restarting", step, got_what)
                 restarts += 1
                 if restarts > self.sync_attempts + 4:
-                    raise PioneerError(f"robot on {self._describe_link()} answers SYNC out of order")
+                    raise PioneerError(f"robot on {self._describe_link()} does not follow the SYNC "
+                                       f"handshake (last answer: {got_what})")
                 step = 0
                 self._send(encode_command(Cmd.SYNC0), internal=True)
                 continue

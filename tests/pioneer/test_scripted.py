@@ -403,3 +403,19 @@ def test_wait_for_inside_a_callback_is_refused() -> None:
     wait_until(lambda: bool(errors))
     assert "subscriber callback" in str(errors[0])
     robot.close()
+
+
+def test_a_peer_that_never_syncs_fails_instead_of_looping() -> None:
+    from daq.protocols.p2os import encode_encoder
+
+    clock = ManualClock()
+    noise = encode_encoder(1, 2)
+
+    class Chatty(ScriptedTransport):
+        def write(self, data: bytes) -> None:
+            super().write(data)
+            self.push(noise)  # answers everything with the wrong packet type
+
+    t = Chatty([], ignore=[SYNC0], idle_clock=clock)
+    with pytest.raises(PioneerError, match="does not follow the SYNC handshake"):
+        Pioneer(t, clock=clock).connect()
