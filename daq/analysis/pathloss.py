@@ -421,6 +421,45 @@ def fit_dual_slope(
     )
 
 
+def bootstrap_break_ci(
+    fit: DualSlopeFit,
+    distance_m: np.ndarray,
+    power_db: np.ndarray,
+    blocks: np.ndarray,
+    *,
+    d_min_m: float = 1.0,
+    n_boot: int = 200,
+    seed: int = 0,
+    n_grid: int = 40,
+    level: float = 0.95,
+) -> DualSlopeFit:
+    """Route-block bootstrap percentile CI of the break distance d_b (m) of a dual-slope fit."""
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    keep = _keep_mask(d, p, d_min_m)
+    d, p = d[keep], p[keep]
+    b = _compact(np.asarray(blocks, dtype=np.int64)[keep])
+    n_blocks = int(b.max()) + 1 if b.size else 0
+    if n_blocks < 5:
+        return fit
+    order = np.argsort(b, kind="stable")
+    starts = np.searchsorted(b[order], np.arange(n_blocks + 1))
+    rng = np.random.default_rng(seed)
+    breaks = []
+    for _ in range(n_boot):
+        chosen = rng.integers(0, n_blocks, n_blocks)
+        idx = np.concatenate([order[starts[k]:starts[k + 1]] for k in chosen])
+        try:
+            breaks.append(fit_dual_slope(d[idx], p[idx], d_min_m=0.0, n_grid=n_grid).break_m)
+        except AnalysisError:
+            continue
+    if len(breaks) < n_boot // 2:
+        return fit
+    alpha = 100 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(breaks, [alpha, 100 - alpha])
+    return replace(fit, break_ci_m=(float(lo), float(hi)))
+
+
 def route_blocks(route_codes: np.ndarray, route_s_m: np.ndarray, block_m: float) -> np.ndarray:
     """Block index per sample: contiguous stretches of `block_m` metres along each route."""
     if block_m <= 0:

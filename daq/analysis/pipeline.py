@@ -25,6 +25,7 @@ from daq.analysis.local_mean import LocalMean, local_mean
 from daq.analysis.pathloss import (
     DualSlopeFit,
     PathLossFit,
+    bootstrap_break_ci,
     bootstrap_path_loss,
     fit_dual_slope,
     fit_path_loss,
@@ -434,6 +435,10 @@ def analyze_group(
         ]
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
+    if dual is not None and dual.selected and config.n_boot > 0:
+        dual = _attempt(errors, "dual_slope.ci", lambda: bootstrap_break_ci(
+            dual, d, p, blocks, d_min_m=config.d_min_m, n_boot=min(config.n_boot, 200),
+            seed=config.seed)) or dual
     if pl is not None and config.n_boot > 0:
         pl = _attempt(errors, "path_loss.ci", lambda: _path_loss_ci(pl, frame, blocks, block_m,
                                                                       config, devices)) or pl

@@ -9,6 +9,7 @@ import pytest
 
 from daq.analysis.errors import AnalysisError
 from daq.analysis.pathloss import (
+    bootstrap_break_ci,
     bootstrap_path_loss,
     fit_dual_slope,
     fit_path_loss,
@@ -92,6 +93,17 @@ def test_dual_slope_recovers_break_and_slopes() -> None:
     assert fit.break_m == pytest.approx(13.0, rel=0.2)
     assert fit.eta1 == pytest.approx(2.0, abs=0.2)
     assert fit.eta2 == pytest.approx(4.0, abs=0.2)
+
+
+def test_break_distance_bootstrap_ci_brackets_the_truth() -> None:
+    d, p = _dual(12)
+    order = np.argsort(np.random.default_rng(0).random(d.size))
+    blocks = np.empty(d.size, np.int64)
+    blocks[order] = np.arange(d.size) // 40  # 50 blocks of 40 independent samples
+    fit = bootstrap_break_ci(fit_dual_slope(d, p), d, p, blocks, n_boot=100)
+    assert fit.break_ci_m is not None
+    lo, hi = fit.break_ci_m
+    assert lo < 13.0 < hi and lo < fit.break_m < hi and hi / lo < 2.0
 
 
 def test_bic_selects_the_right_model_in_95_of_100_seeds() -> None:
