@@ -38,7 +38,9 @@ def sim_servo(firmware: Path | None, model: bool, use_pty: bool, tcp_port: int |
         click.echo(path)
         sys.stdout.flush()
         try:
-            stop.wait()
+            while not stop.wait(0.5):
+                if not bridge.alive:
+                    raise click.ClickException("the simavr harness exited; see its stderr")
         finally:
             bridge.close()
         return

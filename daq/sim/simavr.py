@@ -217,6 +217,13 @@ class SimavrBridge:
             self._cwd.cleanup()
             self._cwd = None
 
+    @property
+    def alive(self) -> bool:
+        """True while the harness process runs."""
+        with self._lock:
+            proc = self._proc
+        return proc is not None and proc.poll() is None
+
     def restart(self) -> None:
         """Reset the node: stop the harness and start a fresh one behind the same pty."""
         self._kill()

@@ -52,7 +52,9 @@ def test_driver_against_the_firmware(bridge: SimavrBridge) -> None:
         node.resume_heartbeat()
         assert node.wait_until(lambda: node.status.system_status == common.MAV_STATE_ACTIVE, 2.5)
 
+        assert bridge.alive
         bridge.restart()  # node reset, as DTR does on a real port open
+        assert bridge.alive
         assert node.wait_until(lambda: bool(node.resets), 5.0)
         assert node.wait_until(lambda: node.status.output_enabled and node.status.output_us == 1800, 5.0)
     finally:
