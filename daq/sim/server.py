@@ -24,6 +24,7 @@ __all__ = ["ByteModel", "ByteModelServer", "ServerError"]
 
 _IDLE_POLL_S = 0.02  # real seconds between checks when nothing is due (no client, pty closed)
 _MAX_WAIT_S = 0.05  # longest real-time select wait, so stop() is honoured promptly
+_MAX_TX_BACKLOG = 64 * 1024  # bytes queued for a client that does not read; beyond: dropped
 
 
 class ServerError(RuntimeError):
@@ -89,6 +90,8 @@ class ByteModelServer:
         self._client: socket.socket | None = None
         self._master: int | None = None
         self._pty_listener = False
+        self._tx = bytearray()
+        self.bytes_dropped = 0  # output lost because the client did not read (overrun)
 
     # ------------------------------------------------------------------ public
 
@@ -215,18 +218,26 @@ class ByteModelServer:
                 except (BlockingIOError, InterruptedError):
                     continue
                 client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                client.setblocking(True)
+                client.setblocking(False)
                 self._client = client
+                self._tx.clear()
                 self.clients_served += 1
                 with self.lock:
                     out = self.model.on_connect(self._now(), persistent_link=False)
                 self._send_tcp(out)
                 continue
-            readable, _, _ = select.select([self._client], [], [], self._wait_s())
+            wlist = [self._client] if self._tx else []
+            readable, writable, _ = select.select([self._client], wlist, [], self._wait_s())
+            if writable:
+                self._flush_tcp()
+                if self._client is None:
+                    continue
             if readable:
                 try:
                     data = self._client.recv(4096)
-                except (ConnectionResetError, OSError):
+                except BlockingIOError:
+                    continue
+                except OSError:
                     data = b""
                 if not data:
                     self._drop_tcp_client()
@@ -241,12 +252,28 @@ class ByteModelServer:
                 self._drop_tcp_client()
 
     def _send_tcp(self, frames: list[bytes]) -> None:
+        """Queue frames and send what the socket takes now; never block on a slow client."""
         if not frames or self._client is None:
             return
+        for f in frames:
+            self._tx += f
+        if len(self._tx) > _MAX_TX_BACKLOG:  # the client stopped reading: lose the oldest
+            excess = len(self._tx) - _MAX_TX_BACKLOG
+            del self._tx[:excess]
+            self.bytes_dropped += excess
+        self._flush_tcp()
+
+    def _flush_tcp(self) -> None:
+        if self._client is None or not self._tx:
+            return
         try:
-            self._client.sendall(b"".join(frames))
+            sent = self._client.send(self._tx)
+        except BlockingIOError:
+            return
         except OSError:
             self._drop_tcp_client()
+            return
+        del self._tx[:sent]
 
     def _drop_tcp_client(self) -> None:
         if self._client is None:
@@ -256,6 +283,7 @@ class ByteModelServer:
         except OSError:
             pass
         self._client = None
+        self._tx.clear()
         with self.lock:
             self.model.on_disconnect(self._now(), persistent_link=False)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import statistics
 import time
 from itertools import pairwise
@@ -256,3 +257,19 @@ def test_link_faults(serve) -> None:
     assert _vel(sips(c.received)[-1]) == pytest.approx(300, abs=1)
     with pytest.raises(AttributeError, match="unknown link fault"):
         s.server.set_faults(silence=True)
+
+
+def test_client_that_stops_reading_does_not_stall_the_robot(serve) -> None:
+    scale = 100.0
+    s: Served = serve(time_scale=scale)
+    c = s.client()
+    if c.sock is not None:
+        c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    handshake(c)
+    t0 = s.server.snapshot()["time_s"]
+    time.sleep(3.0)  # 300 s simulated: ~270 kB of SIPs, more than the link buffers hold
+    t1 = s.server.snapshot()["time_s"]
+    assert t1 - t0 > 200
+    got = sips(c.pump(1.0))
+    assert len(got) > 10  # stale, then fresh: the stream goes on
+    assert s.server.error is None
