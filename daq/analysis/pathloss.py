@@ -433,7 +433,11 @@ def bootstrap_break_ci(
     n_grid: int = 40,
     level: float = 0.95,
 ) -> DualSlopeFit:
-    """Route-block bootstrap percentile CI of the break distance d_b (m) of a dual-slope fit."""
+    """Route-block bootstrap percentile CI of the break distance d_b (m) of a dual-slope fit.
+
+    Per (block, candidate break) sufficient statistics make each resample a batch of 3×3
+    solves; the grid spans the 10–90 % distance range of the data.
+    """
     d = np.asarray(distance_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
     keep = _keep_mask(d, p, d_min_m)
@@ -442,21 +446,42 @@ def bootstrap_break_ci(
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
         return fit
-    order = np.argsort(b, kind="stable")
-    starts = np.searchsorted(b[order], np.arange(n_blocks + 1))
+    lg = np.log10(d)
+    grid = np.geomspace(*np.percentile(d, [10, 90]), n_grid)
+    u = -10.0 * lg
+    base = [np.bincount(b, minlength=n_blocks).astype(float), np.bincount(b, u, n_blocks),
+            np.bincount(b, p, n_blocks), np.bincount(b, u * u, n_blocks),
+            np.bincount(b, u * p, n_blocks), np.bincount(b, p * p, n_blocks)]
+    per_break = []
+    for break_m in grid:
+        h = -10.0 * np.maximum(0.0, lg - math.log10(break_m))
+        per_break.append([np.bincount(b, h, n_blocks), np.bincount(b, h * h, n_blocks),
+                          np.bincount(b, h * u, n_blocks), np.bincount(b, h * p, n_blocks)])
+    stats_b = np.stack(base, axis=1)  # (blocks, 6)
+    stats_h = np.asarray(per_break).transpose(2, 0, 1)  # (blocks, grid, 4)
     rng = np.random.default_rng(seed)
-    breaks = []
-    for _ in range(n_boot):
-        chosen = rng.integers(0, n_blocks, n_blocks)
-        idx = np.concatenate([order[starts[k]:starts[k + 1]] for k in chosen])
-        try:
-            breaks.append(fit_dual_slope(d[idx], p[idx], d_min_m=0.0, n_grid=n_grid).break_m)
-        except AnalysisError:
-            continue
-    if len(breaks) < n_boot // 2:
-        return fit
+    counts = np.zeros((n_boot, n_blocks))
+    draws = rng.integers(0, n_blocks, size=(n_boot, n_blocks))
+    np.add.at(counts, (np.repeat(np.arange(n_boot), n_blocks), draws.ravel()), 1.0)
+    n_, su, sy, suu, suy, syy = (counts @ stats_b).T  # (boot,)
+    sh, shh, shu, shy = np.moveaxis(np.einsum("rb,bgk->rgk", counts, stats_h), 2, 0)
+    g = grid.size
+    xtx = np.empty((n_boot, g, 3, 3))
+    xtx[..., 0, 0] = n_[:, None]
+    xtx[..., 0, 1] = xtx[..., 1, 0] = su[:, None]
+    xtx[..., 0, 2] = xtx[..., 2, 0] = sh
+    xtx[..., 1, 1] = suu[:, None]
+    xtx[..., 1, 2] = xtx[..., 2, 1] = shu
+    xtx[..., 2, 2] = shh
+    xty = np.stack([np.broadcast_to(sy[:, None], sh.shape), np.broadcast_to(suy[:, None],
+                                                                              sh.shape), shy],
+                   axis=-1)
+    xtx = xtx + 1e-9 * np.eye(3)  # no hinge samples beyond a break: keep the system solvable
+    coef = np.linalg.solve(xtx, xty[..., None])[..., 0]
+    rss = syy[:, None] - np.einsum("rgk,rgk->rg", coef, xty)
+    best = grid[np.argmin(rss, axis=1)]
     alpha = 100 * (1.0 - level) / 2.0
-    lo, hi = np.percentile(breaks, [alpha, 100 - alpha])
+    lo, hi = np.percentile(best, [alpha, 100 - alpha])
     return replace(fit, break_ci_m=(float(lo), float(hi)))
 
 

@@ -435,7 +435,7 @@ def analyze_group(
         ]
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
-    if dual is not None and dual.selected and config.n_boot > 0:
+    if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
         dual = _attempt(errors, "dual_slope.ci", lambda: bootstrap_break_ci(
             dual, d, p, blocks, d_min_m=config.d_min_m, n_boot=min(config.n_boot, 200),
             seed=config.seed)) or dual
