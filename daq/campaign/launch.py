@@ -12,7 +12,7 @@ from daq.campaign.robot import Robot
 from daq.campaign.robots import LocalRobot
 from daq.campaign.runner import RunEngine, RunResult
 from daq.campaign.simulate import WorldProcess
-from daq.campaign.spec import CampaignSpec, SpecError, load_campaign, parse_campaign
+from daq.campaign.spec import CampaignSpec, load_campaign, parse_campaign
 from daq.clock import RealClock
 from daq.store.export import run_chain
 
@@ -23,7 +23,10 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
     for name, robot in spec.robots.items():
         device = (urls or {}).get(name, {})
         if urls is None and robot.base_url is None:
-            raise SpecError(f"{spec.source}: robots.{name}.base.url is needed to run without --sim")
+            raise spec.error(("robots", name), "base.url is needed to run without --sim")
+        if urls is None and robot.role == "rx" and robot.rssi_url is None:
+            raise spec.error(("robots", name), "the rx robot needs rssi: {source, url} to run "
+                             "without --sim")
         pose = start_poses.get(name)
         # Reply timeouts are clock seconds; on sped-up simulators keep them >= ~40 ms of real
         # time, or scheduling hiccups of a loaded machine read as lost replies.

@@ -345,7 +345,7 @@ class LocalRobot(Robot):
     def _require_base(self) -> Any:
         if self.base is None:
             raise RobotError(f"robot {self.name}: not connected")
-        if getattr(self.base, "link_lost", False):
+        if getattr(self.base, "link_lost", False) or not getattr(self.base, "connected", True):
             raise RobotLinkLost(f"robot {self.name}: link to the base at {self.base_url} lost")
         return self.base
 
@@ -373,7 +373,7 @@ class LocalRobot(Robot):
         base = self.base
         if base is None:
             return RobotHealth(None, False, False, "not connected")
-        if getattr(base, "link_lost", False):
+        if getattr(base, "link_lost", False) or not getattr(base, "connected", True):
             return RobotHealth(None, False, False, f"base {self.base_url} silent")
         latest = base.latest_sip
         stop_button = bool(latest is not None and getattr(latest, "stop_button", False))
@@ -386,12 +386,33 @@ class LocalRobot(Robot):
         base = self.base
         if base is None:
             return False
-        if getattr(base, "link_lost", False):
+        if getattr(base, "link_lost", False) or not getattr(base, "connected", True):
             try:
                 base.reconnect()
-            except Exception:
+            except Exception as exc:
+                log.warning("%s: reconnecting to %s failed: %s", self.name, self.base_url, exc)
+                return False
+            log.info("%s: reconnected to %s", self.name, self.base_url)
+            try:
+                self._restart_tracker()
+            except Exception as exc:
+                log.warning("%s: odometry after reconnecting: %s", self.name, exc)
                 return False
         return self.health().link_ok
+
+    def _restart_tracker(self) -> None:
+        """New odometry streams after a reconnect, continuing from the last campaign-frame pose."""
+        last = self.pose() if self.tracker is not None else None
+        if self.tracker is not None:
+            self.tracker.close()
+        for unsubscribe in self._unsubscribe:
+            unsubscribe()
+        self.tracker = self._start_tracker()
+        p = self.tracker.pose()
+        self._origin = (p.x_mm, p.y_mm, p.th_deg)
+        if last is not None:
+            self.start_xy_m = last.xy_m
+            self.start_heading_deg = last.heading_deg
 
     # ---- motion ----------------------------------------------------------------------------
     def _command(self, velocity_m_s: float, rot_velocity_deg_s: float) -> None:

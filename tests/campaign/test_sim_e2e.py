@@ -35,7 +35,8 @@ floor_plan:
   walls: [{points: [[4, 0], [4, 3]], thickness_m: 0.15, attenuation_db_per_m: 40}]
 transmitter: {id: ap, position_m: [1, 1], antenna: {height_m: 1.5}}
 robots:
-  rx1: {role: rx, base: {url: "socket://127.0.0.1:1"}, start_pose: {x_m: 1.5, y_m: 2}}
+  rx1: {role: rx, base: {url: "socket://127.0.0.1:1"}, rssi: {source: serial, url: /dev/null-rssi},
+        start_pose: {x_m: 1.5, y_m: 2}}
 measurement: {mode: continuous, spacing_wavelengths: 0.25, sample_rate_hz: 20}
 suspenders: {link_timeout_s: 2.0, max_suspend_s: 3.0}
 sim: {seed: 5, channel: {beta_dbm: -40, eta: 3.0, shadowing: {sigma_db: 2.0, xc_m: 2.0}, fading: {nakagami_m: 3.0}}}
@@ -176,9 +177,13 @@ def test_ctrl_c_pauses_at_checkpoint_then_resume(tmp_path: Path) -> None:
     journal = read_journal(report["run_dir"])
     assert journal.complete and journal.stop["exit_status"] == "abort"
     assert 1 <= len(journal.done_step_ids()) < 4
-    resumed = resume_campaign(report["run_dir"], progress=False, handle_signals=False)
-    assert resumed.exit_status == "success"
-    assert resumed.steps_done + resumed.steps_skipped == 4
+    again = _cli("campaign", "resume", report["run_dir"], "--no-progress")
+    out, err = again.communicate(timeout=120)
+    assert again.returncode == 0, err.decode()
+    resumed = json.loads(out.decode().strip().splitlines()[-1])
+    assert resumed["exit_status"] == "success"
+    assert resumed["steps_done"] + resumed["steps_skipped"] == 4
+    assert read_journal(resumed["run_dir"]).start["resumes"] == [journal.uid]
 
 
 def test_device_not_answering_moves_nothing(tmp_path: Path) -> None:
@@ -214,3 +219,12 @@ def test_devices_lost_mid_run_end_with_stop_document(tmp_path: Path) -> None:
     assert journal.complete and journal.stop["exit_status"] == "fail"
     states = [e["data"]["state"] for e in journal.events("suspender")]
     assert states[0] == "suspended" and states[-1] == "gave up"
+
+
+def test_real_run_needs_device_urls(tmp_path: Path) -> None:
+    from daq.campaign.spec import SpecError
+
+    campaign = write(tmp_path, "survey.yaml", SURVEY.replace(
+        ', rssi: {source: serial, url: /dev/null-rssi}', ''))
+    with pytest.raises(SpecError, match=r"survey\.yaml:\d+: robots\.rx1: the rx robot needs rssi"):
+        run_campaign(campaign, tmp_path / "runs", sim=False, progress=False, handle_signals=False)
