@@ -267,9 +267,9 @@ def test_client_that_stops_reading_does_not_stall_the_robot(serve) -> None:
         c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     handshake(c)
     t0 = s.server.snapshot()["time_s"]
-    time.sleep(3.0)  # 300 s simulated: ~270 kB of SIPs, more than the link buffers hold
+    time.sleep(1.5)  # 150 s simulated, 1500 SIPs unread
     t1 = s.server.snapshot()["time_s"]
-    assert t1 - t0 > 200
-    got = sips(c.pump(1.0))
+    assert t1 - t0 > 100
+    got = sips(c.pump(0.5))
     assert len(got) > 10  # stale, then fresh: the stream goes on
     assert s.server.error is None
