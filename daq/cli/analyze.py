@@ -91,7 +91,8 @@ def _summary(result: AnalysisResult) -> str:
               show_default=True, help="Whether lost packets count as below sensitivity.")
 @click.option("--n-boot", type=int, default=1000, show_default=True,
               help="Route-block bootstrap resamples for path-loss CIs.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of every bootstrap and random subset.")
 @click.option("--floor-plan", "floor_plan_path", type=click.Path(exists=True, path_type=Path),
               help="Floor-plan YAML to draw under the power map.")
 @click.option("--figure-groups", type=int, default=6, show_default=True,
@@ -113,11 +114,14 @@ def analyze(
         raise click.ClickException(str(exc)) from exc
     except Exception as exc:  # a journal that cannot be read: say which file and why
         raise click.ClickException(f"{input_path}: cannot read: {exc}") from exc
-    config = AnalysisConfig(
-        windows_lambda=tuple(windows) or AnalysisConfig.windows_lambda,
-        d_min_m=d_min_m, censoring=censoring, sensitivity_dbm=sensitivity_dbm,
-        loss_model=loss_model, n_boot=n_boot, seed=seed, by=tuple(by),
-    )
+    try:
+        config = AnalysisConfig(
+            windows_lambda=tuple(windows) or AnalysisConfig.windows_lambda,
+            d_min_m=d_min_m, censoring=censoring, sensitivity_dbm=sensitivity_dbm,
+            loss_model=loss_model, n_boot=n_boot, seed=seed, by=tuple(by),
+        )
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
     try:
         result = analyze_table(table, config, provenance=_provenance(input_path))
     except AnalysisError as exc:

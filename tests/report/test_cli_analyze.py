@@ -97,3 +97,12 @@ def test_bad_inputs_give_clear_errors(tmp_path: Path) -> None:
     odd.write_text("x")
     result = _run([str(odd)])
     assert result.exit_code != 0 and "unknown table format" in result.output
+
+
+def test_bad_options_and_columns_are_named(tmp_path: Path, survey_table: pd.DataFrame) -> None:
+    csv = tmp_path / "t.csv"
+    survey_table.iloc[:200].to_csv(csv, index=False)
+    result = _run([str(csv), "--window-lambda", "-1"])
+    assert result.exit_code != 0 and "windows_lambda must be positive" in result.output
+    result = _run([str(csv), "--by", "floor"])
+    assert result.exit_code != 0 and "no such column" in result.output
