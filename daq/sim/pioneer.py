@@ -264,8 +264,9 @@ class PioneerModel:
         self.rev_count = REV_COUNT_REF
         self.drift_factor = 0
         self._physical_ticks_mm = self.ticks_mm * self.errors.ticks_mm_scale
-        self.gyro_cw = 0
-        self.gyro_ccw = 0
+        flash = ConfigPacket()
+        self.gyro_cw = flash.gyro_cw  # firmware-gyro factors (#38/#39), FLASH defaults
+        self.gyro_ccw = flash.gyro_ccw
         self._reset_pose_state()
         self._reset_controller()
         self._conn = "idle"
@@ -333,6 +334,7 @@ class PioneerModel:
             name=self.name,
             sip_cycle_ms=round(SIP_CYCLE_S * 1000),
             front_sonar=1,
+            rear_sonar=1,
             rev_count=self.rev_count,
             watchdog_ms=round(WATCHDOG_S * 1000),
             rot_vel_max=round(self._rot_vel_max),
