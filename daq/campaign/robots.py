@@ -38,6 +38,7 @@ MAX_ROT_SPEED_DEG_S = 40.0
 ROT_GAIN_PER_S = 2.0  # rotational velocity per degree of heading error (deg/s per deg)
 DECEL_M_S2 = 0.2      # planned deceleration towards a target (the P3-AT brakes at 0.3)
 REVERSE_LIMIT_M = 1.5  # targets behind the robot closer than this are reached in reverse
+CONNECT_ATTEMPTS = 2  # a handshake cut short once (a busy link) is tried again
 MAX_SEQ_GAP = 100_000  # a larger jump in sensor sequence numbers is a restart, not losses
 
 
@@ -253,11 +254,16 @@ class LocalRobot(Robot):
         from daq.devices.pioneer import Pioneer, PioneerError
         from daq.transport import TransportError
 
-        try:
-            self.base = Pioneer.open(self.base_url, clock=self.clock, **self.pioneer_options)
-        except (PioneerError, TransportError, OSError) as exc:
-            raise DeviceNotResponding(
-                f"robot {self.name}: the base at {self.base_url} does not answer: {exc}") from exc
+        for attempt in range(CONNECT_ATTEMPTS):
+            try:
+                self.base = Pioneer.open(self.base_url, clock=self.clock, **self.pioneer_options)
+                break
+            except (PioneerError, TransportError, OSError) as exc:
+                if attempt + 1 == CONNECT_ATTEMPTS:
+                    raise DeviceNotResponding(f"robot {self.name}: the base at {self.base_url} "
+                                              f"does not answer: {exc}") from exc
+                log.warning("%s: connecting to %s: %s; trying again", self.name,
+                            self.base_url, exc)
         try:
             self.tracker = self._start_tracker()
         except Exception as exc:

@@ -606,7 +606,9 @@ class RunEngine:
     def _sample_row(self, sample: RssiSample, step: Step) -> dict[str, Any]:
         spec = self.spec
         rx = spec.rx_robot
-        rx_pose = self._pose_at(rx.name, sample.t_s)
+        # robots standing still are where they are now; moving ones where they were at t_s
+        at_rest = step.sampling == "stationary"
+        rx_pose = self._track(rx.name) if at_rest else self._pose_at(rx.name, sample.t_s)
         row: dict[str, Any] = {
             "rssi_dbm": sample.rssi_dbm if not math.isnan(sample.rssi_dbm) else None,
             "rx_x_m": rx_pose.x_m, "rx_y_m": rx_pose.y_m, "rx_heading_deg": rx_pose.heading_deg,
@@ -619,7 +621,8 @@ class RunEngine:
         }
         tx_robot = spec.tx_robot
         if tx_robot is not None:
-            tx_pose = self._pose_at(tx_robot.name, sample.t_s)
+            tx_pose = (self._track(tx_robot.name) if at_rest
+                       else self._pose_at(tx_robot.name, sample.t_s))
             row.update({"tx_x_m": tx_pose.x_m, "tx_y_m": tx_pose.y_m,
                         "tx_heading_deg": tx_pose.heading_deg,
                         "tx_z_m": tx_robot.antenna.height_m, "tx_id": tx_robot.name,
