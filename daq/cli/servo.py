@@ -12,18 +12,18 @@ from daq.devices.servo import CalibrationError, ServoCalibration, ServoControlle
 _URL = click.option("--url", required=True,
                     help="Node URL, e.g. /dev/serial/by-id/usb-...?baud=57600 or a pty path.")
 _CAL = click.option("--calibration", "calibration_path", default=None,
-                    help="calibration/<robot>.yaml with a servo: section (needed for degrees), or "
-                         "'nominal' for the simulation-only 0.080 °/µs table.")
+                    help="calibration/<robot>.yaml with a servo: section, or 'nominal' for the "
+                         "0.080 °/µs table; degrees without it use the nominal table and warn.")
 _TIMEOUT = click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
                         help="Seconds to wait for the node's first HEARTBEAT.")
 
 
-def _calibration(value: str | None) -> ServoCalibration | None:
-    if value is None:
+def _calibration(value: str | None, *, degrees: bool = False) -> ServoCalibration | None:
+    if value is None and not degrees:
         return None
-    if value == "nominal":
-        click.echo("warning: nominal 0.080 °/µs table: for simulation only, measure the real servo",
-                   err=True)
+    if value is None or value == "nominal":
+        click.echo("warning: nominal 0.080 °/µs table (no --calibration): good for simulation, "
+                   "measure the real servo (README, Antenna servo firmware)", err=True)
         return ServoCalibration.nominal()
     try:
         return ServoCalibration.load(Path(value))
@@ -31,8 +31,9 @@ def _calibration(value: str | None) -> ServoCalibration | None:
         raise click.ClickException(str(exc)) from exc
 
 
-def _open(url: str, calibration_path: str | None, timeout_s: float) -> ServoController:
-    calibration = _calibration(calibration_path)
+def _open(url: str, calibration_path: str | None, timeout_s: float, *,
+          degrees: bool = False) -> ServoController:
+    calibration = _calibration(calibration_path, degrees=degrees)
     from daq.transport import TransportError, open_transport
 
     if url.startswith(("/", "serial:")) and "baud=" not in url:
@@ -67,15 +68,13 @@ def info(url: str, calibration_path: str | None, timeout_s: float) -> None:
 @_TIMEOUT
 @click.option("--us", "pulse_us", type=float, default=None, help="Pulse width in µs.")
 @click.option("--deg", "angle_deg", type=float, default=None,
-              help="Antenna angle in degrees (needs --calibration).")
+              help="Antenna angle in degrees (through --calibration).")
 def set_cmd(url: str, calibration_path: str | None, timeout_s: float, pulse_us: float | None,
             angle_deg: float | None) -> None:
     """Move to a pulse or angle; prints the settled output pulse as JSON."""
     if (pulse_us is None) == (angle_deg is None):
         raise click.UsageError("give exactly one of --us or --deg")
-    if angle_deg is not None and calibration_path is None:
-        raise click.UsageError("--deg needs --calibration calibration/<robot>.yaml")
-    with _open(url, calibration_path, timeout_s) as node:
+    with _open(url, calibration_path, timeout_s, degrees=angle_deg is not None) as node:
         try:
             if angle_deg is not None:
                 settled = node.set_angle_deg(angle_deg)
@@ -101,9 +100,7 @@ def sweep(url: str, calibration_path: str | None, timeout_s: float, start: float
         raise click.UsageError("--step must be non-zero and go from --from towards --to")
     count = int(abs(stop - start) / abs(step) + 1e-9) + 1
     values = [start + i * step for i in range(count)]
-    if not in_us and calibration_path is None:
-        raise click.UsageError("degrees need --calibration calibration/<robot>.yaml (or --us)")
-    with _open(url, calibration_path, timeout_s) as node:
+    with _open(url, calibration_path, timeout_s, degrees=not in_us) as node:
         for value in values:
             try:
                 settled = node.set_pulse_us(value) if in_us else node.set_angle_deg(value)

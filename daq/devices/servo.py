@@ -2,7 +2,7 @@
 
 The node speaks a MAVLink 2 subset at 57 600 baud: HEARTBEAT (1 Hz), COMMAND_LONG
 `MAV_CMD_DO_SET_SERVO` (instance 1, pulse µs) answered by COMMAND_ACK, and SERVO_OUTPUT_RAW
-(5 Hz, the pulse actually output). Units on the wire are microseconds; degrees exist only here,
+(10 Hz, the pulse actually output). Units on the wire are microseconds; degrees exist only here,
 through a measured per-robot table (`ServoCalibration`, the `servo:` section of
 `calibration/<robot>.yaml`). The codec is pymavlink's generated `MAVLink` object, over any
 `daq.transport` byte pipe.

@@ -38,7 +38,7 @@ class ServoConfig:
     slew_us_per_frame: int = 20
     timeout_frames: int = 150
     hb_every: int = 50
-    sor_every: int = 10
+    sor_every: int = 5
 
 
 def _f32(value: float) -> float:

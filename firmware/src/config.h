@@ -35,12 +35,12 @@
 #define TIMEOUT_FRAMES 150
 #endif
 
-/* Frames between HEARTBEATs (50 = 1 Hz) and SERVO_OUTPUT_RAWs (10 = 5 Hz). */
+/* Frames between HEARTBEATs (50 = 1 Hz) and SERVO_OUTPUT_RAWs (5 = 10 Hz). */
 #ifndef HB_EVERY
 #define HB_EVERY 50
 #endif
 #ifndef SOR_EVERY
-#define SOR_EVERY 10
+#define SOR_EVERY 5
 #endif
 
 #ifndef UART_BAUD

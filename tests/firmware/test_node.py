@@ -198,22 +198,22 @@ def test_heartbeat_reports_reset_cause_and_overflows(node_lib: ctypes.CDLL) -> N
     assert (hb.custom_mode >> 16) & 0xFF == 0xFF  # saturated
 
 
-def test_servo_output_raw_every_10_frames_equals_the_logic_output(node: Node) -> None:
+def test_servo_output_raw_every_5_frames_equals_the_logic_output(node: Node) -> None:
     node.feed(set_servo(1500))
     node.take()
     outputs = [node.frame() for _ in range(5)]
     node.feed(set_servo(1800))
-    node.take()
+    node.take()  # the ACK and the report of frame 5
     outputs += [node.frame() for _ in range(45)]
     sors = [m for m in node.take() if m.get_type() == "SERVO_OUTPUT_RAW"]
-    assert [m.servo1_raw for m in sors] == [outputs[i] for i in range(9, 50, 10)]
-    assert [m.time_usec for m in sors] == [20_000 * (i + 1) for i in range(9, 50, 10)]
+    assert [m.servo1_raw for m in sors] == [outputs[i] for i in range(9, 50, 5)]
+    assert [m.time_usec for m in sors] == [20_000 * (i + 1) for i in range(9, 50, 5)]
     assert all(m.port == 0 and m.servo2_raw == 0 for m in sors)
     assert sors[-1].servo1_raw == 1800
 
 
 def test_servo_output_raw_is_zero_before_the_first_command(node: Node) -> None:
-    for _ in range(10):
+    for _ in range(5):
         node.frame()
     (sor,) = node.take()
     assert sor.get_type() == "SERVO_OUTPUT_RAW" and sor.servo1_raw == 0
@@ -224,7 +224,7 @@ def test_full_tx_ring_drops_whole_frames(node_lib: ctypes.CDLL) -> None:
     node.feed(set_servo(1500))
     for _ in range(50):
         node.frame()
-    assert node_lib.node_tx_dropped() == 1 + 5 + 1  # ACK, 5 SERVO_OUTPUT_RAW, 1 HEARTBEAT
+    assert node_lib.node_tx_dropped() == 1 + 10 + 1  # ACK, 10 SERVO_OUTPUT_RAW, 1 HEARTBEAT
 
 
 def test_own_echo_is_not_host_traffic(node: Node) -> None:

@@ -68,7 +68,7 @@ def test_pin_low_before_the_first_command_then_first_pulse_complete(run_1800: Ba
     assert all(abs(w - 1800.0) <= CYCLE_US for w in run_1800.widths_us())  # soft start: no ramp
 
 
-def test_ack_within_25_ms_then_heartbeat_1_s_and_output_0_2_s(run_1800: BatchResult) -> None:
+def test_ack_within_25_ms_then_heartbeat_1_s_and_output_0_1_s(run_1800: BatchResult) -> None:
     msgs = messages(run_1800)
     (end,) = run_1800.injection_ends_us
     (t_ack, ack), = of_type(msgs, "COMMAND_ACK")
@@ -81,9 +81,9 @@ def test_ack_within_25_ms_then_heartbeat_1_s_and_output_0_2_s(run_1800: BatchRes
     assert hb_times[1] - hb_times[0] == pytest.approx(1_000_000, abs=1000)
     sor = of_type(msgs, "SERVO_OUTPUT_RAW")
     gaps = [b[0] - a[0] for a, b in zip(sor, sor[1:])]
-    assert len(sor) >= 11 and all(abs(g - 200_000) <= 1000 for g in gaps)
+    assert len(sor) >= 21 and all(abs(g - 100_000) <= 1000 for g in gaps)
     same_length = [t for t, m in sor if m.servo1_raw == 1800]
-    assert all(abs(b - a - 200_000) <= 1 for a, b in zip(same_length, same_length[1:]))
+    assert all(abs(b - a - 100_000) <= 1 for a, b in zip(same_length, same_length[1:]))
     assert [m.servo1_raw for t, m in sor if t < end] == [0] * len([t for t, _ in sor if t < end])
     assert sor[-1][1].servo1_raw == 1800
     statuses = [m.system_status for _, m in of_type(msgs, "HEARTBEAT")]

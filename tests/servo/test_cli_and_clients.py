@@ -101,12 +101,23 @@ def test_servo_sweep_in_degrees(model_pty: str) -> None:
     assert [r["output_us"] for r in rows] == [1250, 1500, 1749]
 
 
+def test_servo_sweep_as_the_issue_writes_it_uses_the_nominal_table_and_says_so(model_pty: str) -> None:
+    result = CliRunner().invoke(main, ["servo", "sweep", "--url", model_pty, "--from", "-60",
+                                       "--to", "60", "--step", "10"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    assert "nominal" in result.stderr and "measure the real servo" in result.stderr
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [r["value"] for r in rows] == [float(v) for v in range(-60, 61, 10)]
+    assert [r["output_us"] for r in rows] == [750 + 125 * i for i in range(13)]
+
+
 def test_servo_cli_errors_are_clear(model_pty: str) -> None:
     runner = CliRunner()
     result = runner.invoke(main, ["servo", "set", "--url", model_pty, "--us", "3000"])
     assert result.exit_code == 1 and "denied 3000" in result.output
-    result = runner.invoke(main, ["servo", "set", "--url", model_pty, "--deg", "10"])
-    assert result.exit_code == 2 and "--calibration" in result.output
+    result = runner.invoke(main, ["servo", "set", "--url", model_pty, "--deg", "200",
+                                  "--calibration", str(EXAMPLE)])
+    assert result.exit_code == 1 and "200" in result.output
     result = runner.invoke(main, ["servo", "info", "--url", "/dev/nonexistent-servo", "--timeout",
                                   "0.2"])
     assert result.exit_code == 1 and "nonexistent-servo" in result.output
