@@ -123,7 +123,7 @@ def nakagami_m_profile_ci(
 
 
 def bias_corrected_m(m: float, n_eff: float) -> float:
-    """First-order small-sample correction m̂_bc = (n − 3)/n · m̂ + 2/(3n), n = effective samples."""
+    """First-order small-sample correction m̂_bc = (n − 3)/n · m̂ + 2/(3n), n effective samples."""
     if n_eff <= 3:
         return math.nan
     return (n_eff - 3.0) / n_eff * m + 2.0 / (3.0 * n_eff)

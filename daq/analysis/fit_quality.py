@@ -1,4 +1,4 @@
-"""Goodness-of-fit metrics shared by the shadowing and fading fits (definitions as printed in reports).
+"""Goodness-of-fit metrics of the shadowing and fading fits (definitions as printed in reports).
 
 - KS D = sup |F̂_n(x) − F(x)| on the sorted sample;
 - NMSE_pdf = Σ_b (f̂_b − f(x_b))² / Σ_b f̂_b², f̂_b a density histogram of 40 equal bins over
@@ -26,7 +26,9 @@ def ks_distance(x_sorted: np.ndarray, cdf_values: np.ndarray) -> float:
     return np.maximum(upper, lower)  # type: ignore[return-value]
 
 
-def nmse_pdf(x: np.ndarray, pdf: Callable[[np.ndarray], np.ndarray], bins: int = NMSE_BINS) -> float:
+def nmse_pdf(
+    x: np.ndarray, pdf: Callable[[np.ndarray], np.ndarray], bins: int = NMSE_BINS
+) -> float:
     """Normalised squared error of the model pdf against a density histogram (definition above)."""
     x = np.asarray(x, dtype=float)
     if x.size < 2 or np.ptp(x) == 0:

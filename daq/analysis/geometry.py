@@ -1,4 +1,4 @@
-"""Link geometry from a measurement table: wavelength (m), 3-D link distance (m), route distance (m)."""
+"""Link geometry of a measurement table: wavelength, 3-D link distance, route distance (m)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Local mean over small-scale fading: a window of W = w·λ metres along the route, in linear power."""
+"""Local mean over small-scale fading: a window of W = w·λ metres along the route, linear power."""
 
 from __future__ import annotations
 

@@ -380,7 +380,8 @@ def fit_dual_slope(
     lg_s, p_s = lg[order], p[order]
     tail = lambda v: np.concatenate([np.cumsum(v[::-1])[::-1], [0.0]])  # noqa: E731
     t1, tx, ty, txx, txy = (tail(v) for v in (np.ones(n), lg_s, p_s, lg_s * lg_s, lg_s * p_s))
-    sx, sy, sxx, sxy, syy = lg_s.sum(), p_s.sum(), (lg_s**2).sum(), (lg_s * p_s).sum(), (p_s**2).sum()
+    sx, sy, sxx = lg_s.sum(), p_s.sum(), (lg_s**2).sum()
+    sxy, syy = (lg_s * p_s).sum(), (p_s**2).sum()
     best: tuple[float, float, np.ndarray] | None = None
     for break_m in np.geomspace(lo, hi, n_grid):
         lb = math.log10(float(break_m))

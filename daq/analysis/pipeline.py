@@ -266,7 +266,9 @@ def prepare_table(
     if n_dup:
         warnings.append(f"{n_dup} duplicate rows dropped")
     if unsorted:
-        warnings.append(f"rows were not in time order ({unsorted} steps back in t_s): sorted by t_s")
+        warnings.append(
+            f"rows were not in time order ({unsorted} steps back in t_s): sorted by t_s"
+        )
     data["n_duplicates_dropped"] = n_dup
     data["n_bad_position_dropped"] = n_bad
     data["n_time_reversals"] = unsorted
@@ -410,7 +412,9 @@ def analyze_group(
         sh = shadow_by_w.get(config.xc_window_lambda)
         if sh is None:
             reason = errors.get(f"shadowing[{config.xc_window_lambda:g}λ]", "no shadowing fit")
-            raise AnalysisError(f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}")
+            raise AnalysisError(
+                f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}"
+            )
         gap = config.h_max_m or 3.0
         return fit_gudmundson(
             frame["rx_x_m"].to_numpy() + _separate_links(frame, gap),

@@ -1,4 +1,4 @@
-"""Shadowing: residual of the local mean about a path-loss line refitted on local means, σ_dB per window."""
+"""Shadowing: residual of the local mean about a path-loss line refitted on it, σ_dB per window."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from daq.analysis.pathloss import fit_path_loss
 
 @dataclass(frozen=True)
 class ShadowingFit:
-    """σ_W (dB) of local-mean residuals for one window, the refitted line and the normal-fit quality."""
+    """σ_W (dB) of the local-mean residuals of one window, the refitted line, the normal fit."""
 
     window_lambda: float
     window_m: float
@@ -110,7 +110,9 @@ def fit_shadowing(
         )
     n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
     if n_cens:
-        warnings.append(f"{n_cens} windows contain censored samples: their local mean is biased high")
+        warnings.append(
+            f"{n_cens} windows contain censored samples: their local mean is biased high"
+        )
     return ShadowingFit(
         window_lambda=local.window_lambda,
         window_m=local.window_m,

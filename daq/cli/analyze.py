@@ -57,8 +57,8 @@ def _summary(result: AnalysisResult) -> str:
         if pl is not None:
             ci = pl.ci.get("eta")
             ci_text = f" (95% CI {ci[0]:.2f}–{ci[1]:.2f})" if ci else ""
-            head += (f"β = {pl.beta_db:.2f} dBm, η = {pl.eta:.3f}{ci_text}, σ = {pl.sigma_db:.2f} dB,"
-                     f" n = {pl.n}")
+            head += (f"β = {pl.beta_db:.2f} dBm, η = {pl.eta:.3f}{ci_text}, "
+                     f"σ = {pl.sigma_db:.2f} dB, n = {pl.n}")
         shadows = ", ".join(f"σ_{s.window_lambda:g}λ = {s.sigma_db:.2f} dB" for s in g.shadowing)
         if shadows:
             head += f"; {shadows}"

@@ -40,7 +40,9 @@ def _num(value: object, digits: int = 3) -> str:
     if isinstance(value, float):
         if not math.isfinite(value):
             return "–"
-        return f"{value:.{digits}g}" if abs(value) < 1e-3 or abs(value) >= 1e5 else f"{value:.{digits}f}"
+        if abs(value) < 1e-3 or abs(value) >= 1e5:
+            return f"{value:.{digits}g}"
+        return f"{value:.{digits}f}"
     return _esc(value)
 
 
@@ -51,7 +53,9 @@ def _ci(ci: Sequence[float] | None, digits: int = 2) -> str:
 
 
 def _table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
-    head = "".join(f"<th{' class=l' if i == 0 else ''}>{_esc(h)}</th>" for i, h in enumerate(headers))
+    head = "".join(
+        f"<th{' class=l' if i == 0 else ''}>{_esc(h)}</th>" for i, h in enumerate(headers)
+    )
     body = []
     for row in rows:
         cells = []
@@ -68,7 +72,8 @@ def _path_loss_rows(groups: Sequence[tuple[str, GroupResult]]) -> list[list[obje
     for name, g in groups:
         pl = g.path_loss
         if pl is None:
-            rows.append([name, *["–"] * 10, f"<span class=err>{_esc(g.errors.get('path_loss'))}</span>"])
+            reason = _esc(g.errors.get("path_loss"))
+            rows.append([name, *["–"] * 10, f"<span class=err>{reason}</span>"])
             continue
         dual = g.dual_slope
         dual_text = (f"η1={dual.eta1:.2f}, η2={dual.eta2:.2f}, d_b={dual.break_m:.1f} m"
@@ -146,11 +151,11 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     ))
     if len(fits) > 40:
         out.append(f"<p class=note>{len(fits) - 40} more sections in the JSON file.</p>")
-    out.append(f"<p class=note>{_esc(NMSE_DEFINITION)}; {_esc(MSE_CDF_DEFINITION)}; KS D = sup|F̂−F|;"
-               " p_boot: parametric bootstrap of D with refitted parameters. m̂ CI: profile likelihood"
-               " of the gamma shape with n_eff samples. m̂_bc = (n−3)/n·m̂ + "
-               "2/(3n) with n = n_eff = min(n, section length/(λ/2)). RSSI quantisation to 1 dB "
-               "hardly matters and is not corrected.</p>")
+    out.append(f"<p class=note>{_esc(NMSE_DEFINITION)}; {_esc(MSE_CDF_DEFINITION)}; "
+               "KS D = sup|F̂−F|; p_boot: parametric bootstrap of D with refitted parameters. "
+               "m̂ CI: profile likelihood of the gamma shape with n_eff samples. "
+               "m̂_bc = (n−3)/n·m̂ + 2/(3n) with n = n_eff = min(n, section length/(λ/2)). "
+               "RSSI quantisation to 1 dB hardly matters and is not corrected.</p>")
     out.append("<h3>Antennas</h3>")
     out.append(_table(
         ["antenna", "n", "σ (dB)", "σ 95% CI", "β (dBm)", "η"],
@@ -165,13 +170,15 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
             f"<li class=warn>{_esc(w)}</li>" for w in dict.fromkeys(warnings)) + "</ul>")
     if g.errors:
         out.append("<h3>Fits that could not be made</h3><ul>" + "".join(
-            f"<li class=err><b>{_esc(k)}</b>: {_esc(v)}</li>" for k, v in g.errors.items()) + "</ul>")
+            f"<li class=err><b>{_esc(k)}</b>: {_esc(v)}</li>" for k, v in g.errors.items()
+        ) + "</ul>")
     for key, (title, _) in FIGURES.items():
         if key in figures:
             out.append(f"<figure><img alt='{_esc(title)}' src='data:image/png;base64,"
                        f"{figures[key]}'><figcaption>{_esc(title)}</figcaption></figure>")
         elif f"!{key}" in figures:
-            out.append(f"<p class=err>figure “{_esc(title)}” not drawn: {_esc(figures['!' + key])}</p>")
+            reason = _esc(figures["!" + key])
+            out.append(f"<p class=err>figure “{_esc(title)}” not drawn: {reason}</p>")
     return "\n".join(out)
 
 
