@@ -12,7 +12,6 @@ from typing import Any
 
 import click
 
-from daq.clock import RealClock
 from daq.localization import procedures as proc
 from daq.localization.apply import apply_changes, controller_values, plan_changes
 from daq.localization.calibration_file import (
@@ -59,13 +58,11 @@ def calibrate() -> None:
 def _session(url: str, robot_name: str, truth_kind: str, directory: str, time_scale: float,
              speed_mm_s: float, rot_speed_deg_s: float, *, say: Callable[[str], None], seed: int = 0,
              nominal: bool = False) -> Any:
-    from daq.devices.pioneer import Pioneer  # deferred: `daq calibrate --help` needs no driver
+    from daq.localization.link import open_robot  # deferred: `daq calibrate --help` needs no driver
 
     path = calibration_path(robot_name, directory)
-    clock = RealClock(time_scale)
     try:
-        # a sped-up simulator: keep the link timeout at ≥ 3 real seconds so a busy host is not a lost link
-        robot = Pioneer.open(url, clock=clock, link_timeout_s=max(8.0, 3.0 * time_scale))
+        robot = open_robot(url, time_scale)
     except Exception as exc:
         raise click.ClickException(f"cannot connect to {url}: {exc}") from exc
     session = None
@@ -74,7 +71,7 @@ def _session(url: str, robot_name: str, truth_kind: str, directory: str, time_sc
         ticks = getattr(robot.config, "ticks_mm", None) or None
         cal = OdometryCalibration(ticks_mm_basis=float(ticks or 138)) if nominal else load_or_default(path, ticks)
         if truth_kind == "sim":
-            truth = SimTruth(robot, clock)
+            truth = SimTruth(robot, robot.clock)
         else:
             truth = OperatorTruth(ask=lambda p: click.prompt(p, default="", show_default=False, prompt_suffix=""),
                                   say=say)
@@ -179,8 +176,9 @@ def _procedure_command(name: str, steps: list[str], help_text: str) -> click.Com
     @click.option("--apply", "apply", is_flag=True, help="Write TICKSMM/REVCOUNT/DRIFTFACTOR to the controller.")
     @click.option("--yes", is_flag=True, help="Do not ask before writing to the controller.")
     @click.option("--rest-s", type=float, default=30.0, show_default=True, help="Gyro bias rest, s.")
-    @click.option("--turn-rest-s", type=float, default=15.0, show_default=True,
-                  help="Rest before and after each turn direction (gyro bias), s.")
+    @click.option("--turn-rest-s", type=float, default=30.0, show_default=True,
+                  help="Rest before and after each turn direction (gyro bias; its error × turn time is "
+                       "the main gyro-scale error), s.")
     @click.option("--distance-mm", type=float, default=3000.0, show_default=True, help="Straight test length, mm.")
     @click.option("--runs", type=int, default=3, show_default=True, help="Straight runs each way.")
     @click.option("--turns", type=int, default=5, show_default=True, help="Full turns each way.")

@@ -260,7 +260,7 @@ def gyro_bias_quick(session: Session, rest_s: float) -> float:
 
 
 def rotation_test(
-    session: Session, turns: int = 5, rot_speed_deg_s: float | None = None, rest_s: float = 15.0,
+    session: Session, turns: int = 5, rot_speed_deg_s: float | None = None, rest_s: float = 30.0,
     update_wheelbase: bool = True, update_gyro: bool = True,
 ) -> RotationResult:
     """N full turns each way: b₁ = b·θ_odo/θ_true (spec §6) and k̂ = k·θ_true/θ_gyro (spec §8.2)."""

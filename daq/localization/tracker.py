@@ -31,6 +31,10 @@ def scaled_timeout_s(clock: Clock, timeout_s: float) -> float:
     return max(timeout_s, MIN_REAL_TIMEOUT_S * clock.time_scale)
 
 
+GYRO_PACKET_FULL = 80
+"""A GYROpac this long means the controller's buffer filled (the host fell behind): readings lost."""
+
+
 class TrackerTimeout(RuntimeError):
     """No odometry update arrived in time."""
 
@@ -64,6 +68,8 @@ class RobotTracker:
             robot.subscribe(Sip, self._on_sip),
         ]
         self._link_error: BaseException | None = None
+        self.gyro_overflows = 0
+        self.gyro_packet_sizes: dict[int, int] = {}
         try:
             from daq.devices.pioneer import (
                 LinkLost,  # the driver's link-loss event, when it has one
@@ -99,6 +105,9 @@ class RobotTracker:
     def _on_gyro(self, packet: GyroPacket, t_s: float) -> None:
         with self._cond:
             self.filter.on_gyro(packet.readings, t_s)
+            self.gyro_packet_sizes[len(packet.readings)] = self.gyro_packet_sizes.get(len(packet.readings), 0) + 1
+            if len(packet.readings) >= GYRO_PACKET_FULL:
+                self.gyro_overflows += 1
 
     def _on_sip(self, _packet: Sip, t_s: float) -> None:
         if self.mode != MODE_FIRMWARE:

@@ -29,9 +29,8 @@ def test_calibrate_all_then_check_passes_and_nominal_check_fails(tmp_path: Path)
     with served_process(SPEC_ERRORS) as url:
         common = ["--url", url, "--robot", "rx1", "--truth", "sim", "--dir", str(tmp_path),
                   "--time-scale", str(TIME_SCALE), "--json"]
-        code, out = _invoke(["calibrate", "all", *common, "--speed", "400", "--rot-speed", "45",
-                             "--runs", "1", "--square-runs", "2",
-                             "--rest-s", "20", "--turn-rest-s", "10"])
+        code, out = _invoke(["calibrate", "all", *common, "--runs", "1", "--square-runs", "2",
+                             "--rest-s", "20"])
         assert code == 0, out
         summary = json.loads(out[out.index("{"):])
         doc = yaml.safe_load(cal_file.read_text())
@@ -54,7 +53,7 @@ def test_calibrate_all_then_check_passes_and_nominal_check_fails(tmp_path: Path)
         code, out = _invoke(["calibrate", "check", *common, "--n", "20"])
         report = json.loads(out[out.index("{"):])
         assert code == 0 and report["passed"], (report["errors_mm"], report["heading_resets"], odo)
-        assert all(e < 25.0 for e in report["errors_mm"])
+        assert report["max_mm_per_m"] < 25.0  # every straight: < 2.5 cm per metre travelled
         assert report["heading_resets"] >= 1
 
         code, out = _invoke(["calibrate", "check", *common, "--n", "6", "--nominal"])

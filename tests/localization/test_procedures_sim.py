@@ -15,11 +15,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from simrig import SPEC_ERRORS, TIME_SCALE, Truth, served, truth_of
 
-from daq.clock import RealClock
 from daq.devices.pioneer import Pioneer
 from daq.localization import procedures as proc
 from daq.localization.apply import apply_changes, controller_values, plan_changes
 from daq.localization.calibration_file import OdometryCalibration
+from daq.localization.link import open_robot
 from daq.localization.odometry import Pose2D
 from daq.localization.truth import OperatorTruth, SimTruth
 from daq.protocols.p2os import Sip
@@ -38,7 +38,7 @@ def calibrated(truth: Truth, ticks_mm: float = 138.0) -> OdometryCalibration:
 def session_on(errors: PioneerErrors, calibration: OdometryCalibration | None = None, *, operator: OperatorTruth | None = None,
                time_scale: float = TIME_SCALE) -> Iterator[tuple[proc.Session, PioneerSimServer, Pioneer]]:
     with served(errors, time_scale=time_scale) as (server, url):
-        robot = Pioneer.open(url, clock=RealClock(time_scale), link_timeout_s=3.0 * time_scale)
+        robot = open_robot(url, time_scale)
         sim_truth = SimTruth(robot, robot.clock)
         truth = operator if operator is not None else sim_truth
         session = proc.Session.start(robot, truth, calibration or OdometryCalibration(), say=lambda _m: None)
@@ -61,7 +61,8 @@ def test_umbmark_from_the_geometric_track_is_refused() -> None:
 def test_controller_values_round_trip_through_the_simulated_firmware() -> None:
     errors = dataclasses.replace(SPEC_ERRORS, gyro_noise_deg_s=0.0, wheelbase_scale=0.95)
     truth = truth_of(errors)
-    with session_on(errors) as (s, _srv, robot):
+    # the driver's MOVE/DHEAD waits are in clock seconds: a gentler time scale for this one
+    with session_on(errors, time_scale=10.0) as (_s, _srv, robot):
         sim = SimTruth(robot, robot.clock)
 
         def firmware_errors() -> tuple[float, float]:
@@ -70,7 +71,7 @@ def test_controller_values_round_trip_through_the_simulated_firmware() -> None:
             p0 = robot.pose
             robot.drive_distance(2000.0)
             for _ in range(3):
-                robot.wait_for(Sip, timeout_s=2.0 * TIME_SCALE)
+                robot.wait_for(Sip, timeout_s=20.0)
             p1 = robot.pose
             true = sim.displacement("fw straight", Pose2D())
             odo = math.hypot(p1.x_mm - p0.x_mm, p1.y_mm - p0.y_mm)
@@ -80,7 +81,7 @@ def test_controller_values_round_trip_through_the_simulated_firmware() -> None:
             robot.rotate(180.0)
             robot.rotate(180.0)
             for _ in range(3):  # settled: read odometry and truth at rest
-                robot.wait_for(Sip, timeout_s=2.0 * TIME_SCALE)
+                robot.wait_for(Sip, timeout_s=20.0)
             turned = robot.heading_continuous_deg - h0
             rot_err = abs(sim.rotation_deg("fw turn", turned) / turned - 1.0)
             return dist_err, rot_err
@@ -146,7 +147,7 @@ def test_straight_test_with_an_operator_reading_the_tape() -> None:
     operator = OperatorTruth(ask, lambda _t: None)
     with served(errors) as (server, url):
         server_box.append(server)
-        robot = Pioneer.open(url, clock=RealClock(TIME_SCALE), link_timeout_s=3.0 * TIME_SCALE)
+        robot = open_robot(url, TIME_SCALE)
         s = proc.Session.start(robot, operator, OdometryCalibration(), say=lambda _m: None)
         try:
             result = proc.straight_test(s, 2000.0, runs_each_way=1)

@@ -11,10 +11,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from simrig import TIME_SCALE, served_process, truth_of
 
-from daq.clock import RealClock
-from daq.devices.pioneer import Pioneer
 from daq.localization import procedures as proc
 from daq.localization.calibration_file import OdometryCalibration
+from daq.localization.link import open_robot
 from daq.localization.truth import SimTruth
 from daq.sim.pioneer import PioneerErrors
 
@@ -36,13 +35,13 @@ def draw(seed: int) -> PioneerErrors:
 def calibrate_one(errors: PioneerErrors, seed: int) -> dict[str, float]:
     truth = truth_of(errors)
     with served_process(errors, seed=seed) as url:
-        robot = Pioneer.open(url, clock=RealClock(TIME_SCALE), link_timeout_s=3 * TIME_SCALE)
+        robot = open_robot(url, TIME_SCALE)
         sim = SimTruth(robot, robot.clock)
         s = proc.Session.start(robot, sim, OdometryCalibration(), say=lambda _m: None, seed=seed)
         try:
             proc.gyro_bias(s, 30.0)
             proc.straight_test(s, 3000.0, 1)
-            proc.rotation_test(s, 5, rest_s=10.0)
+            proc.rotation_test(s, 5, rest_s=30.0)
             proc.umbmark_pass(s, 2000.0, 2, first_pass=True)
             proc.umbmark_pass(s, 2000.0, 2, first_pass=False)
             check = proc.check(s, 20)
