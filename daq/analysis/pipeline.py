@@ -166,7 +166,7 @@ def _attempt(errors: dict[str, str], name: str, fn: Callable[[], T]) -> T | None
         return fn()
     except AnalysisError as exc:
         errors[name] = str(exc)
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+    except Exception as exc:  # one failed fit must not hide the others: record it by name
         errors[name] = f"{name} failed: {type(exc).__name__}: {exc}"
     return None
 
@@ -624,6 +624,10 @@ def analyze_table(
                     label[key[len("_by_"):]] = text
             groups.append(analyze_group(sub.reset_index(drop=True), config, lam, label,
                                         names=names, sensitivity_dbm=sensitivity))
+    etas = [g.path_loss.eta for g in groups if g.path_loss is not None]
+    if len(etas) > 1:
+        data["eta_by_group"] = {"min": float(np.min(etas)), "median": float(np.median(etas)),
+                                "max": float(np.max(etas)), "n_groups": len(etas)}
     prov = dict(provenance or {})
     prov.setdefault("package_version", _version())
     for column, key in (("run_uid", "run_ids"), ("campaign", "campaigns")):

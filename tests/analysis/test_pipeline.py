@@ -173,6 +173,9 @@ def test_groups_by_route_and_link() -> None:
     result = analyze_table(table, AnalysisConfig(**FAST, by=("route",)))
     assert [g.label for g in result.groups] == [{"route": f"r{k}"} for k in range(4)]
     assert all(g.path_loss is not None for g in result.groups)
+    spread = result.data["eta_by_group"]
+    etas = [g.path_loss.eta for g in result.groups]
+    assert spread["min"] == min(etas) and spread["max"] == max(etas) and spread["n_groups"] == 4
     with pytest.raises(AnalysisError, match="no such column"):
         analyze_table(table, AnalysisConfig(by=("floor",)))
 
