@@ -575,7 +575,8 @@ class ConfigPacket:
     field_count: int | None = field(default=None, compare=False)
 
 
-assert [f.name for f in fields(ConfigPacket)][:-1] == [n for n, _ in _CONFIG_LAYOUT]
+if [f.name for f in fields(ConfigPacket)][:-1] != [n for n, _ in _CONFIG_LAYOUT]:
+    raise TypeError("ConfigPacket fields and the CONFIGpac layout table disagree")
 
 
 def _parse_config(data: bytes) -> ConfigPacket:
