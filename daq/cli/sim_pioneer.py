@@ -35,9 +35,11 @@ def _parse_hostport(value: str) -> tuple[str, int]:
 @click.option("--no-gyro", is_flag=True, help="Simulate a robot without a gyro (GyroType 0).")
 @click.option("--signed-positions", is_flag=True,
               help="Send XPOS/YPOS as signed 16-bit words, as AMRISim does (default: 15-bit).")
+@click.option("--ignore-command", "ignore_commands", type=click.IntRange(0, 255), multiple=True,
+              help="Drop this command number unanswered (repeatable), e.g. 18 for no CONFIGpac.")
 def sim_pioneer(tcp: str | None, use_pty: bool, time_scale: float, seed: int,
                 errors_file: str | None, subclass: str, name: str, no_gyro: bool,
-                signed_positions: bool) -> None:
+                signed_positions: bool, ignore_commands: tuple[int, ...]) -> None:
     """Serve one simulated Pioneer 3-AT speaking P2OS until killed (SIGINT/SIGTERM).
 
     The first stdout line is the address to connect to: the pty device path with --pty,
@@ -54,6 +56,7 @@ def sim_pioneer(tcp: str | None, use_pty: bool, time_scale: float, seed: int,
     model = PioneerModel(subclass=subclass, name=name, errors=errors, seed=seed, gyro=not no_gyro,
                          signed_positions=signed_positions)
     server = PioneerSimServer(model, clock=RealClock(time_scale))
+    server.set_faults(ignore_commands=frozenset(ignore_commands))
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

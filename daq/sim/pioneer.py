@@ -899,7 +899,9 @@ class LinkFaults:
     drop, or flip one checksum bit of, the next N outgoing frames. ``hold_until_s``: keep all
     output until this model time, then send it in one burst (a stalling USB-serial adapter).
     ``min_command_gap_s``: lose commands that follow the previous one closer than this many
-    real seconds, as ARCOS may (spec: keep 3–5 ms between commands).
+    real seconds, as ARCOS may (spec: keep 3–5 ms between commands). ``ignore_commands``:
+    command numbers dropped unanswered (like AMRISim's ignore option, e.g. {18} for a robot
+    that never answers CONFIG).
     """
 
     mute: bool = False
@@ -908,6 +910,7 @@ class LinkFaults:
     corrupt_next: int = 0
     hold_until_s: float | None = None
     min_command_gap_s: float = 0.0
+    ignore_commands: frozenset[int] = frozenset()
     frames_dropped: int = 0
     frames_corrupted: int = 0
     commands_lost: int = 0
@@ -954,6 +957,9 @@ class PioneerWire:
                 gap = self.faults.min_command_gap_s
                 last, self._last_cmd_real_s = self._last_cmd_real_s, real_s
                 if gap > 0 and last is not None and real_s - last < gap:
+                    self.faults.commands_lost += 1
+                    continue
+                if cmd.command in self.faults.ignore_commands:
                     self.faults.commands_lost += 1
                     continue
                 out += self.model.handle(cmd, now_s)

@@ -61,7 +61,7 @@ def test_tcp_serves_and_sim_exit_sets_exit_code(tmp_path: Path) -> None:
     errors = tmp_path / "errors.yaml"
     errors.write_text("left_wheel_scale: 1.01\n")
     proc, url = start("--tcp", "127.0.0.1:0", "--subclass", "p3at-sh", "--errors", str(errors),
-                      "--time-scale", "2")
+                      "--time-scale", "2", "--ignore-command", "62")
     try:
         assert url.startswith("socket://127.0.0.1:")
         talk(url)

@@ -490,3 +490,20 @@ def test_vel_and_rvel_run_up_to_the_setv_and_setrv_limits() -> None:
     h.send(Cmd.RVEL, 90)
     h.run(2.0)
     assert h.sips()[-1].rotvel_deg_s == pytest.approx(40, abs=0.5)
+
+
+def test_ignored_commands_go_unanswered() -> None:
+    from daq.sim.pioneer import PioneerWire
+
+    wire = PioneerWire(PioneerModel())
+    wire.faults.ignore_commands = frozenset({18})
+    dec = ServerPacketDecoder()
+    out = []
+    for n in (0, 1, 2):
+        out += wire.on_bytes(encode_command(n), 0.0)
+    out += wire.on_bytes(encode_command(Cmd.OPEN, 1), 0.0)
+    out += wire.on_bytes(encode_command(Cmd.CONFIG, 1), 0.0)
+    out += wire.poll(0.35)
+    kinds = [type(p) for f in out for p in dec.feed(f)]
+    assert ConfigPacket not in kinds and kinds.count(Sip) == 3
+    assert wire.faults.commands_lost == 1
