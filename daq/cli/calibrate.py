@@ -232,3 +232,28 @@ def check_command(url: str, robot_name: str, truth: str, directory: str, time_sc
                    f"straights of {length_mm:.0f} mm ({res.resets} heading resets), limit {limit_mm_per_m} mm/m")
     if not res.passed:
         sys.exit(1)
+
+
+@calibrate.command(name="drift-sign")
+@_common
+@click.option("--distance-mm", type=float, default=5000.0, show_default=True, help="Straight length, mm.")
+def drift_sign_command(url: str, robot_name: str, truth: str, directory: str, time_scale: float,
+                       speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, distance_mm: float) -> None:
+    """Check the DriftFactor sign on this firmware: a straight with 0, then with the computed value."""
+    say = (lambda m: click.echo(m, err=True)) if as_json else click.echo
+    try:
+        with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s,
+                      say=say) as (s, path, robot):
+            cal = controller_values(s.calibration, rev_count_basis=None)
+            if cal.drift_factor is None or cal.drift_factor == 0:
+                raise click.ClickException(f"{path}: no wheel ratio calibrated yet (run daq calibrate umbmark)")
+            res = proc.drift_factor_sign_check(s, cal.drift_factor, distance_mm, speed_mm_s)
+            save_odometry_calibration(path, res.calibration, robot=robot_name)
+    except (proc.ProcedureError, TruthError, CalibrationFileError, PilotError, TrackerTimeout) as exc:
+        raise click.ClickException(str(exc)) from exc
+    out = {"robot": robot_name, "y_end_zero_mm": round(res.y_end_zero_mm, 1),
+           "y_end_formula_mm": round(res.y_end_formula_mm, 1), "sign": res.sign, "drift_factor": res.drift_factor,
+           "file": str(path)}
+    click.echo(json.dumps(out, indent=2) if as_json else
+               f"DriftFactor sign {'confirmed' if res.sign > 0 else 'flipped'}: using {res.drift_factor} "
+               f"(lateral {out['y_end_zero_mm']} mm with 0, {out['y_end_formula_mm']} mm with the formula)")

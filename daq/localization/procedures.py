@@ -484,3 +484,53 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
         lengths.append(max(travelled, 1.0))
         session.say(f"{label}: error {err:.1f} mm over {travelled:.0f} mm")
     return CheckResult(errors, lengths, resets, limit_mm_per_m)
+
+
+# --- DriftFactor sign check (spec §9) ----------------------------------------------------------
+
+
+@dataclass
+class DriftSignResult:
+    """Lateral end offsets (mm, left positive) with DriftFactor 0 and with the computed value, the
+    sign that reduced the offset (+1: formula as is, −1: flip it) and the DriftFactor to use."""
+
+    y_end_zero_mm: float
+    y_end_formula_mm: float
+    sign: int
+    drift_factor: int
+    calibration: OdometryCalibration
+
+
+def drift_factor_sign_check(session: Session, drift_factor: int, distance_mm: float = 5000.0,
+                            speed_mm_s: float = 300.0) -> DriftSignResult:
+    """Drive a straight on the controller's own odometry (MOVE) with DriftFactor 0, then with
+    `drift_factor`; if the lateral offset grew, the sign is the other way round. Leaves the
+    controller with the DriftFactor that was confirmed."""
+    robot = session.robot
+    if drift_factor == 0:
+        raise ProcedureError("DriftFactor is 0: the wheels match, there is no sign to check")
+
+    def lateral(df: int, label: str) -> float:
+        robot.set_drift_factor(df)
+        session.pilot().stop()
+        session.truth.mark(label)
+        robot.drive_distance(distance_mm, speed_mm_s)
+        session.pilot().stop()
+        end = session.truth.displacement(label, Pose2D(distance_mm, 0.0, 0.0))
+        session.truth.return_to_mark(label)
+        return end.y_mm
+
+    y0 = lateral(0, "drift factor 0")
+    y1 = lateral(drift_factor, f"drift factor {drift_factor}")
+    sign = 1 if abs(y1) < abs(y0) else -1
+    chosen = drift_factor * sign
+    robot.set_drift_factor(chosen)
+    session.say(f"DriftFactor 0: lateral {y0:+.1f} mm; {drift_factor}: {y1:+.1f} mm; using {chosen}")
+    cal0 = session.calibration
+    cal = dataclasses.replace(
+        cal0, drift_factor=chosen,
+        raw=_raw(cal0, "drift_factor_sign", {"distance_mm": distance_mm, "y_end_zero_mm": y0,
+                                             "y_end_formula_mm": y1, "sign": sign}),
+    ).stamped("drift_factor_sign")
+    session.calibration = cal
+    return DriftSignResult(y0, y1, sign, chosen, cal)

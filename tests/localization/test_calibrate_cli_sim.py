@@ -69,7 +69,7 @@ def test_unknown_url_is_a_clear_error(tmp_path: Path) -> None:
     assert "cannot connect to socket://127.0.0.1:1" in result.output
 
 
-@pytest.mark.parametrize("name", ["straight", "rotation", "umbmark", "gyro", "allan", "all", "check"])
+@pytest.mark.parametrize("name", ["straight", "rotation", "umbmark", "gyro", "allan", "all", "check", "drift-sign"])
 def test_every_subcommand_has_help(name: str) -> None:
     result = CliRunner().invoke(main, ["calibrate", name, "--help"])
     assert result.exit_code == 0 and "--url" in result.output and "--robot" in result.output

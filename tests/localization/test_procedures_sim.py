@@ -179,3 +179,18 @@ def test_skipping_heading_resets_makes_the_check_fail() -> None:
         without = proc.check(s, n=20, reset_policy=False)
     assert with_resets.passed and with_resets.resets >= 1, with_resets.errors_mm
     assert not without.passed and without.resets == 0, without.errors_mm
+
+
+def test_drift_factor_sign_check_confirms_the_formula_on_the_simulated_firmware() -> None:
+    errors = PioneerErrors(left_wheel_scale=0.985, right_wheel_scale=1.005, gyro_noise_deg_s=0.5)
+    truth = truth_of(errors)
+    df = controller_values(calibrated(truth), rev_count_basis=None).drift_factor
+    assert df is not None and df < 0  # D_R > D_L: the left count must shrink
+    with session_on(errors, time_scale=10.0) as (s, srv, _robot):
+        result = proc.drift_factor_sign_check(s, df, distance_mm=3000.0)
+        with srv.lock:
+            applied = srv.model.drift_factor
+    assert result.sign == 1 and applied == df
+    assert abs(result.y_end_formula_mm) < 0.2 * abs(result.y_end_zero_mm)
+    with pytest.raises(proc.ProcedureError, match="no sign"):
+        proc.drift_factor_sign_check(s, 0)
