@@ -394,7 +394,7 @@ class RunEngine:
                 self._journal.checkpoint()
             self._status_all("paused")
             self.progress.finish()
-            resume = self.pause_handler()
+            resume = self._ask_to_resume()
             if not resume or self._abort_requested.is_set():
                 raise RunAborted("abort", self._abort_reason or (
                     f"paused by operator at a checkpoint; continue with "
@@ -402,6 +402,21 @@ class RunEngine:
             self._pause_requested.clear()
             self.progress.start(self.spec.name, len(self.steps),
                                 summarize(self.spec, self.steps).total_distance_m)
+
+    def _ask_to_resume(self) -> bool:
+        """The pause handler, with Ctrl-C raising KeyboardInterrupt (= abort) while it waits."""
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = None
+        if self.handle_signals and in_main:
+            previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            return self.pause_handler()
+        except KeyboardInterrupt:
+            self.request_abort("aborted by operator while paused")
+            return False
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
 
     def _suspend_reason(self) -> str | None:
         limits = self.spec.suspenders

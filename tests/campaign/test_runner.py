@@ -228,3 +228,23 @@ def test_disk_full_stops_robots_and_says_so(tmp_path: Path, kinematic_robot: Any
 def test_steps_expand_once(tmp_path: Path, kinematic_robot: Any) -> None:
     spec = parse_campaign(SURVEY)
     assert len(expand(spec)) == 3
+
+
+def test_pause_resumes_when_the_operator_says_so(tmp_path: Path, kinematic_robot: Any) -> None:
+    asked: list[int] = []
+
+    def operator() -> bool:
+        asked.append(1)
+        return True
+
+    run, robots = engine(tmp_path, kinematic_robot, pause_handler=operator)
+    rx = robots["rx1"]
+
+    def press_ctrl_c() -> None:
+        while not rx.moving:
+            threading.Event().wait(0.005)
+        run._on_sigint(2, None)
+
+    threading.Thread(target=press_ctrl_c, daemon=True).start()
+    result = run.run()
+    assert asked == [1] and result.exit_status == "success" and result.steps_done == 3
