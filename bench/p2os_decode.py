@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 import platform
 import statistics
 import sys
@@ -64,12 +65,14 @@ def synthetic_log(gyro_packets_per_sip: int = 1) -> tuple[bytes, int]:
 
 
 def time_decode(log: bytes, chunk: int | None, framing_only: bool,
-                gc_off: bool = False) -> tuple[float, int]:
+                gc_off: bool = False) -> tuple[float, float, int]:
+    """Decode ``log``; returns (wall seconds, process CPU seconds, packets)."""
     dec = FrameDecoder() if framing_only else ServerPacketDecoder()
     n = 0
     if gc_off:
         gc.disable()
     t0 = time.perf_counter()
+    c0 = time.process_time()
     if chunk is None:
         n = len(dec.feed(log))
     else:
@@ -77,8 +80,9 @@ def time_decode(log: bytes, chunk: int | None, framing_only: bool,
         for i in range(0, len(log), chunk):
             n += len(feed(log[i:i + chunk]))
     dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     gc.enable()
-    return dt, n
+    return dt, cpu, n
 
 
 def main() -> None:
@@ -88,13 +92,15 @@ def main() -> None:
         cases = [(False, c, False) for c in CHUNKS] + [(False, None, True)]
         cases += [(True, c, False) for c in CHUNKS]
         for framing_only, chunk, gc_off in cases:
-            times = []
+            times, cpus = [], []
             for _ in range(REPEATS):
-                dt, n = time_decode(log, chunk, framing_only, gc_off)
+                dt, cpu, n = time_decode(log, chunk, framing_only, gc_off)
                 if n != packets:
                     sys.exit(f"decoded {n} packets, expected {packets}")
                 times.append(dt)
+                cpus.append(cpu)
             med = statistics.median(times)
+            med_cpu = statistics.median(cpus)
             rows.append({
                 "log": label,
                 "stage": ("framing" if framing_only else "framing+parse")
@@ -103,20 +109,27 @@ def main() -> None:
                 "packets": packets,
                 "log_bytes": len(log),
                 "median_s": round(med, 4),
+                "median_cpu_s": round(med_cpu, 4),
                 "packets_per_s": round(packets / med),
+                "packets_per_cpu_s": round(packets / med_cpu),
                 "mb_per_s": round(len(log) / med / 1e6, 2),
                 "ratio_to_target": round(packets / med / TARGET_PACKETS_S, 2),
+                "cpu_ratio_to_target": round(packets / med_cpu / TARGET_PACKETS_S, 2),
             })
     header = f"{'log':26} {'stage':22} {'chunk B':>9} {'packets':>8} {'median s':>9} " \
-             f"{'packets/s':>10} {'MB/s':>6} {'x target':>8}"
+             f"{'packets/s':>10} {'per CPU s':>10} {'MB/s':>6} {'x target':>8} {'CPU x':>6}"
     print(header)
     print("-" * len(header))
     for r in rows:
         print(f"{r['log']:26} {r['stage']:22} {r['chunk_bytes']:>9} {r['packets']:>8} "
-              f"{r['median_s']:>9.3f} {r['packets_per_s']:>10,} {r['mb_per_s']:>6} "
-              f"{r['ratio_to_target']:>8}")
+              f"{r['median_s']:>9.3f} {r['packets_per_s']:>10,} {r['packets_per_cpu_s']:>10,} "
+              f"{r['mb_per_s']:>6} {r['ratio_to_target']:>8} {r['cpu_ratio_to_target']:>6}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    print(f"load average at the end: {load}; 'per CPU s' uses process CPU time (less sensitive "
+          "to other load than wall time)")
     result = {
         "benchmark": "p2os_decode",
+        "load_average_1min": load,
         "target_packets_per_s": TARGET_PACKETS_S,
         "duration_s": DURATION_S,
         "repeats": REPEATS,
@@ -125,6 +138,8 @@ def main() -> None:
         "rows": rows,
         "min_packets_per_s_full_parse": min(
             r["packets_per_s"] for r in rows if r["stage"] == "framing+parse"),
+        "min_packets_per_cpu_s_full_parse": min(
+            r["packets_per_cpu_s"] for r in rows if r["stage"] == "framing+parse"),
     }
     print("chunk = whole log: every decoded packet stays alive until the end, so CPython's cyclic "
           "GC\nrescans them (the 'gc off' row); a live link feeds small chunks and keeps nothing.")
