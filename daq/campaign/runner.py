@@ -313,10 +313,17 @@ class RunEngine:
                 raise
             except JournalError:
                 raise
-            except Exception as exc:  # an unexpected failure still ends the run cleanly
-                exit_status, reason = "fail", f"{type(exc).__name__}: {exc}"
+            except BaseException as exc:  # an unexpected failure still ends the run cleanly
                 self._stop_all()
-                self._write_stop(exit_status, reason, steps_done)
+                if isinstance(exc, KeyboardInterrupt):
+                    exit_status, reason = "abort", "interrupted (KeyboardInterrupt)"
+                else:
+                    exit_status, reason = "fail", f"{type(exc).__name__}: {exc}"
+                try:
+                    self._write_stop(exit_status, reason, steps_done)
+                finally:
+                    self._close_journal(problems)
+                    self.progress.finish()
                 raise
             self._stop_all()
             self._write_stop(exit_status, reason, steps_done)

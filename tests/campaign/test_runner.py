@@ -248,3 +248,14 @@ def test_pause_resumes_when_the_operator_says_so(tmp_path: Path, kinematic_robot
     threading.Thread(target=press_ctrl_c, daemon=True).start()
     result = run.run()
     assert asked == [1] and result.exit_status == "success" and result.steps_done == 3
+
+
+def test_unexpected_error_still_writes_stop(tmp_path: Path, kinematic_robot: Any) -> None:
+    run, robots = engine(tmp_path, kinematic_robot)
+    robots["rx1"].read_rssi = lambda: (_ for _ in ()).throw(ZeroDivisionError("reader maths"))
+    with pytest.raises(ZeroDivisionError):
+        run.run()
+    journal = read_journal(run.run_dir)
+    assert journal.complete and journal.stop["exit_status"] == "fail"
+    assert "ZeroDivisionError: reader maths" in journal.stop["reason"]
+    assert robots["rx1"].closed
