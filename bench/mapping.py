@@ -59,14 +59,27 @@ def bench_psi(n: int, m: int, repeats: int) -> dict:
     grid = Grid(n, n)
     rays = random_pair_rays(grid, m, seed=0)
     t, psi = timed(lambda: ray_matrix(rays.tx_xy_m, rays.rx_xy_m, grid), repeats, "psi")
-    return {"case": f"psi {n}x{n}, {m} rays", "median_s": t, "cpu_s": CPU["psi"], "nnz": int(psi.nnz), "mbytes": (psi.data.nbytes + psi.indices.nbytes + psi.indptr.nbytes) / 1e6}  # type: ignore[union-attr]
+    return {
+        "case": f"psi {n}x{n}, {m} rays",
+        "median_s": t,
+        "cpu_s": CPU["psi"],
+        "nnz": int(psi.nnz),
+        "mbytes": (psi.data.nbytes + psi.indices.nbytes + psi.indptr.nbytes) / 1e6,
+    }  # type: ignore[union-attr]
 
 
 def bench_tv(n: int, m: int, repeats: int, with_cvxpy: bool) -> dict:
     grid, truth, _, psi, y, eps, _ = problem(n, m)
     t, res = timed(lambda: tv_reconstruct(psi, y, grid.shape, eps=eps), repeats, "tv")
-    row = {"case": f"tv {n}x{n}, {m} rays", "median_s": t, "cpu_s": CPU["tv"], "iterations": res.iterations, "converged": res.converged,  # type: ignore[union-attr]
-           "nmse": nmse(res.alpha, truth.ravel()), "residual_over_eps": res.residual / eps}  # type: ignore[union-attr]
+    row = {
+        "case": f"tv {n}x{n}, {m} rays",
+        "median_s": t,
+        "cpu_s": CPU["tv"],
+        "iterations": res.iterations,
+        "converged": res.converged,  # type: ignore[union-attr]
+        "nmse": nmse(res.alpha, truth.ravel()),
+        "residual_over_eps": res.residual / eps,
+    }  # type: ignore[union-attr]
     if with_cvxpy:
         import cvxpy as cp
 
@@ -74,23 +87,45 @@ def bench_tv(n: int, m: int, repeats: int, with_cvxpy: bool) -> dict:
 
         def solve() -> np.ndarray:
             x = cp.Variable(grid.n_cells)
-            cp.Problem(cp.Minimize(cp.norm1(d @ x)), [cp.norm(psi @ x - y, 2) <= eps, x >= 0]).solve(solver="CLARABEL")
+            cp.Problem(
+                cp.Minimize(cp.norm1(d @ x)), [cp.norm(psi @ x - y, 2) <= eps, x >= 0]
+            ).solve(solver="CLARABEL")
             return np.asarray(x.value)
 
         tc, ref = timed(solve, 1, "cvxpy")
         obj_ref = float(np.abs(d @ ref).sum())
-        row.update({"cvxpy_s": tc, "cvxpy_cpu_s": CPU["cvxpy"], "speedup_vs_cvxpy": tc / t, "cpu_speedup_vs_cvxpy": CPU["cvxpy"] / CPU["tv"], "relative_difference_to_cvxpy": float(np.linalg.norm(res.alpha - ref) / np.linalg.norm(ref)),  # type: ignore[union-attr]
-                    "objective_ratio_to_cvxpy": float(res.objective / obj_ref), "cvxpy_nmse": nmse(ref, truth.ravel())})  # type: ignore[union-attr]
+        row.update(
+            {
+                "cvxpy_s": tc,
+                "cvxpy_cpu_s": CPU["cvxpy"],
+                "speedup_vs_cvxpy": tc / t,
+                "cpu_speedup_vs_cvxpy": CPU["cvxpy"] / CPU["tv"],
+                "relative_difference_to_cvxpy": float(
+                    np.linalg.norm(res.alpha - ref) / np.linalg.norm(ref)
+                ),  # type: ignore[union-attr]
+                "objective_ratio_to_cvxpy": float(res.objective / obj_ref),
+                "cvxpy_nmse": nmse(ref, truth.ravel()),
+            }
+        )  # type: ignore[union-attr]
     return row
 
 
 def bench_bcs(n: int, m: int, iterations: int) -> dict:
     grid, truth, _, psi, y, _, sigma = problem(n, m)
     t0, c0 = time.perf_counter(), time.process_time()
-    res = bcs_reconstruct(psi, y, grid, zeta_m=2.0, sigma0_init=sigma, max_iter=iterations, tol=0.0, guard=False)
+    res = bcs_reconstruct(
+        psi, y, grid, zeta_m=2.0, sigma0_init=sigma, max_iter=iterations, tol=0.0, guard=False
+    )
     total, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"case": f"bcs {n}x{n}, {m} rays, {iterations} EM iterations", "median_s": total, "cpu_s": cpu, "per_iteration_s": total / max(res.iterations, 1),
-            "form": res.info["form"], "dense_s": res.info["s_dense"], "nmse": nmse(res.alpha, truth.ravel())}
+    return {
+        "case": f"bcs {n}x{n}, {m} rays, {iterations} EM iterations",
+        "median_s": total,
+        "cpu_s": cpu,
+        "per_iteration_s": total / max(res.iterations, 1),
+        "form": res.info["form"],
+        "dense_s": res.info["s_dense"],
+        "nmse": nmse(res.alpha, truth.ravel()),
+    }
 
 
 def main() -> None:
@@ -109,21 +144,43 @@ def main() -> None:
     ]
     if not args.quick:
         rows.append(bench_bcs(128, 1200, 3))
-    targets = {"psi 256x256, 100000 rays": 5.0, "tv 64x64, 600 rays": 0.5, "tv 128x128, 2400 rays": 2.0}
+    targets = {
+        "psi 256x256, 100000 rays": 5.0,
+        "tv 64x64, 600 rays": 0.5,
+        "tv 128x128, 2400 rays": 2.0,
+    }
     print(f"{'case':45s} {'median s':>9s} {'cpu s':>8s} {'target s':>9s}  notes")
     for r in rows:
         target = targets.get(r["case"])
-        notes = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items() if k not in ("case", "median_s", "cpu_s"))
-        print(f"{r['case']:45s} {r['median_s']:9.3f} {r['cpu_s']:8.3f} {'' if target is None else f'{target:9.1f}':>9s}  {notes}")
+        notes = ", ".join(
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in r.items()
+            if k not in ("case", "median_s", "cpu_s")
+        )
+        print(
+            f"{r['case']:45s} {r['median_s']:9.3f} {r['cpu_s']:8.3f} {'' if target is None else f'{target:9.1f}':>9s}  {notes}"
+        )
         if target is not None:
             r["target_s"] = target
             r["meets_target"] = r["median_s"] < target
             r["meets_target_cpu"] = r["cpu_s"] < target
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"load average during the run: {load:.1f} on {os.cpu_count()} CPUs (cpu_s is this process's CPU time)")
-    RESULTS.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "load_average": load,
-                                   "python": platform.python_version(), "rows": rows}, indent=2))
+    print(
+        f"load average during the run: {load:.1f} on {os.cpu_count()} CPUs (cpu_s is this process's CPU time)"
+    )
+    RESULTS.write_text(
+        json.dumps(
+            {
+                "machine": platform.processor() or platform.machine(),
+                "cpus": os.cpu_count(),
+                "load_average": load,
+                "python": platform.python_version(),
+                "rows": rows,
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {RESULTS}")
 
 

@@ -7,7 +7,17 @@ from pathlib import Path
 
 import click
 
-METHOD_CHOICES = ("tv", "tv-iso", "bcs", "wavelet", "space-bp", "omp", "romp", "fourier", "tikhonov")
+METHOD_CHOICES = (
+    "tv",
+    "tv-iso",
+    "bcs",
+    "wavelet",
+    "space-bp",
+    "omp",
+    "romp",
+    "fourier",
+    "tikhonov",
+)
 
 
 @click.group("map")
@@ -19,20 +29,67 @@ def map_group() -> None:
 @click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
 @click.option("--grid", "grid_size", nargs=2, type=int, required=True, help="NX NY cells")
 @click.option("--cell-m", type=float, required=True, help="cell size in metres")
-@click.option("--origin", nargs=2, type=float, default=(0.0, 0.0), show_default=True, help="X Y of the lower-left corner (m)")
+@click.option(
+    "--origin",
+    nargs=2,
+    type=float,
+    default=(0.0, 0.0),
+    show_default=True,
+    help="X Y of the lower-left corner (m)",
+)
 @click.option("--method", type=click.Choice(METHOD_CHOICES), default="tv", show_default=True)
-@click.option("--laser-map", type=click.Path(exists=True, path_type=Path), help="map_server YAML (PGM) occupancy map")
-@click.option("--pathloss", nargs=2, type=float, default=None, help="BETA_DBM ETA (else fitted on line-of-sight links)")
-@click.option("--eta", type=float, default=None, help="path-loss exponent: fit only β on the line-of-sight links")
-@click.option("--sigma-db", type=float, default=None, help="noise σ0 in dB (else from the path-loss fit)")
-@click.option("--alpha-th", type=float, default=None, help="binary threshold in dB/m (default: half the maximum)")
+@click.option(
+    "--laser-map",
+    type=click.Path(exists=True, path_type=Path),
+    help="map_server YAML (PGM) occupancy map",
+)
+@click.option(
+    "--pathloss",
+    nargs=2,
+    type=float,
+    default=None,
+    help="BETA_DBM ETA (else fitted on line-of-sight links)",
+)
+@click.option(
+    "--eta",
+    type=float,
+    default=None,
+    help="path-loss exponent: fit only β on the line-of-sight links",
+)
+@click.option(
+    "--sigma-db", type=float, default=None, help="noise σ0 in dB (else from the path-loss fit)"
+)
+@click.option(
+    "--alpha-th",
+    type=float,
+    default=None,
+    help="binary threshold in dB/m (default: half the maximum)",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", "out_path", type=click.Path(path_type=Path), required=True, help="output .npz (plus .json)")
-@click.option("--png", "png_path", type=click.Path(path_type=Path), default=None, help="figure of the map")
+@click.option(
+    "--out",
+    "out_path",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="output .npz (plus .json)",
+)
+@click.option(
+    "--png", "png_path", type=click.Path(path_type=Path), default=None, help="figure of the map"
+)
 def reconstruct_cmd(
-    input_path: Path, grid_size: tuple[int, int], cell_m: float, origin: tuple[float, float], method: str,
-    laser_map: Path | None, pathloss: tuple[float, float] | None, eta: float | None, sigma_db: float | None, alpha_th: float | None,
-    seed: int, out_path: Path, png_path: Path | None,
+    input_path: Path,
+    grid_size: tuple[int, int],
+    cell_m: float,
+    origin: tuple[float, float],
+    method: str,
+    laser_map: Path | None,
+    pathloss: tuple[float, float] | None,
+    eta: float | None,
+    sigma_db: float | None,
+    alpha_th: float | None,
+    seed: int,
+    out_path: Path,
+    png_path: Path | None,
 ) -> None:
     """Reconstruct a map from INPUT (a run directory, or a .csv/.parquet measurement table)."""
     from daq.mapping.grid import Grid
@@ -45,8 +102,16 @@ def reconstruct_cmd(
         table = read_measurement_table(input_path)
         laser = index_sets_from_map_file(laser_map, grid) if laser_map else None
         result = reconstruct(
-            table, grid, method, pathloss=pathloss, eta=eta, sigma0_db=sigma_db, laser=laser, alpha_th=alpha_th,
-            seed=seed, source=str(input_path),
+            table,
+            grid,
+            method,
+            pathloss=pathloss,
+            eta=eta,
+            sigma0_db=sigma_db,
+            laser=laser,
+            alpha_th=alpha_th,
+            seed=seed,
+            source=str(input_path),
         )
     except ValueError as exc:
         raise click.ClickException(str(exc)) from exc
@@ -55,7 +120,19 @@ def reconstruct_cmd(
         from daq.mapping.figures import save_map_figure
 
         save_map_figure(result, png_path)
-    keys = ("method", "solver", "rows", "sampling_rate", "beta_dbm", "eta", "sigma0_db", "eps", "iterations", "converged", "alpha_th")
+    keys = (
+        "method",
+        "solver",
+        "rows",
+        "sampling_rate",
+        "beta_dbm",
+        "eta",
+        "sigma0_db",
+        "eps",
+        "iterations",
+        "converged",
+        "alpha_th",
+    )
     summary = {k: result.info.get(k) for k in keys}
     summary["alpha_max_db_per_m"] = float(result.alpha_db_per_m.max())
     summary["occupied_cells"] = int((result.binary == 1).sum())
@@ -65,7 +142,9 @@ def reconstruct_cmd(
 
 @map_group.command("study")
 @click.argument("name")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True, help="output directory")
+@click.option(
+    "--out", "out_dir", type=click.Path(path_type=Path), required=True, help="output directory"
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--quick", is_flag=True, help="smaller grids and fewer seeds (minutes → seconds)")
 def study_cmd(name: str, out_dir: Path, seed: int, quick: bool) -> None:
@@ -79,6 +158,17 @@ def study_cmd(name: str, out_dir: Path, seed: int, quick: bool) -> None:
     names = list(STUDIES) if name == "all" else [name]
     for n in names:
         if n not in STUDIES:
-            raise click.ClickException(f"unknown study {n!r}: choose one of {', '.join(STUDIES)} or 'all'")
+            raise click.ClickException(
+                f"unknown study {n!r}: choose one of {', '.join(STUDIES)} or 'all'"
+            )
         table = run_study(n, out_dir, seed=seed, quick=quick)
-        click.echo(json.dumps({"study": n, "json": str(out_dir / f"{n}.json"), "png": str(out_dir / f"{n}.png"), "findings": table.get("findings", {})}))
+        click.echo(
+            json.dumps(
+                {
+                    "study": n,
+                    "json": str(out_dir / f"{n}.json"),
+                    "png": str(out_dir / f"{n}.png"),
+                    "findings": table.get("findings", {}),
+                }
+            )
+        )

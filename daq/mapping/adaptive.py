@@ -40,8 +40,13 @@ class Candidates:
 
 
 def candidate_pairs(
-    positions_m: np.ndarray, sides: np.ndarray, grid: Grid, *, exclude_same_side: bool = True,
-    inward_normals: np.ndarray | None = None, max_antenna_turn_deg: float | None = None,
+    positions_m: np.ndarray,
+    sides: np.ndarray,
+    grid: Grid,
+    *,
+    exclude_same_side: bool = True,
+    inward_normals: np.ndarray | None = None,
+    max_antenna_turn_deg: float | None = None,
 ) -> Candidates:
     """Unordered pairs of positions; same-side pairs and pairs the antennas cannot align on are removed.
 
@@ -59,13 +64,21 @@ def candidate_pairs(
         d = p[j] - p[i]
         u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
         cos_lim = np.cos(np.deg2rad(max_antenna_turn_deg))
-        keep &= (np.einsum("ij,ij->i", u, inward_normals[i]) >= cos_lim) & (np.einsum("ij,ij->i", -u, inward_normals[j]) >= cos_lim)
+        keep &= (np.einsum("ij,ij->i", u, inward_normals[i]) >= cos_lim) & (
+            np.einsum("ij,ij->i", -u, inward_normals[j]) >= cos_lim
+        )
     i, j = i[keep], j[keep]
     rows = ray_matrix(p[i], p[j], grid)
     return Candidates(p, np.asarray(sides), i, j, rows)
 
 
-def admissible(cands: Candidates, *, current: tuple[int, int] | None = None, d_max_m: float | None = None, used: np.ndarray | None = None) -> np.ndarray:
+def admissible(
+    cands: Candidates,
+    *,
+    current: tuple[int, int] | None = None,
+    d_max_m: float | None = None,
+    used: np.ndarray | None = None,
+) -> np.ndarray:
     """𝓕_t: pairs reachable within d_max of the robots' current positions, minus exact repeats."""
     ok = np.ones(len(cands), dtype=bool)
     if used is not None:
@@ -81,7 +94,9 @@ def admissible(cands: Candidates, *, current: tuple[int, int] | None = None, d_m
     return ok
 
 
-def score_adhoc(rows: sp.csr_matrix, coverage_m: np.ndarray, cell_m: float, kappa: float = LOG10_E) -> np.ndarray:
+def score_adhoc(
+    rows: sp.csr_matrix, coverage_m: np.ndarray, cell_m: float, kappa: float = LOG10_E
+) -> np.ndarray:
     """ψᵀ·exp(−κ·c) with c the per-cell coverage in cell units (metres of ray / h)."""
     return np.asarray(rows @ np.exp(-kappa * np.asarray(coverage_m).ravel() / cell_m)).ravel()
 
@@ -91,7 +106,17 @@ def score_variance(rows: sp.csr_matrix, variance: np.ndarray) -> np.ndarray:
     return np.asarray(rows @ np.asarray(variance).ravel()).ravel()
 
 
-def select(rule: str, cands: Candidates, ok: np.ndarray, *, coverage_m: np.ndarray, variance: np.ndarray | None, cell_m: float, rng: np.random.Generator, kappa: float = LOG10_E) -> int:
+def select(
+    rule: str,
+    cands: Candidates,
+    ok: np.ndarray,
+    *,
+    coverage_m: np.ndarray,
+    variance: np.ndarray | None,
+    cell_m: float,
+    rng: np.random.Generator,
+    kappa: float = LOG10_E,
+) -> int:
     """Index of the next pair under `rule` among the admissible ones."""
     idx = np.flatnonzero(ok)
     if idx.size == 0:
@@ -109,7 +134,9 @@ def select(rule: str, cands: Candidates, ok: np.ndarray, *, coverage_m: np.ndarr
     return int(idx[int(np.argmax(score))])
 
 
-def simulated_measure(cands: Candidates, truth: np.ndarray, sigma_db: float, seed: int) -> Callable[[int], float]:
+def simulated_measure(
+    cands: Candidates, truth: np.ndarray, sigma_db: float, seed: int
+) -> Callable[[int], float]:
     """`simulate` mode: ỹ = ψᵀα + N(0, σ²)."""
     rng = np.random.default_rng(seed)
     alpha = np.asarray(truth, dtype=float).ravel()
@@ -182,7 +209,9 @@ def adaptive_run(
         eps = sigma0_db * np.sqrt(len(ys))
         if estimator == "tv":
             x0 = None if warm is None else warm[0]
-            res = tv_reconstruct(psi, y, grid.shape, eps=max(eps, 1e-9 * np.linalg.norm(y)), x0=x0, **opts)
+            res = tv_reconstruct(
+                psi, y, grid.shape, eps=max(eps, 1e-9 * np.linalg.norm(y)), x0=x0, **opts
+            )
             warm = (res.alpha, None)
             return res.alpha, None
         b = bcs_reconstruct(psi, y, grid, zeta_m=zeta, sigma0_init=sigma0_db, **opts)
@@ -192,12 +221,23 @@ def adaptive_run(
     steps = 0
     while steps < n_add:
         if truth is not None and steps % record_every == 0:
-            history.append({"measurements": len(chosen), "nmse": nmse(alpha, np.asarray(truth).ravel())})
+            history.append(
+                {"measurements": len(chosen), "nmse": nmse(alpha, np.asarray(truth).ravel())}
+            )
         coverage = np.asarray(cands.rows[chosen].sum(axis=0)).ravel()
         current = (int(cands.first[chosen[-1]]), int(cands.second[chosen[-1]]))
         for _ in range(min(batch, n_add - steps)):
             ok = admissible(cands, current=current, d_max_m=d_max_m, used=used)
-            k = select(rule, cands, ok, coverage_m=coverage, variance=variance, cell_m=grid.cell_m, rng=rng, kappa=kappa)
+            k = select(
+                rule,
+                cands,
+                ok,
+                coverage_m=coverage,
+                variance=variance,
+                cell_m=grid.cell_m,
+                rng=rng,
+                kappa=kappa,
+            )
             used[k] = True
             chosen.append(k)
             ys.append(measure(k))
@@ -205,5 +245,7 @@ def adaptive_run(
             steps += 1
         alpha, variance = estimate()
     if truth is not None:
-        history.append({"measurements": len(chosen), "nmse": nmse(alpha, np.asarray(truth).ravel())})
+        history.append(
+            {"measurements": len(chosen), "nmse": nmse(alpha, np.asarray(truth).ravel())}
+        )
     return AdaptiveRun(chosen, ys, alpha, variance, history)

@@ -60,8 +60,12 @@ class ExpCorrelation:
             full[:, self.cells] = block
             img = np.zeros((block.shape[0],) + self._pad)
             img[:, :ny, :nx] = full.reshape(-1, ny, nx)
-            conv = sfft.irfft2(sfft.rfft2(img, workers=-1) * self._kernel_hat, s=self._pad, workers=-1)
-            out[start : start + chunk] = conv[:, :ny, :nx].reshape(block.shape[0], -1)[:, self.cells]
+            conv = sfft.irfft2(
+                sfft.rfft2(img, workers=-1) * self._kernel_hat, s=self._pad, workers=-1
+            )
+            out[start : start + chunk] = conv[:, :ny, :nx].reshape(block.shape[0], -1)[
+                :, self.cells
+            ]
         return out
 
     def sparse_rows_times_s(self, p: sp.csr_matrix) -> np.ndarray:
@@ -87,12 +91,14 @@ class Posterior:
     log_evidence: float = float("nan")  # ln p(ỹ | σ, σ0) up to the constant −M/2·ln 2π
 
 
-def posterior_woodbury(psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, corr: ExpCorrelation, noise_var: float) -> Posterior:
+def posterior_woodbury(
+    psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, corr: ExpCorrelation, noise_var: float
+) -> Posterior:
     """Posterior of α given ỹ, prior std `sigma` per cell, correlation `corr`, σ0² = `noise_var`."""
     m = psi.shape[0]
     p = sp.csr_matrix(psi @ sp.diags(sigma))
     b = corr.sparse_rows_times_s(p) * sigma[None, :]  # B = ΨR (M × n)
-    g = np.asarray((psi @ b.T)).T  # G = ΨRΨᵀ
+    g = np.asarray(psi @ b.T).T  # G = ΨRΨᵀ
     g = 0.5 * (g + g.T)
     jitter = 1e-10 * max(float(np.trace(g)) / max(m, 1), 1e-300)
     c = g + (noise_var + jitter) * np.eye(m)
@@ -110,7 +116,9 @@ def posterior_woodbury(psi: sp.csr_matrix, y: np.ndarray, sigma: np.ndarray, cor
     return Posterior(mean, variance, float(max(trace_term, 0.0)), residual, log_evidence)
 
 
-def posterior_direct(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float) -> Posterior:
+def posterior_direct(
+    psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float
+) -> Posterior:
     """Eq. 5.15 directly (n × n inverse): for tests on small problems only."""
     psi = np.asarray(psi.toarray() if sp.issparse(psi) else psi)
     r = sigma[:, None] * s_dense * sigma[None, :]
@@ -119,7 +127,9 @@ def posterior_direct(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense:
     return Posterior(mean, np.diag(cov).copy(), float(np.trace(psi @ cov @ psi.T)), y - psi @ mean)
 
 
-def _posterior_direct_fast(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_inv: np.ndarray, noise_var: float) -> Posterior:
+def _posterior_direct_fast(
+    psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_inv: np.ndarray, noise_var: float
+) -> Posterior:
     """Eq. 5.15 in the cell space (used when M ≥ n): Σ⁻¹ = ΨᵀΨ/σ0² + diag(1/σ)·S⁻¹·diag(1/σ)."""
     prec = psi.T @ psi / noise_var + s_inv / np.outer(sigma, sigma)
     lower = sla.cholesky(0.5 * (prec + prec.T), lower=True)
@@ -130,7 +140,12 @@ def _posterior_direct_fast(psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_
     trace_term = float(np.einsum("ij,ij->", pl, pl))
     # evidence by the determinant lemma: ln det C = ln det Σ⁻¹ + ln det R + M ln σ0²
     s_logdet = -np.linalg.slogdet(s_inv)[1]
-    logdet_c = 2.0 * float(np.sum(np.log(np.diag(lower)))) + s_logdet + 2.0 * float(np.sum(np.log(sigma))) + psi.shape[0] * np.log(noise_var)
+    logdet_c = (
+        2.0 * float(np.sum(np.log(np.diag(lower))))
+        + s_logdet
+        + 2.0 * float(np.sum(np.log(sigma)))
+        + psi.shape[0] * np.log(noise_var)
+    )
     residual = y - psi @ mean
     prior_quad = float((mean / sigma) @ (s_inv @ (mean / sigma)))
     quad = float(residual @ residual) / noise_var + prior_quad  # = ỹᵀC⁻¹ỹ
@@ -214,9 +229,17 @@ def bcs_reconstruct(
         if estimate_noise and noise_var > 0:
             noise_var = float((post.trace_term + post.residual @ post.residual) / m)
         active = ~floored & (sigma > floor)
-        change = float(np.max(np.abs(np.log(new_sigma[active] / sigma[active])))) if active.any() else 0.0
+        change = (
+            float(np.max(np.abs(np.log(new_sigma[active] / sigma[active]))))
+            if active.any()
+            else 0.0
+        )
         candidate = posterior(new_sigma, noise_var)
-        if guard and np.isfinite(post.log_evidence) and candidate.log_evidence < post.log_evidence - 1e-9 * abs(post.log_evidence):
+        if (
+            guard
+            and np.isfinite(post.log_evidence)
+            and candidate.log_evidence < post.log_evidence - 1e-9 * abs(post.log_evidence)
+        ):
             # the M-step is exact only for ζ → 0; with a correlated prior it can lower the
             # evidence and then diverge: keep the best estimate
             stopped = "evidence decreased"
@@ -234,17 +257,25 @@ def bcs_reconstruct(
     sigma_full = np.zeros(n)
     sigma_full[cells] = sigma
     info = {
-        "method": "bcs", "update": update, "iterations": it, "converged": converged, "zeta_m": zeta_m,
+        "method": "bcs",
+        "update": update,
+        "iterations": it,
+        "converged": converged,
+        "zeta_m": zeta_m,
         "stopped": stopped,
         "log_evidence": post.log_evidence,
-        "sigma0_db": float(np.sqrt(noise_var)), "n_unknown": int(cells.size),
-        "s_dense": corr.dense is not None, "form": "direct" if direct else "woodbury",
+        "sigma0_db": float(np.sqrt(noise_var)),
+        "n_unknown": int(cells.size),
+        "s_dense": corr.dense is not None,
+        "form": "direct" if direct else "woodbury",
         "solve_s": time.perf_counter() - t0,
     }
     return BCSResult(alpha, variance, float(np.sqrt(noise_var)), sigma_full, converged, it, info)
 
 
-def agreement_curve(maps: list[np.ndarray], cell_m: float, max_lag_cells: int) -> tuple[np.ndarray, np.ndarray]:
+def agreement_curve(
+    maps: list[np.ndarray], cell_m: float, max_lag_cells: int
+) -> tuple[np.ndarray, np.ndarray]:
     """γ(d): fraction of cell pairs at distance d whose binary values agree (XNOR), pooled over maps.
 
     Distances are the integer-offset lags (dy, dx) with 0 < |d| ≤ max_lag_cells, binned to unique
@@ -254,7 +285,7 @@ def agreement_curve(maps: list[np.ndarray], cell_m: float, max_lag_cells: int) -
     for binmap in maps:
         b = np.asarray(binmap) > 0
         ny, nx = b.shape
-        for dy in range(0, max_lag_cells + 1):
+        for dy in range(max_lag_cells + 1):
             for dx in range(-max_lag_cells, max_lag_cells + 1):
                 if (dy == 0 and dx <= 0) or dy * dy + dx * dx > max_lag_cells**2:
                     continue
@@ -281,11 +312,15 @@ def fit_correlation_length(distance_m: np.ndarray, gamma: np.ndarray) -> float:
     d = d[keep]
     denom = float(d @ big_gamma)
     if denom >= 0:
-        raise ValueError("γ(d) does not decay over the given distances: cannot fit a correlation length")
+        raise ValueError(
+            "γ(d) does not decay over the given distances: cannot fit a correlation length"
+        )
     return float(-(d @ d) / denom)
 
 
-def correlation_length_from_maps(maps: list[np.ndarray], cell_m: float, max_lag_cells: int = 3) -> float:
+def correlation_length_from_maps(
+    maps: list[np.ndarray], cell_m: float, max_lag_cells: int = 3
+) -> float:
     """ζ̂ (m) from example binary maps, over lags up to `max_lag_cells` where γ still decays."""
     d, g = agreement_curve(maps, cell_m, max_lag_cells)
     return fit_correlation_length(d, g)

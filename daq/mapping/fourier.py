@@ -123,7 +123,9 @@ def nonideal_samples(
     theta_deg = np.asarray(theta_deg, float)
     for angle in np.unique(theta_deg):
         sel = theta_deg == angle
-        pts, vals = projection_spectrum(np.asarray(ray_sums)[sel], np.asarray(offsets_m)[sel], float(angle), grid)
+        pts, vals = projection_spectrum(
+            np.asarray(ray_sums)[sel], np.asarray(offsets_m)[sel], float(angle), grid
+        )
         for (ky, kx), v in zip(pts.tolist(), vals.tolist()):
             acc.setdefault((ky, kx), []).append(v)
             acc.setdefault(((-ky) % m, (-kx) % m), []).append(np.conj(v))

@@ -26,12 +26,19 @@ class Rays:
     def __len__(self) -> int:
         return int(self.tx_xy_m.shape[0])
 
-    def take(self, index: np.ndarray | slice) -> "Rays":
-        return Rays(self.tx_xy_m[index], self.rx_xy_m[index], self.theta_deg[index], self.offset_m[index])
+    def take(self, index: np.ndarray | slice) -> Rays:
+        return Rays(
+            self.tx_xy_m[index], self.rx_xy_m[index], self.theta_deg[index], self.offset_m[index]
+        )
 
     @staticmethod
-    def concat(parts: list["Rays"]) -> "Rays":
-        return Rays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("tx_xy_m", "rx_xy_m", "theta_deg", "offset_m")))
+    def concat(parts: list[Rays]) -> Rays:
+        return Rays(
+            *(
+                np.concatenate([getattr(p, f) for p in parts])
+                for f in ("tx_xy_m", "rx_xy_m", "theta_deg", "offset_m")
+            )
+        )
 
 
 def sweep_rays(
@@ -85,7 +92,9 @@ def angle_set(k: int, jump_angles_deg: tuple[float, ...] = ()) -> np.ndarray:
     return np.array(chosen)
 
 
-def coordinated_rays(grid: Grid, angles_deg: np.ndarray, n_t: int, *, random_shift: bool = False, seed: int = 0) -> Rays:
+def coordinated_rays(
+    grid: Grid, angles_deg: np.ndarray, n_t: int, *, random_shift: bool = False, seed: int = 0
+) -> Rays:
     """Coordinated sweeps at several angles, `n_t` rays each."""
     parts = [
         sweep_rays(grid, float(a), n_t, random_shift=random_shift, seed=seed + i)
@@ -94,7 +103,9 @@ def coordinated_rays(grid: Grid, angles_deg: np.ndarray, n_t: int, *, random_shi
     return Rays.concat(parts)
 
 
-def perimeter_points(grid: Grid, n_points: int, *, margin_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def perimeter_points(
+    grid: Grid, n_points: int, *, margin_m: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """`n_points` evenly spaced on the square around the grid: (xy_m (n, 2), side index 0..3)."""
     xmin, ymin, xmax, ymax = grid.extent_m
     xmin, ymin, xmax, ymax = xmin - margin_m, ymin - margin_m, xmax + margin_m, ymax + margin_m
@@ -103,11 +114,17 @@ def perimeter_points(grid: Grid, n_points: int, *, margin_m: float = 0.0) -> tup
     return _perimeter_at(s, xmin, ymin, w, hgt)
 
 
-def _perimeter_at(s: np.ndarray, xmin: float, ymin: float, w: float, hgt: float) -> tuple[np.ndarray, np.ndarray]:
+def _perimeter_at(
+    s: np.ndarray, xmin: float, ymin: float, w: float, hgt: float
+) -> tuple[np.ndarray, np.ndarray]:
     side = np.select([s < w, s < w + hgt, s < 2 * w + hgt], [0, 1, 2], 3)
-    x = np.select([side == 0, side == 1, side == 2], [xmin + s, xmin + w, xmin + w - (s - w - hgt)], xmin)
+    x = np.select(
+        [side == 0, side == 1, side == 2], [xmin + s, xmin + w, xmin + w - (s - w - hgt)], xmin
+    )
     y = np.select(
-        [side == 0, side == 1, side == 2], [ymin, ymin + (s - w), ymin + hgt], ymin + hgt - (s - 2 * w - hgt)
+        [side == 0, side == 1, side == 2],
+        [ymin, ymin + (s - w), ymin + hgt],
+        ymin + hgt - (s - 2 * w - hgt),
     )
     return np.column_stack([x, y]), side
 
@@ -172,7 +189,9 @@ def t_column_map(n: int = 32) -> np.ndarray:
     return alpha
 
 
-def occluded_column_map(n: int = 32, *, wall_cells: int = 1, column_frac: float = 0.2) -> np.ndarray:
+def occluded_column_map(
+    n: int = 32, *, wall_cells: int = 1, column_frac: float = 0.2
+) -> np.ndarray:
     """A room (outer walls `wall_cells` thick) with a square column in the middle: the occluded column."""
     alpha = np.zeros((n, n))
     b = max(1, n // 16)
@@ -180,7 +199,7 @@ def occluded_column_map(n: int = 32, *, wall_cells: int = 1, column_frac: float 
     alpha[n - b - wall_cells : n - b, b : n - b] = 1.0
     alpha[b : n - b, b : b + wall_cells] = 1.0
     alpha[b : n - b, n - b - wall_cells : n - b] = 1.0
-    half = max(1, int(round(column_frac * n / 2)))
+    half = max(1, round(column_frac * n / 2))
     c = n // 2
     alpha[c - half : c + half, c - half : c + half] = 1.0
     return alpha

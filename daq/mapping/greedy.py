@@ -16,7 +16,9 @@ from daq.mapping.tv import SolverResult
 from daq.mapping.wavelet import HaarOperator, pad_columns, padded_size
 
 
-def dictionary(psi: sp.spmatrix, shape: tuple[int, int], domain: str = "space") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dictionary(
+    psi: sp.spmatrix, shape: tuple[int, int], domain: str = "space"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, norms, kept columns): the dense, unit-norm dictionary of the non-zero columns."""
     if domain == "space":
         a = np.asarray(sp.csr_matrix(psi).toarray())
@@ -25,7 +27,11 @@ def dictionary(psi: sp.spmatrix, shape: tuple[int, int], domain: str = "space") 
         psi_p, _ = pad_columns(psi, shape, p)
         w = HaarOperator(p)
         # A = Ψ_p Wᵀ: row i of A is W applied to row i of Ψ_p
-        a = np.vstack([w.matvec(row) for row in psi_p.toarray()]) if psi_p.shape[0] else np.zeros((0, p * p))
+        a = (
+            np.vstack([w.matvec(row) for row in psi_p.toarray()])
+            if psi_p.shape[0]
+            else np.zeros((0, p * p))
+        )
     else:
         raise ValueError(f"domain must be 'space' or 'haar', got {domain!r}")
     norms = np.linalg.norm(a, axis=0)
@@ -33,10 +39,14 @@ def dictionary(psi: sp.spmatrix, shape: tuple[int, int], domain: str = "space") 
     return a[:, kept] / norms[kept], norms[kept], kept
 
 
-def omp(a: np.ndarray, y: np.ndarray, *, n_nonzero: int | None = None, tol: float | None = None) -> tuple[np.ndarray, int]:
+def omp(
+    a: np.ndarray, y: np.ndarray, *, n_nonzero: int | None = None, tol: float | None = None
+) -> tuple[np.ndarray, int]:
     """OMP on unit-norm dictionary `a`: stop at `n_nonzero` atoms or when ‖r‖² ≤ `tol` (squared norm)."""
     if n_nonzero is None and tol is None:
-        raise ValueError("OMP needs n_nonzero (sparsity) or tol (squared residual norm, e.g. M·σ0²)")
+        raise ValueError(
+            "OMP needs n_nonzero (sparsity) or tol (squared residual norm, e.g. M·σ0²)"
+        )
     m, n = a.shape
     limit = min(n_nonzero if n_nonzero is not None else m, m, n)
     support: list[int] = []
@@ -89,7 +99,9 @@ def romp_select(u: np.ndarray, s: int) -> np.ndarray:
     return j[best_lo:best_hi]
 
 
-def romp(a: np.ndarray, y: np.ndarray, s: int, *, tol: float | None = None) -> tuple[np.ndarray, int]:
+def romp(
+    a: np.ndarray, y: np.ndarray, s: int, *, tol: float | None = None
+) -> tuple[np.ndarray, int]:
     """ROMP with sparsity level s: stop when |I| ≥ 2s or ‖r‖² ≤ `tol`."""
     m, n = a.shape
     support = np.zeros(0, dtype=np.int64)
@@ -116,8 +128,14 @@ def romp(a: np.ndarray, y: np.ndarray, s: int, *, tol: float | None = None) -> t
 
 
 def greedy_reconstruct(
-    psi: sp.spmatrix, y: np.ndarray, shape: tuple[int, int], *, method: str = "omp", domain: str = "space",
-    sigma0: float | None = None, sparsity: int | None = None,
+    psi: sp.spmatrix,
+    y: np.ndarray,
+    shape: tuple[int, int],
+    *,
+    method: str = "omp",
+    domain: str = "space",
+    sigma0: float | None = None,
+    sparsity: int | None = None,
 ) -> SolverResult:
     """OMP/ROMP reconstruction of a (ny, nx) map; tol = M·σ0² when σ0 is given."""
     t0 = time.perf_counter()
@@ -144,5 +162,11 @@ def greedy_reconstruct(
         _, index = pad_columns(sp.csr_matrix((0, n)), shape, p)
         alpha = alpha_p[index]
     residual = float(np.linalg.norm(sp.csr_matrix(psi) @ alpha - y))
-    info = {"method": f"{method}-{domain}", "atoms": k, "sparsity": sparsity, "tol": tol, "solve_s": time.perf_counter() - t0}
+    info = {
+        "method": f"{method}-{domain}",
+        "atoms": k,
+        "sparsity": sparsity,
+        "tol": tol,
+        "solve_s": time.perf_counter() - t0,
+    }
     return SolverResult(alpha, True, k, residual, None, float(k), info)

@@ -24,9 +24,13 @@ class Grid:
         if int(self.nx) != self.nx or int(self.ny) != self.ny or self.nx < 1 or self.ny < 1:
             raise ValueError(f"grid needs positive integer nx, ny, got nx={self.nx}, ny={self.ny}")
         if not np.isfinite(self.cell_m) or self.cell_m <= 0:
-            raise ValueError(f"grid cell size must be a positive number of metres, got {self.cell_m}")
+            raise ValueError(
+                f"grid cell size must be a positive number of metres, got {self.cell_m}"
+            )
         if len(self.origin_m) != 2 or not np.all(np.isfinite(self.origin_m)):
-            raise ValueError(f"grid origin must be two finite coordinates in metres, got {self.origin_m}")
+            raise ValueError(
+                f"grid origin must be two finite coordinates in metres, got {self.origin_m}"
+            )
         object.__setattr__(self, "nx", int(self.nx))
         object.__setattr__(self, "ny", int(self.ny))
         object.__setattr__(self, "cell_m", float(self.cell_m))
@@ -83,4 +87,9 @@ class Grid:
         return image.reshape(-1)
 
     def to_dict(self) -> dict[str, object]:
-        return {"nx": self.nx, "ny": self.ny, "cell_m": self.cell_m, "origin_m": list(self.origin_m)}
+        return {
+            "nx": self.nx,
+            "ny": self.ny,
+            "cell_m": self.cell_m,
+            "origin_m": list(self.origin_m),
+        }

@@ -49,8 +49,14 @@ class OccupancyGrid:
             self.log_odds = np.zeros(self.grid.n_cells)
 
     def inverse_sensor(
-        self, pose_xy_m: np.ndarray, heading_rad: float, ranges_m: np.ndarray, angles_rad: np.ndarray,
-        *, r_max_m: float, t_o_m: float | None = None,
+        self,
+        pose_xy_m: np.ndarray,
+        heading_rad: float,
+        ranges_m: np.ndarray,
+        angles_rad: np.ndarray,
+        *,
+        r_max_m: float,
+        t_o_m: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(cells, l_inv) of one scan: each footprint cell once (occupied wins over free).
 
@@ -82,9 +88,20 @@ class OccupancyGrid:
         values = np.concatenate([np.full(free_cells.size, L_FREE), np.full(occ_cells.size, L_OCC)])
         return out_cells, values
 
-    def update(self, pose_xy_m: np.ndarray, heading_rad: float, ranges_m: np.ndarray, angles_rad: np.ndarray, *, r_max_m: float, t_o_m: float | None = None) -> None:
+    def update(
+        self,
+        pose_xy_m: np.ndarray,
+        heading_rad: float,
+        ranges_m: np.ndarray,
+        angles_rad: np.ndarray,
+        *,
+        r_max_m: float,
+        t_o_m: float | None = None,
+    ) -> None:
         """ϑ ← ϑ + l_inv − ϑ_0 on the scan footprint; cells outside it are unchanged."""
-        cells, values = self.inverse_sensor(pose_xy_m, heading_rad, ranges_m, angles_rad, r_max_m=r_max_m, t_o_m=t_o_m)
+        cells, values = self.inverse_sensor(
+            pose_xy_m, heading_rad, ranges_m, angles_rad, r_max_m=r_max_m, t_o_m=t_o_m
+        )
         self.log_odds[cells] += values
         if self.clamp is not None:
             self.log_odds[cells] = np.clip(self.log_odds[cells], *self.clamp)
@@ -93,11 +110,15 @@ class OccupancyGrid:
         """p(x_k = 1) = 1/(1 + e^{−ϑ_k})."""
         return 1.0 / (1.0 + np.exp(-self.log_odds))
 
-    def index_sets(self, theta_th: float = THETA_TH, theta_th_free: float | None = None) -> IndexSets:
+    def index_sets(
+        self, theta_th: float = THETA_TH, theta_th_free: float | None = None
+    ) -> IndexSets:
         return index_sets(self.log_odds, theta_th, theta_th_free)
 
 
-def index_sets(log_odds: np.ndarray, theta_th: float = THETA_TH, theta_th_free: float | None = None) -> IndexSets:
+def index_sets(
+    log_odds: np.ndarray, theta_th: float = THETA_TH, theta_th_free: float | None = None
+) -> IndexSets:
     """I_f = {ϑ ≤ −ϑ_th,f}, I_o = {ϑ ≥ ϑ_th}, I_u = the rest (a partition)."""
     lo = np.asarray(log_odds, dtype=float).ravel()
     th_free = theta_th if theta_th_free is None else theta_th_free
@@ -189,7 +210,12 @@ def read_map_yaml(path: str | Path) -> OccupancyMap:
     origin = meta["origin"]
     if len(origin) >= 3 and abs(float(origin[2])) > 1e-9:
         raise ValueError(f"{path}: rotated maps (origin yaw {origin[2]}) are not supported")
-    grid = Grid(prob.shape[1], prob.shape[0], float(meta["resolution"]), (float(origin[0]), float(origin[1])))
+    grid = Grid(
+        prob.shape[1],
+        prob.shape[0],
+        float(meta["resolution"]),
+        (float(origin[0]), float(origin[1])),
+    )
     return OccupancyMap(grid, prob, occ_t, free_t)
 
 
@@ -203,9 +229,12 @@ def write_map_yaml(path: str | Path, occupancy: OccupancyMap) -> None:
     image_name = path.with_suffix(".pgm").name
     write_pgm(path.parent / image_name, np.flipud(img))
     meta = {
-        "image": image_name, "resolution": occupancy.grid.cell_m,
+        "image": image_name,
+        "resolution": occupancy.grid.cell_m,
         "origin": [occupancy.grid.origin_m[0], occupancy.grid.origin_m[1], 0.0],
-        "negate": 0, "occupied_thresh": occupancy.occupied_thresh, "free_thresh": occupancy.free_thresh,
+        "negate": 0,
+        "occupied_thresh": occupancy.occupied_thresh,
+        "free_thresh": occupancy.free_thresh,
     }
     path.write_text(yaml.safe_dump(meta, sort_keys=False))
 
@@ -219,7 +248,9 @@ def occupancy_grid_message(occupancy: OccupancyMap) -> np.ndarray:
     return data
 
 
-def index_sets_from_message(data: np.ndarray, *, occupied_thresh: int = 65, free_thresh: int = 20) -> IndexSets:
+def index_sets_from_message(
+    data: np.ndarray, *, occupied_thresh: int = 65, free_thresh: int = 20
+) -> IndexSets:
     """Index sets from OccupancyGrid data: −1 is unknown."""
     d = np.asarray(data, dtype=np.int16).ravel()
     known = d >= 0
@@ -251,7 +282,9 @@ def index_sets_from_map_file(path: str | Path, grid: Grid) -> IndexSets:
     if occ.grid == grid:
         return sets
     if occ.grid.cell_m > grid.cell_m + 1e-12:
-        raise ValueError(f"{path}: laser map cells ({occ.grid.cell_m} m) are coarser than the RF grid ({grid.cell_m} m)")
+        raise ValueError(
+            f"{path}: laser map cells ({occ.grid.cell_m} m) are coarser than the RF grid ({grid.cell_m} m)"
+        )
     return resample_conservative(sets, occ.grid, grid)
 
 
@@ -279,13 +312,17 @@ class CarmenLog:
     skipped_lines: int = 0
 
 
-def flaser_angles(n: int, *, start_rad: float = -np.pi / 2, step_rad: float | None = None) -> np.ndarray:
+def flaser_angles(
+    n: int, *, start_rad: float = -np.pi / 2, step_rad: float | None = None
+) -> np.ndarray:
     """FLASER beam angles: by default a 180° field from −90° in steps of 180°/n (1° for 180 beams)."""
     step = np.pi / n if step_rad is None else step_rad
     return start_rad + step * np.arange(n)
 
 
-def read_carmen(path: str | Path, *, flaser_start_rad: float = -np.pi / 2, flaser_step_rad: float | None = None) -> CarmenLog:
+def read_carmen(
+    path: str | Path, *, flaser_start_rad: float = -np.pi / 2, flaser_step_rad: float | None = None
+) -> CarmenLog:
     """Parse FLASER, ROBOTLASER1, ODOM and PARAM lines (others are counted as skipped)."""
     log = CarmenLog()
     for lineno, line in enumerate(Path(path).read_text(errors="replace").splitlines(), 1):
@@ -299,7 +336,17 @@ def read_carmen(path: str | Path, *, flaser_start_rad: float = -np.pi / 2, flase
                 r = np.array(parts[2 : 2 + n], dtype=float)
                 x, y, th = (float(v) for v in parts[2 + n : 5 + n])
                 ts = float(parts[8 + n]) if len(parts) > 8 + n else None
-                log.scans.append(LaserScan(x, y, th, r, flaser_angles(n, start_rad=flaser_start_rad, step_rad=flaser_step_rad), None, ts))
+                log.scans.append(
+                    LaserScan(
+                        x,
+                        y,
+                        th,
+                        r,
+                        flaser_angles(n, start_rad=flaser_start_rad, step_rad=flaser_step_rad),
+                        None,
+                        ts,
+                    )
+                )
             elif tag == "ROBOTLASER1":
                 start, fov, res, max_range = (float(v) for v in parts[2:6])
                 n = int(parts[8])
@@ -310,7 +357,9 @@ def read_carmen(path: str | Path, *, flaser_start_rad: float = -np.pi / 2, flase
                 laser_pose = [float(v) for v in parts[k : k + 3]]
                 ts = float(parts[k + 11]) if len(parts) > k + 11 else None
                 angles = start + res * np.arange(n)
-                log.scans.append(LaserScan(laser_pose[0], laser_pose[1], laser_pose[2], r, angles, max_range, ts))
+                log.scans.append(
+                    LaserScan(laser_pose[0], laser_pose[1], laser_pose[2], r, angles, max_range, ts)
+                )
                 _ = fov
             elif tag == "ODOM":
                 log.odometry.append(tuple(float(v) for v in parts[1:7]))  # type: ignore[arg-type]
@@ -323,12 +372,26 @@ def read_carmen(path: str | Path, *, flaser_start_rad: float = -np.pi / 2, flase
     return log
 
 
-def occupancy_from_scans(grid: Grid, scans: list[LaserScan], *, r_max_m: float, fov_rad: tuple[float, float] | None = None, t_o_m: float | None = None) -> OccupancyGrid:
+def occupancy_from_scans(
+    grid: Grid,
+    scans: list[LaserScan],
+    *,
+    r_max_m: float,
+    fov_rad: tuple[float, float] | None = None,
+    t_o_m: float | None = None,
+) -> OccupancyGrid:
     """Occupancy grid mapping with known poses; `fov_rad` keeps beams within (min, max) angles."""
     occ = OccupancyGrid(grid)
     for scan in scans:
         keep = np.ones(scan.ranges_m.size, dtype=bool)
         if fov_rad is not None:
             keep = (scan.angles_rad >= fov_rad[0]) & (scan.angles_rad <= fov_rad[1])
-        occ.update(np.array([scan.x_m, scan.y_m]), scan.theta_rad, scan.ranges_m[keep], scan.angles_rad[keep], r_max_m=scan.max_range_m or r_max_m, t_o_m=t_o_m)
+        occ.update(
+            np.array([scan.x_m, scan.y_m]),
+            scan.theta_rad,
+            scan.ranges_m[keep],
+            scan.angles_rad[keep],
+            r_max_m=scan.max_range_m or r_max_m,
+            t_o_m=t_o_m,
+        )
     return occ

@@ -30,7 +30,9 @@ def difference_operator(shape: tuple[int, int], *, padded: bool = False) -> sp.c
     return sp.csr_matrix(sp.vstack([dx, dy]))
 
 
-def operator_norm(op: sp.spmatrix | LinearOperator, *, seed: int = 0, iterations: int = 30) -> float:
+def operator_norm(
+    op: sp.spmatrix | LinearOperator, *, seed: int = 0, iterations: int = 30
+) -> float:
     """Estimate of ‖op‖₂ by power iteration on opᵀop, times 1.01 (an upper bound in practice)."""
     lin = aslinearoperator(op)
     rng = np.random.default_rng(seed)
@@ -47,11 +49,18 @@ def operator_norm(op: sp.spmatrix | LinearOperator, *, seed: int = 0, iterations
 
 
 def bounds_arrays(
-    n: int, lower: float | np.ndarray, upper: float | np.ndarray | None, known_free: np.ndarray | None
+    n: int,
+    lower: float | np.ndarray,
+    upper: float | np.ndarray | None,
+    known_free: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell (lower, upper) arrays; `known_free` (bool mask or indices) sets upper = 0 there."""
     lo = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).astype(float, copy=True)
-    hi = np.full(n, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, dtype=float), (n,)).astype(float, copy=True)
+    hi = (
+        np.full(n, np.inf)
+        if upper is None
+        else np.broadcast_to(np.asarray(upper, dtype=float), (n,)).astype(float, copy=True)
+    )
     if known_free is not None:
         kf = np.asarray(known_free)
         if kf.dtype == bool:
@@ -66,7 +75,9 @@ def bounds_arrays(
     return lo, hi
 
 
-def as_matrix_pair(psi: sp.spmatrix | LinearOperator) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], tuple[int, int]]:
+def as_matrix_pair(
+    psi: sp.spmatrix | LinearOperator,
+) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], tuple[int, int]]:
     """(forward, adjoint, shape) as plain functions; sparse Ψ gets a CSR transpose (fast adjoint)."""
     if sp.issparse(psi):
         csr = sp.csr_matrix(psi)

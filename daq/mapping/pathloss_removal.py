@@ -84,7 +84,9 @@ class Links:
         return int(self.rssi_dbm.size)
 
 
-def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resolution_m: float = 1e-3) -> Links:
+def links_from_table(
+    table: pd.DataFrame, *, source: str = "<table>", pose_resolution_m: float = 1e-3
+) -> Links:
     """Average repeated samples per link: per campaign step (`step_id`) when the table has one,
     else per TX/RX pose pair (poses rounded to `pose_resolution_m`); poses are averaged too.
 
@@ -98,16 +100,23 @@ def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resol
     for c in REQUIRED[:4]:
         bad = ~np.isfinite(pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float))
         if bad.any():
-            raise ValueError(f"{source}: column {c} row {int(np.flatnonzero(bad)[0])} is not a finite number")
+            raise ValueError(
+                f"{source}: column {c} row {int(np.flatnonzero(bad)[0])} is not a finite number"
+            )
     lost = df["rssi_dbm"].isna().to_numpy()
     df = df.loc[~lost]
     if df.empty:
         raise ValueError(f"{source}: no usable rows (every rssi_dbm is missing)")
     if "step_id" in df.columns and df["step_id"].notna().all():
         # one stop of a campaign step: the logged poses jitter, the link is the step
-        key_df = pd.DataFrame({"k0": df["step_id"].astype(str).to_numpy(), "k1": 0, "k2": 0, "k3": 0})
+        key_df = pd.DataFrame(
+            {"k0": df["step_id"].astype(str).to_numpy(), "k1": 0, "k2": 0, "k3": 0}
+        )
     else:
-        keys = [(df[c].to_numpy(dtype=float) / pose_resolution_m).round().astype(np.int64) for c in REQUIRED[:4]]
+        keys = [
+            (df[c].to_numpy(dtype=float) / pose_resolution_m).round().astype(np.int64)
+            for c in REQUIRED[:4]
+        ]
         key_df = pd.DataFrame({f"k{i}": k for i, k in enumerate(keys)})
     extra = [c for c in ("tx_id", "rx_id") if c in df.columns]
     for c in extra:
@@ -120,22 +129,39 @@ def links_from_table(table: pd.DataFrame, *, source: str = "<table>", pose_resol
     key_df["los"] = df["los"].astype(bool).to_numpy() if "los" in df.columns else False
     grouped = key_df.groupby([f"k{i}" for i in range(4)] + extra, sort=False)
     agg = grouped.agg(
-        tx_x=("tx_x_m", "mean"), tx_y=("tx_y_m", "mean"), rx_x=("rx_x_m", "mean"), rx_y=("rx_y_m", "mean"),
-        tz=("tz", "mean"), rz=("rz", "mean"), rssi=("rssi", "mean"), n=("rssi", "size"),
-        std=("rssi", "std"), los=("los", "max"),
+        tx_x=("tx_x_m", "mean"),
+        tx_y=("tx_y_m", "mean"),
+        rx_x=("rx_x_m", "mean"),
+        rx_y=("rx_y_m", "mean"),
+        tz=("tz", "mean"),
+        rz=("rz", "mean"),
+        rssi=("rssi", "mean"),
+        n=("rssi", "size"),
+        std=("rssi", "std"),
+        los=("los", "max"),
     )
     tx = agg[["tx_x", "tx_y"]].to_numpy()
     rx = agg[["rx_x", "rx_y"]].to_numpy()
     dz = (agg["tz"] - agg["rz"]).to_numpy()
     dist = np.sqrt(np.sum((tx - rx) ** 2, axis=1) + dz**2)
     return Links(
-        tx, rx, dist, agg["rssi"].to_numpy(), agg["n"].to_numpy(), agg["std"].fillna(0.0).to_numpy(),
-        agg["los"].to_numpy(dtype=bool), int(lost.sum()),
+        tx,
+        rx,
+        dist,
+        agg["rssi"].to_numpy(),
+        agg["n"].to_numpy(),
+        agg["std"].fillna(0.0).to_numpy(),
+        agg["los"].to_numpy(dtype=bool),
+        int(lost.sum()),
     )
 
 
 def fit_pathloss(
-    distance_m: np.ndarray, rssi_dbm: np.ndarray, *, weights: np.ndarray | None = None, std_db: np.ndarray | None = None,
+    distance_m: np.ndarray,
+    rssi_dbm: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    std_db: np.ndarray | None = None,
     eta: float | None = None,
 ) -> PathLoss:
     """OLS fit of y = β − 10·η·log10(d); σ (dB) is per sample.
@@ -147,7 +173,9 @@ def fit_pathloss(
     d = np.asarray(distance_m, dtype=float)
     y = np.asarray(rssi_dbm, dtype=float)
     if d.size < (1 if eta is not None else 3):
-        raise ValueError(f"path-loss fit needs at least 3 line-of-sight links (1 with a given η), got {d.size}")
+        raise ValueError(
+            f"path-loss fit needs at least 3 line-of-sight links (1 with a given η), got {d.size}"
+        )
     if eta is None and np.ptp(np.log10(np.maximum(d, 1e-3))) < 0.05:
         raise ValueError(
             "path-loss fit needs line-of-sight links over a range of distances (these span "
@@ -162,7 +190,9 @@ def fit_pathloss(
     else:
         coef, *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
     resid = y - a @ coef
-    within = 0.0 if std_db is None else float(np.sum((w - 1.0) * np.asarray(std_db, dtype=float) ** 2))
+    within = (
+        0.0 if std_db is None else float(np.sum((w - 1.0) * np.asarray(std_db, dtype=float) ** 2))
+    )
     dof = max(float(w.sum()) - (1.0 if eta is not None else 2.0), 1.0)
     sigma = float(np.sqrt((np.sum(w * resid**2) + within) / dof))
     return PathLoss(float(coef[0]), float(coef[1]), sigma, int(d.size))

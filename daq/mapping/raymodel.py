@@ -31,7 +31,9 @@ def _as_points(name: str, xy: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _chunk_rows(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _chunk_rows(
+    p0: np.ndarray, p1: np.ndarray, grid: Grid
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pieces of a chunk of segments: (row counts, column indices, lengths in m), row-major order."""
     nx, ny, h = grid.nx, grid.ny, grid.cell_m
     x0, y0 = grid.origin_m
@@ -83,7 +85,9 @@ def _chunk_rows(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> tuple[np.ndarray,
     return counts, cols, vals
 
 
-def ray_matrix(tx_xy_m: np.ndarray, rx_xy_m: np.ndarray, grid: Grid, *, scale: float = 1.0) -> sp.csr_matrix:
+def ray_matrix(
+    tx_xy_m: np.ndarray, rx_xy_m: np.ndarray, grid: Grid, *, scale: float = 1.0
+) -> sp.csr_matrix:
     """Ψ (M × n_cells CSR, float64): length in metres of segment tx→rx inside each cell, times `scale`.
 
     Row sums equal the in-grid segment lengths; ψ(tx, rx) = ψ(rx, tx). `scale = LOG10_E` gives the

@@ -21,7 +21,13 @@ from daq.mapping.fourier import nonideal_samples
 from daq.mapping.greedy import greedy_reconstruct
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import binary_map, display_map, sampling_rate
-from daq.mapping.pathloss_removal import Links, PathLoss, attenuation_db, fit_pathloss, links_from_table
+from daq.mapping.pathloss_removal import (
+    Links,
+    PathLoss,
+    attenuation_db,
+    fit_pathloss,
+    links_from_table,
+)
 from daq.mapping.raymodel import ray_matrix
 from daq.mapping.tikhonov import tikhonov_discrepancy
 from daq.mapping.tv import tv_reconstruct
@@ -61,7 +67,9 @@ class MapResult:
             arrays["variance"] = self.variance
         np.savez_compressed(path, **arrays)
         sidecar = path.with_suffix(".json")
-        sidecar.write_text(json.dumps({"grid": self.grid.to_dict(), "info": _jsonable(self.info)}, indent=2))
+        sidecar.write_text(
+            json.dumps({"grid": self.grid.to_dict(), "info": _jsonable(self.info)}, indent=2)
+        )
         return path
 
 
@@ -130,7 +138,11 @@ def prepare(
     else:
         crosses_unfree = in_grid
     los = links.los | ~crosses_unfree
-    info: dict = {"links": len(links), "samples_lost": links.dropped_lost, "los_links": int(los.sum())}
+    info: dict = {
+        "links": len(links),
+        "samples_lost": links.dropped_lost,
+        "los_links": int(los.sum()),
+    }
     if pathloss is None:
         if los.sum() < (1 if eta is not None else 3):
             raise ValueError(
@@ -139,8 +151,16 @@ def prepare(
                 "give the path-loss parameters (--pathloss BETA_DBM ETA) or add line-of-sight links; "
                 "a grid larger than the structure's box turns rays that miss it into line-of-sight links"
             )
-        pl = fit_pathloss(links.distance_m[los], links.rssi_dbm[los], weights=links.count[los], std_db=links.std_db[los], eta=eta)
-        info["pathloss_source"] = "fit on line-of-sight links" + (" (η given)" if eta is not None else "")
+        pl = fit_pathloss(
+            links.distance_m[los],
+            links.rssi_dbm[los],
+            weights=links.count[los],
+            std_db=links.std_db[los],
+            eta=eta,
+        )
+        info["pathloss_source"] = "fit on line-of-sight links" + (
+            " (η given)" if eta is not None else ""
+        )
     elif isinstance(pathloss, PathLoss):
         pl = pathloss
         info["pathloss_source"] = "given"
@@ -148,7 +168,10 @@ def prepare(
         pl = PathLoss(float(pathloss[0]), float(pathloss[1]))
         info["pathloss_source"] = "given"
     if sigma0_db is None:
-        if pl.sigma_db is not None and (pl.n_links >= 3 or (eta is not None and pl.n_links >= 1 and np.any(links.count[los] > 1))):
+        if pl.sigma_db is not None and (
+            pl.n_links >= 3
+            or (eta is not None and pl.n_links >= 1 and np.any(links.count[los] > 1))
+        ):
             sigma0_db = pl.sigma_db
             info["sigma0_source"] = "line-of-sight fit residuals"
         elif np.any(links.count > 1):
@@ -161,15 +184,26 @@ def prepare(
             )
     rows = np.flatnonzero(in_grid)
     if rows.size == 0:
-        raise ValueError(f"{source}: no link crosses the grid {grid.to_dict()}: check --origin/--cell-m/--grid")
+        raise ValueError(
+            f"{source}: no link crosses the grid {grid.to_dict()}: check --origin/--cell-m/--grid"
+        )
     y = attenuation_db(links, pl)[rows]
     sigma_rows = float(sigma0_db) / np.sqrt(links.count[rows])
     eps = float(kappa * np.sqrt(np.sum(sigma_rows**2)))
-    info.update({
-        "beta_dbm": pl.beta_dbm, "eta": pl.eta, "sigma0_db": float(sigma0_db), "rows": int(rows.size),
-        "eps": eps, "kappa": kappa, "sampling_rate": sampling_rate(rows.size, grid.n_cells),
-    })
-    return Problem(sp.csr_matrix(psi_all[rows]), y, sigma_rows, eps, links, pl, float(sigma0_db), rows, info)
+    info.update(
+        {
+            "beta_dbm": pl.beta_dbm,
+            "eta": pl.eta,
+            "sigma0_db": float(sigma0_db),
+            "rows": int(rows.size),
+            "eps": eps,
+            "kappa": kappa,
+            "sampling_rate": sampling_rate(rows.size, grid.n_cells),
+        }
+    )
+    return Problem(
+        sp.csr_matrix(psi_all[rows]), y, sigma_rows, eps, links, pl, float(sigma0_db), rows, info
+    )
 
 
 def _sweep_geometry(tx: np.ndarray, rx: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
@@ -198,41 +232,75 @@ def solve(
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
     if known_free is not None and method not in LASER_METHODS:
-        raise ValueError(f"method {method!r} does not take a laser map: use one of {', '.join(LASER_METHODS)}")
+        raise ValueError(
+            f"method {method!r} does not take a laser map: use one of {', '.join(LASER_METHODS)}"
+        )
     psi, y, eps = problem.psi, problem.y_db, problem.eps
     shape = grid.shape
     variance = None
     not_estimated = np.zeros(grid.n_cells, dtype=bool)
     if method in ("tv", "tv-iso"):
-        res = tv_reconstruct(psi, y, shape, eps=eps, isotropic=method == "tv-iso", known_free=known_free, seed=seed, **opts)  # type: ignore[arg-type]
+        res = tv_reconstruct(
+            psi,
+            y,
+            shape,
+            eps=eps,
+            isotropic=method == "tv-iso",
+            known_free=known_free,
+            seed=seed,
+            **opts,
+        )  # type: ignore[arg-type]
         alpha, info = res.alpha, res.info
     elif method == "wavelet" or method == "space-bp":
-        res = bp_eps(psi, y, shape, eps, domain="haar" if method == "wavelet" else "space", known_free=known_free, seed=seed, **opts)  # type: ignore[arg-type]
+        res = bp_eps(
+            psi,
+            y,
+            shape,
+            eps,
+            domain="haar" if method == "wavelet" else "space",
+            known_free=known_free,
+            seed=seed,
+            **opts,
+        )  # type: ignore[arg-type]
         alpha, info = res.alpha, res.info
     elif method == "bcs":
         unknown = None if known_free is None else ~np.asarray(known_free, dtype=bool).ravel()
         zeta = float(opts.pop("zeta_m", 2.0 * grid.cell_m))  # type: ignore[arg-type]
-        bres = bcs_reconstruct(psi, y, grid, zeta_m=zeta, sigma0_init=problem.sigma0_db, unknown=unknown, **opts)  # type: ignore[arg-type]
+        bres = bcs_reconstruct(
+            psi, y, grid, zeta_m=zeta, sigma0_init=problem.sigma0_db, unknown=unknown, **opts
+        )  # type: ignore[arg-type]
         alpha, info, variance = bres.alpha, bres.info, bres.variance
     elif method in ("omp", "romp"):
         domain = str(opts.pop("domain", "haar"))
-        res = greedy_reconstruct(psi, y, shape, method=method, domain=domain, sigma0=problem.sigma0_db, **opts)  # type: ignore[arg-type]
+        res = greedy_reconstruct(
+            psi, y, shape, method=method, domain=domain, sigma0=problem.sigma0_db, **opts
+        )  # type: ignore[arg-type]
         alpha, info = res.alpha, res.info
     elif method == "tikhonov":
         res = tikhonov_discrepancy(psi, y, shape, eps)
         alpha, info = res.alpha, res.info
     else:  # fourier
         if grid.nx != grid.ny:
-            raise ValueError(f"method 'fourier' needs a square grid, got --grid {grid.nx} {grid.ny}")
+            raise ValueError(
+                f"method 'fourier' needs a square grid, got --grid {grid.nx} {grid.ny}"
+            )
         tx, rx = problem.links.tx_xy_m[problem.rows], problem.links.rx_xy_m[problem.rows]
         theta, offset = _sweep_geometry(tx, rx, grid)
         op, data = nonideal_samples(y, offset, theta, grid)
         n_t = np.array([np.sum(theta == a) for a in theta])
-        sigma_sample = float(np.sqrt(np.mean(problem.sigma_rows_db**2 * n_t))) / (grid.nx * grid.cell_m)
+        sigma_sample = float(np.sqrt(np.mean(problem.sigma_rows_db**2 * n_t))) / (
+            grid.nx * grid.cell_m
+        )
         f_eps = float(problem.info["kappa"]) * sigma_sample * np.sqrt(data.size)
         res = tv_reconstruct(op, data, shape, eps=f_eps, seed=seed, **opts)  # type: ignore[arg-type]
         alpha, info = res.alpha, res.info
-        info.update({"method": "fourier-tv", "angles": int(np.unique(theta).size), "frequencies": op.n_frequencies})
+        info.update(
+            {
+                "method": "fourier-tv",
+                "angles": int(np.unique(theta).size),
+                "frequencies": op.n_frequencies,
+            }
+        )
     alpha_img = grid.to_image(np.asarray(alpha, dtype=float))
     coverage = grid.to_image(np.asarray(psi.sum(axis=0)).ravel())
     th = alpha_th if alpha_th is not None else 0.5 * max(float(np.max(alpha_img)), 0.0)
@@ -249,7 +317,9 @@ def solve(
     binary.ravel()[not_estimated] = -1
     full_info = dict(problem.info)
     full_info.update(_jsonable(info))  # type: ignore[arg-type]
-    full_info.update({"method": method, "solver": info.get("method", method), "alpha_th": th, "seed": seed})
+    full_info.update(
+        {"method": method, "solver": info.get("method", method), "alpha_th": th, "seed": seed}
+    )
     var_img = grid.to_image(variance) if variance is not None else None
     return MapResult(alpha_img, binary, grid, coverage, var_img, full_info)
 
@@ -263,7 +333,7 @@ def reconstruct(
     eta: float | None = None,
     sigma0_db: float | None = None,
     kappa: float = 1.0,
-    laser: "object | None" = None,
+    laser: object | None = None,
     alpha_th: float | None = None,
     seed: int = 0,
     source: str = "<table>",
@@ -280,9 +350,27 @@ def reconstruct(
     """
     known_free = known_occ = None
     if laser is not None:
-        known_free = np.asarray(getattr(laser, "free")).ravel()
-        known_occ = np.asarray(getattr(laser, "occupied")).ravel()
+        known_free = np.asarray(laser.free).ravel()
+        known_occ = np.asarray(laser.occupied).ravel()
         if known_free.size != grid.n_cells:
             raise ValueError(f"laser map has {known_free.size} cells, the grid has {grid.n_cells}")
-    problem = prepare(table, grid, pathloss=pathloss, eta=eta, sigma0_db=sigma0_db, kappa=kappa, known_free=known_free, source=source)
-    return solve(problem, grid, method, known_free=known_free, known_occupied=known_occ, alpha_th=alpha_th, seed=seed, **opts)
+    problem = prepare(
+        table,
+        grid,
+        pathloss=pathloss,
+        eta=eta,
+        sigma0_db=sigma0_db,
+        kappa=kappa,
+        known_free=known_free,
+        source=source,
+    )
+    return solve(
+        problem,
+        grid,
+        method,
+        known_free=known_free,
+        known_occupied=known_occ,
+        alpha_th=alpha_th,
+        seed=seed,
+        **opts,
+    )

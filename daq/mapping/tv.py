@@ -98,7 +98,9 @@ def pdhg_l1(
     eps = None if eps is None else eps / scale
     lam = None if lam is None else lam / scale
     lo, hi = lo / scale, hi / scale
-    alpha = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel() / scale, lo, hi)
+    alpha = np.clip(
+        np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel() / scale, lo, hi
+    )
     z1, z2 = (np.zeros(m), np.zeros(n_reg)) if dual0 is None else (dual0[0].copy(), dual0[1].copy())
     psi_alpha = fwd(alpha)
     reg_alpha = rfwd(alpha)
@@ -174,7 +176,9 @@ def bounded_least_squares_residual(
     psi: sp.spmatrix, y: np.ndarray, lower: np.ndarray, upper: np.ndarray
 ) -> float:
     """min ‖Ψα − y‖ over lower ≤ α ≤ upper: the smallest ε for which TV-ε is feasible."""
-    res = lsq_linear(sp.csr_matrix(psi), y, bounds=(lower, upper), lsmr_tol="auto", tol=1e-12, max_iter=5000)
+    res = lsq_linear(
+        sp.csr_matrix(psi), y, bounds=(lower, upper), lsmr_tol="auto", tol=1e-12, max_iter=5000
+    )
     return float(np.linalg.norm(res.fun))
 
 
@@ -210,13 +214,31 @@ def tv_reconstruct(
     d = difference_operator(shape, padded=True)
     n = shape[0] * shape[1]
     result = pdhg_l1(
-        psi, y, d, reg_norm=np.sqrt(8.0), eps=eps, lam=lam, lower=lower, upper=upper,
-        known_free=known_free, isotropic=isotropic, max_iter=max_iter, tol=tol, x0=x0, dual0=dual0, seed=seed,
+        psi,
+        y,
+        d,
+        reg_norm=np.sqrt(8.0),
+        eps=eps,
+        lam=lam,
+        lower=lower,
+        upper=upper,
+        known_free=known_free,
+        isotropic=isotropic,
+        max_iter=max_iter,
+        tol=tol,
+        x0=x0,
+        dual0=dual0,
+        seed=seed,
     )
     result.info["method"] = "tv-eq" if equality else ("tv-lambda" if lam is not None else "tv-eps")
     result.info["isotropic"] = isotropic
     result.info["infeasible"] = False
-    if eps is not None and (equality or check_feasibility) and not result.converged and result.residual > 1.01 * eps:
+    if (
+        eps is not None
+        and (equality or check_feasibility)
+        and not result.converged
+        and result.residual > 1.01 * eps
+    ):
         lo, hi = bounds_arrays(n, lower, upper, known_free)
         best = bounded_least_squares_residual(sp.csr_matrix(psi), y, lo, hi)
         result.info["min_residual_within_bounds"] = best
@@ -231,7 +253,14 @@ def tv_reconstruct(
 
 
 def tv_discrepancy(
-    psi: sp.spmatrix, y: np.ndarray, shape: tuple[int, int], eps: float, *, lam_range: tuple[float, float] = (1e-4, 1e3), steps: int = 12, **kwargs: object
+    psi: sp.spmatrix,
+    y: np.ndarray,
+    shape: tuple[int, int],
+    eps: float,
+    *,
+    lam_range: tuple[float, float] = (1e-4, 1e3),
+    steps: int = 12,
+    **kwargs: object,
 ) -> SolverResult:
     """TV-λ with λ chosen by the discrepancy principle: bisection on log λ until ‖Ψα̂ − y‖ ≈ ε."""
     lo, hi = np.log(lam_range[0]), np.log(lam_range[1])

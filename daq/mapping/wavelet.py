@@ -59,7 +59,9 @@ def ihaar2(coefficients: np.ndarray) -> np.ndarray:
 
 def _check_dyadic(shape: tuple[int, ...]) -> int:
     if len(shape) != 2 or shape[0] != shape[1] or shape[0] & (shape[0] - 1):
-        raise ValueError(f"the Haar transform needs a square 2^J × 2^J map, got shape {shape}: pad it first")
+        raise ValueError(
+            f"the Haar transform needs a square 2^J × 2^J map, got shape {shape}: pad it first"
+        )
     return shape[0]
 
 
@@ -82,13 +84,17 @@ class HaarOperator(LinearOperator):
         return ihaar2(np.asarray(x).reshape(self.p, self.p)).ravel()
 
 
-def pad_columns(psi: sp.spmatrix, shape: tuple[int, int], p: int) -> tuple[sp.csr_matrix, np.ndarray]:
+def pad_columns(
+    psi: sp.spmatrix, shape: tuple[int, int], p: int
+) -> tuple[sp.csr_matrix, np.ndarray]:
     """Ψ with columns moved to the padded p×p map; returns (Ψ_p, index of each original cell)."""
     ny, nx = shape
     iy, ix = np.divmod(np.arange(ny * nx), nx)
     new_index = iy * p + ix
     psi = sp.csr_matrix(psi)
-    padded = sp.csr_matrix((psi.data, new_index[psi.indices], psi.indptr), shape=(psi.shape[0], p * p))
+    padded = sp.csr_matrix(
+        (psi.data, new_index[psi.indices], psi.indptr), shape=(psi.shape[0], p * p)
+    )
     padded.sort_indices()
     return padded, new_index
 
@@ -111,7 +117,18 @@ def bp_eps(
     n = shape[0] * shape[1]
     lo, hi = bounds_arrays(n, lower, upper, known_free)
     if domain == "space":
-        res = pdhg_l1(psi, y, sp.identity(n, format="csr"), reg_norm=1.0, eps=eps, lower=lo, upper=hi, max_iter=max_iter, tol=tol, seed=seed)
+        res = pdhg_l1(
+            psi,
+            y,
+            sp.identity(n, format="csr"),
+            reg_norm=1.0,
+            eps=eps,
+            lower=lo,
+            upper=hi,
+            max_iter=max_iter,
+            tol=tol,
+            seed=seed,
+        )
         res.info["method"] = "bp-space"
         return res
     if domain != "haar":
@@ -121,7 +138,18 @@ def bp_eps(
     lo_p = np.zeros(p * p)
     hi_p = np.zeros(p * p)  # padding cells fixed at 0
     lo_p[index], hi_p[index] = lo, hi
-    res = pdhg_l1(psi_p, y, HaarOperator(p), reg_norm=1.0, eps=eps, lower=lo_p, upper=hi_p, max_iter=max_iter, tol=tol, seed=seed)
+    res = pdhg_l1(
+        psi_p,
+        y,
+        HaarOperator(p),
+        reg_norm=1.0,
+        eps=eps,
+        lower=lo_p,
+        upper=hi_p,
+        max_iter=max_iter,
+        tol=tol,
+        seed=seed,
+    )
     res.alpha = res.alpha[index]
     res.info["method"] = "bp-haar"
     res.info["padded_side"] = p
@@ -129,7 +157,15 @@ def bp_eps(
 
 
 def bp_lambda_fista(
-    psi: sp.spmatrix, y: np.ndarray, shape: tuple[int, int], lam: float, *, domain: str = "haar", max_iter: int = 2000, tol: float = 1e-6, seed: int = 0
+    psi: sp.spmatrix,
+    y: np.ndarray,
+    shape: tuple[int, int],
+    lam: float,
+    *,
+    domain: str = "haar",
+    max_iter: int = 2000,
+    tol: float = 1e-6,
+    seed: int = 0,
 ) -> SolverResult:
     """BP-λ, min ½‖Ψα − ỹ‖² + λ‖Wα‖₁, by FISTA on c = Wα with step 1/‖Ψ‖² (no bounds)."""
     t0 = time.perf_counter()
@@ -142,7 +178,7 @@ def bp_lambda_fista(
         analysis = w.matvec
     else:
         psi_p, index = sp.csr_matrix(psi), np.arange(shape[0] * shape[1])
-        synth = analysis = lambda v: v  # noqa: E731
+        synth = analysis = lambda v: v
     psit = psi_p.T.tocsr()
     lip = operator_norm(psi_p, seed=seed) ** 2
     c = np.zeros(psi_p.shape[1])
@@ -164,5 +200,11 @@ def bp_lambda_fista(
     alpha_p = synth(c)
     residual = float(np.linalg.norm(psi_p @ alpha_p - y))
     objective = 0.5 * residual**2 + lam * float(np.abs(c).sum())
-    info = {"method": f"bp-lambda-{domain}", "lam": lam, "iterations": it, "converged": converged, "solve_s": time.perf_counter() - t0}
+    info = {
+        "method": f"bp-lambda-{domain}",
+        "lam": lam,
+        "iterations": it,
+        "converged": converged,
+        "solve_s": time.perf_counter() - t0,
+    }
     return SolverResult(alpha_p[index], converged, it, residual, None, objective, info)

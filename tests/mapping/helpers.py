@@ -10,7 +10,9 @@ from daq.mapping.grid import Grid
 from daq.mapping.raymodel import ray_matrix
 
 
-def simulate(truth: np.ndarray, rays: Rays, grid: Grid, *, noise_frac: float, seed: int) -> tuple[sp.csr_matrix, np.ndarray, float]:
+def simulate(
+    truth: np.ndarray, rays: Rays, grid: Grid, *, noise_frac: float, seed: int
+) -> tuple[sp.csr_matrix, np.ndarray, float]:
     """(Ψ, ỹ, ε) with Gaussian noise σ = noise_frac·rms(Ψα) and ε = σ·√M."""
     psi = ray_matrix(rays.tx_xy_m, rays.rx_xy_m, grid)
     clean = psi @ truth.ravel()
@@ -19,7 +21,11 @@ def simulate(truth: np.ndarray, rays: Rays, grid: Grid, *, noise_frac: float, se
     return psi, y, sigma * np.sqrt(clean.size)
 
 
-def random_problem(truth: np.ndarray, m: int, *, noise_frac: float = 0.01, seed: int = 0) -> tuple[Grid, sp.csr_matrix, np.ndarray, float]:
+def random_problem(
+    truth: np.ndarray, m: int, *, noise_frac: float = 0.01, seed: int = 0
+) -> tuple[Grid, sp.csr_matrix, np.ndarray, float]:
     grid = Grid(truth.shape[1], truth.shape[0])
-    psi, y, eps = simulate(truth, random_pair_rays(grid, m, seed=seed), grid, noise_frac=noise_frac, seed=seed + 1000)
+    psi, y, eps = simulate(
+        truth, random_pair_rays(grid, m, seed=seed), grid, noise_frac=noise_frac, seed=seed + 1000
+    )
     return grid, psi, y, eps

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from daq.mapping.adaptive import (
-    adaptive_run, admissible, candidate_pairs, pool_measure, score_adhoc, score_variance, select, simulated_measure,
+    adaptive_run,
+    admissible,
+    candidate_pairs,
+    pool_measure,
+    score_adhoc,
+    score_variance,
+    select,
+    simulated_measure,
 )
 from daq.mapping.geometry import perimeter_points, t_column_map
 from daq.mapping.grid import Grid
@@ -28,29 +35,60 @@ def test_adhoc_rule_picks_pair_through_least_covered_cells() -> None:
     grid, cands = square_candidates()
     coverage = np.full(grid.n_cells, 5.0)
     coverage.reshape(8, 8)[6, :] = 0.0  # row 6 never measured
-    k = select("adhoc", cands, np.ones(len(cands), bool), coverage_m=coverage, variance=None, cell_m=1.0, rng=np.random.default_rng(0))
+    k = select(
+        "adhoc",
+        cands,
+        np.ones(len(cands), bool),
+        coverage_m=coverage,
+        variance=None,
+        cell_m=1.0,
+        rng=np.random.default_rng(0),
+    )
     row = cands.rows[k].toarray().reshape(8, 8)
     assert row[6].sum() > 0.9 * row.sum()
-    np.testing.assert_allclose(score_adhoc(cands.rows, np.zeros(grid.n_cells), 1.0), np.asarray(cands.rows.sum(axis=1)).ravel())
+    np.testing.assert_allclose(
+        score_adhoc(cands.rows, np.zeros(grid.n_cells), 1.0),
+        np.asarray(cands.rows.sum(axis=1)).ravel(),
+    )
 
 
 def test_variance_rule_picks_line_through_high_variance_block() -> None:
     grid, cands = square_candidates()
     variance = np.full(grid.n_cells, 0.01)
     variance.reshape(8, 8)[:, 2] = 1.0  # a high-variance column
-    k = select("variance", cands, np.ones(len(cands), bool), coverage_m=np.zeros(grid.n_cells), variance=variance, cell_m=1.0, rng=np.random.default_rng(0))
+    k = select(
+        "variance",
+        cands,
+        np.ones(len(cands), bool),
+        coverage_m=np.zeros(grid.n_cells),
+        variance=variance,
+        cell_m=1.0,
+        rng=np.random.default_rng(0),
+    )
     row = cands.rows[k].toarray().reshape(8, 8)
     assert row[:, 2].sum() > 0.9 * row.sum()
-    assert score_variance(cands.rows, variance)[k] == pytest.approx(score_variance(cands.rows, variance).max())
+    assert score_variance(cands.rows, variance)[k] == pytest.approx(
+        score_variance(cands.rows, variance).max()
+    )
     with pytest.raises(ValueError, match="variance"):
-        select("variance", cands, np.ones(len(cands), bool), coverage_m=np.zeros(64), variance=None, cell_m=1.0, rng=np.random.default_rng(0))
+        select(
+            "variance",
+            cands,
+            np.ones(len(cands), bool),
+            coverage_m=np.zeros(64),
+            variance=None,
+            cell_m=1.0,
+            rng=np.random.default_rng(0),
+        )
 
 
 def test_admissible_respects_d_max_repeats_and_antenna_limits() -> None:
     grid, cands = square_candidates()
     used = np.zeros(len(cands), bool)
     used[0] = True
-    ok = admissible(cands, current=(int(cands.first[5]), int(cands.second[5])), d_max_m=2.0, used=used)
+    ok = admissible(
+        cands, current=(int(cands.first[5]), int(cands.second[5])), d_max_m=2.0, used=used
+    )
     assert not ok[0]
     p = cands.positions_m
     a, b = p[cands.first[5]], p[cands.second[5]]
@@ -65,18 +103,32 @@ def test_admissible_respects_d_max_repeats_and_antenna_limits() -> None:
     assert 0 < len(limited) < len(cands)
     d = limited.positions_m[limited.second] - limited.positions_m[limited.first]
     u = d / np.linalg.norm(d, axis=1, keepdims=True)
-    assert np.all(np.einsum("ij,ij->i", u, normals[limited.first]) >= np.cos(np.deg2rad(30)) - 1e-12)
+    assert np.all(
+        np.einsum("ij,ij->i", u, normals[limited.first]) >= np.cos(np.deg2rad(30)) - 1e-12
+    )
 
 
 def test_pool_mode_reveals_recorded_values() -> None:
     grid, cands = square_candidates()
     recorded = np.arange(len(cands), dtype=float) * 0.5
-    run = adaptive_run(grid, cands, np.array([3, 40, 77]), 5, pool_measure(recorded), rule="adhoc", estimator="tv", sigma0_db=0.1)
+    run = adaptive_run(
+        grid,
+        cands,
+        np.array([3, 40, 77]),
+        5,
+        pool_measure(recorded),
+        rule="adhoc",
+        estimator="tv",
+        sigma0_db=0.1,
+    )
     assert run.y_db == [recorded[k] for k in run.chosen]
     assert len(set(run.chosen)) == len(run.chosen) == 8
 
 
-@pytest.mark.parametrize(("rule", "estimator"), [("random", "tv"), ("adhoc", "tv"), ("adhoc", "bcs"), ("variance", "bcs")])
+@pytest.mark.parametrize(
+    ("rule", "estimator"),
+    [("random", "tv"), ("adhoc", "tv"), ("adhoc", "bcs"), ("variance", "bcs")],
+)
 def test_rules_extend_a_random_start_and_improve_it(rule: str, estimator: str) -> None:
     grid = Grid(12, 12)
     truth = t_column_map(12)
@@ -85,8 +137,21 @@ def test_rules_extend_a_random_start_and_improve_it(rule: str, estimator: str) -
     start = np.random.default_rng(0).choice(len(cands), 8, replace=False)
     measure = simulated_measure(cands, truth, 0.05, seed=1)
     opts = {"max_iter": 10} if estimator == "bcs" else {}
-    run = adaptive_run(grid, cands, start, 24, measure, rule=rule, estimator=estimator, sigma0_db=0.05, zeta_m=1.0,
-                       truth=truth, seed=2, batch=4, estimator_opts=opts)
+    run = adaptive_run(
+        grid,
+        cands,
+        start,
+        24,
+        measure,
+        rule=rule,
+        estimator=estimator,
+        sigma0_db=0.05,
+        zeta_m=1.0,
+        truth=truth,
+        seed=2,
+        batch=4,
+        estimator_opts=opts,
+    )
     assert len(run.chosen) == 32
     assert run.history[-1]["nmse"] < run.history[0]["nmse"]
     assert (run.variance is not None) == (estimator == "bcs")

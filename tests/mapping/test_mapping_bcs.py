@@ -9,14 +9,24 @@ from scipy.sparse.linalg import spsolve
 
 from daq.mapping import bcs
 from daq.mapping.bcs import (
-    ExpCorrelation, agreement_curve, bcs_reconstruct, fit_correlation_length, posterior_direct, posterior_woodbury,
+    ExpCorrelation,
+    agreement_curve,
+    bcs_reconstruct,
+    fit_correlation_length,
+    posterior_direct,
+    posterior_woodbury,
 )
 from daq.mapping.geometry import random_pair_rays, t_column_map
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import nmse
 from daq.mapping.operators import difference_operator
 from daq.mapping.raymodel import ray_matrix
-from daq.mapping.tikhonov import ExpCovarianceProjection, exp_covariance_estimate, min_norm_least_squares, tikhonov_gradient
+from daq.mapping.tikhonov import (
+    ExpCovarianceProjection,
+    exp_covariance_estimate,
+    min_norm_least_squares,
+    tikhonov_gradient,
+)
 
 from .helpers import random_problem
 
@@ -63,7 +73,7 @@ def test_correlation_length_fit_recovers_zeta_and_agreement_curve() -> None:
     dist, gamma = agreement_curve([checker], 1.0, 2)
     assert gamma[dist == 1.0][0] == 0.0  # neighbours always differ
     assert gamma[np.isclose(dist, np.sqrt(2))][0] == 1.0
-    dist0, gamma0 = agreement_curve([np.zeros((6, 6))], 1.0, 2)
+    _dist0, gamma0 = agreement_curve([np.zeros((6, 6))], 1.0, 2)
     np.testing.assert_allclose(gamma0, 1.0)
 
 
@@ -126,7 +136,9 @@ def test_cg_tikhonov_equals_direct_solve_and_min_norm() -> None:
     lam = 0.3
     res = tikhonov_gradient(psi, y, grid.shape, lam, ridge=1e-8, rtol=1e-14)
     d = difference_operator(grid.shape)
-    direct = spsolve(sp.csc_matrix(psi.T @ psi + lam * (d.T @ d) + 1e-8 * sp.identity(grid.n_cells)), psi.T @ y)
+    direct = spsolve(
+        sp.csc_matrix(psi.T @ psi + lam * (d.T @ d) + 1e-8 * sp.identity(grid.n_cells)), psi.T @ y
+    )
     np.testing.assert_allclose(res.alpha, direct, atol=1e-8, rtol=1e-8)
     mn = min_norm_least_squares(psi, y)
     dense = psi.toarray()

@@ -12,8 +12,20 @@ from daq.mapping.grid import Grid
 from daq.mapping.integrated import integrated_bcs, integrated_tv, laser_view_sets
 from daq.mapping.metrics import nmse
 from daq.mapping.occupancy import (
-    L_FREE, L_OCC, IndexSets, OccupancyGrid, OccupancyMap, flaser_angles, index_sets, index_sets_from_map_file,
-    index_sets_from_message, occupancy_grid_message, read_carmen, read_map_yaml, read_pgm, resample_conservative,
+    L_FREE,
+    L_OCC,
+    IndexSets,
+    OccupancyGrid,
+    OccupancyMap,
+    flaser_angles,
+    index_sets,
+    index_sets_from_map_file,
+    index_sets_from_message,
+    occupancy_grid_message,
+    read_carmen,
+    read_map_yaml,
+    read_pgm,
+    resample_conservative,
     write_map_yaml,
 )
 from daq.mapping.raymodel import ray_matrix
@@ -51,7 +63,15 @@ def test_scan_marks_free_before_and_occupied_at_the_hit() -> None:
 def test_recursive_update_equals_batch_sum() -> None:
     grid = Grid(12, 12, 0.5)
     rng = np.random.default_rng(0)
-    scans = [(rng.uniform(1, 5, 2), rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 4, 30), np.linspace(-1, 1, 30)) for _ in range(6)]
+    scans = [
+        (
+            rng.uniform(1, 5, 2),
+            rng.uniform(-np.pi, np.pi),
+            rng.uniform(0.5, 4, 30),
+            np.linspace(-1, 1, 30),
+        )
+        for _ in range(6)
+    ]
     occ = OccupancyGrid(grid, clamp=None)
     total = np.zeros(grid.n_cells)
     for pose, heading, ranges, angles in scans:
@@ -76,9 +96,13 @@ def test_index_sets_partition_and_resampling_is_conservative() -> None:
     fine_grid, coarse_grid = Grid(4, 4, 0.5), Grid(2, 2, 1.0)
     free = np.ones(16, dtype=bool)
     occ = np.zeros(16, dtype=bool)
-    free[fine_grid.cell_of(np.array([[1.25, 0.25]]))] = False  # one unknown sub-cell in coarse (0, 1)
+    free[fine_grid.cell_of(np.array([[1.25, 0.25]]))] = (
+        False  # one unknown sub-cell in coarse (0, 1)
+    )
     free[fine_grid.cell_of(np.array([[0.25, 1.75]]))] = False
-    occ[fine_grid.cell_of(np.array([[0.25, 1.75]]))] = True  # one occupied sub-cell in coarse (1, 0)
+    occ[fine_grid.cell_of(np.array([[0.25, 1.75]]))] = (
+        True  # one occupied sub-cell in coarse (1, 0)
+    )
     coarse = resample_conservative(IndexSets(free, occ, ~free & ~occ), fine_grid, coarse_grid)
     assert coarse.free.tolist() == [True, False, False, True]
     assert coarse.occupied.tolist() == [False, False, True, False]
@@ -127,7 +151,18 @@ def test_carmen_parser_reads_the_line_types(tmp_path: Path) -> None:
 def laser_case() -> tuple[Grid, np.ndarray, IndexSets]:
     grid = Grid(24, 24)
     truth = occluded_column_map(24)
-    view = np.array([[12.0, 4.0], [4.0, 12.0], [20.0, 12.0], [12.0, 20.0], [-0.5, 12.0], [24.5, 12.0], [12.0, -0.5], [12.0, 24.5]])
+    view = np.array(
+        [
+            [12.0, 4.0],
+            [4.0, 12.0],
+            [20.0, 12.0],
+            [12.0, 20.0],
+            [-0.5, 12.0],
+            [24.5, 12.0],
+            [12.0, -0.5],
+            [12.0, 24.5],
+        ]
+    )
     # the laser sees the room from inside and outside: walls and the column's faces, not what lies behind
     sets = laser_view_sets(truth, grid, view, r_max_m=30.0)
     return grid, truth, sets
@@ -155,6 +190,8 @@ def test_integrated_tv_beats_wireless_only_at_the_same_rate() -> None:
     assert np.all(laser.binary[sets.occupied] == 1) and np.all(laser.binary[sets.free] == 0)
     assert nmse(laser.alpha, truth.ravel()) < 0.75 * nmse(alone.alpha, truth.ravel())
     assert laser.info["rate_m_over_nu"] > laser.info["rate_m_over_n"]
-    bcs = integrated_bcs(psi, y, grid, sets, zeta_m=1.0, sigma0_init=sigma, alpha_th=0.5, max_iter=15)
+    bcs = integrated_bcs(
+        psi, y, grid, sets, zeta_m=1.0, sigma0_init=sigma, alpha_th=0.5, max_iter=15
+    )
     assert np.all(bcs.alpha[sets.free] == 0.0) and np.all(bcs.variance[sets.free] == 0.0)
     assert np.all(bcs.binary[sets.occupied] == 1)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -18,7 +20,12 @@ def clipped_length(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> np.ndarray:
         d = b - a
         t0, t1 = 0.0, 1.0
         ok = True
-        for p, q in ((-d[0], a[0] - xmin), (d[0], xmax - a[0]), (-d[1], a[1] - ymin), (d[1], ymax - a[1])):
+        for p, q in (
+            (-d[0], a[0] - xmin),
+            (d[0], xmax - a[0]),
+            (-d[1], a[1] - ymin),
+            (d[1], ymax - a[1]),
+        ):
             if p == 0:
                 if q < 0:
                     ok = False
@@ -46,7 +53,7 @@ def reference_row(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> np.ndarray:
     a_vals.sort()
     row = np.zeros(grid.n_cells)
     length = np.hypot(*d)
-    for lo, hi in zip(a_vals[:-1], a_vals[1:]):
+    for lo, hi in itertools.pairwise(a_vals):
         if hi <= lo:
             continue
         k = grid.cell_of(p0 + 0.5 * (lo + hi) * d)[0]
@@ -57,8 +64,32 @@ def reference_row(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> np.ndarray:
 
 def special_segments(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     xmax, ymax = grid.extent_m[2], grid.extent_m[3]
-    p0 = [[-1, -1], [0, 0], [1.5, 1.5], [-2, 3], [-1, 2.0], [2.0, -1], [0.3, 0.3], [-5, -5], [xmax + 1, 0], [0, ymax], [xmax, 0]]
-    p1 = [[xmax + 1, ymax + 1], [xmax, ymax], [2.5, 3.5], [-2, 9], [xmax + 1, 2.0], [2.0, ymax + 3], [0.3, 0.3], [-4, -6], [xmax + 3, ymax], [xmax, ymax], [xmax, ymax]]
+    p0 = [
+        [-1, -1],
+        [0, 0],
+        [1.5, 1.5],
+        [-2, 3],
+        [-1, 2.0],
+        [2.0, -1],
+        [0.3, 0.3],
+        [-5, -5],
+        [xmax + 1, 0],
+        [0, ymax],
+        [xmax, 0],
+    ]
+    p1 = [
+        [xmax + 1, ymax + 1],
+        [xmax, ymax],
+        [2.5, 3.5],
+        [-2, 9],
+        [xmax + 1, 2.0],
+        [2.0, ymax + 3],
+        [0.3, 0.3],
+        [-4, -6],
+        [xmax + 3, ymax],
+        [xmax, ymax],
+        [xmax, ymax],
+    ]
     return np.array(p0, float), np.array(p1, float)
 
 
@@ -82,7 +113,9 @@ def test_row_sums_equal_in_grid_length_for_many_segments() -> None:
     psi = ray_matrix(p0, p1, grid)
     sums = np.asarray(psi.sum(axis=1)).ravel()
     expected = clipped_length(p0, p1, grid)
-    on_upper_edge = ((p0[:, 1] == ymax) & (p1[:, 1] == ymax)) | ((p0[:, 0] == xmax) & (p1[:, 0] == xmax))
+    on_upper_edge = ((p0[:, 1] == ymax) & (p1[:, 1] == ymax)) | (
+        (p0[:, 0] == xmax) & (p1[:, 0] == xmax)
+    )
     expected[on_upper_edge] = 0.0
     np.testing.assert_allclose(sums, expected, rtol=1e-12, atol=1e-12)
 
@@ -116,10 +149,14 @@ def test_partly_outside_segment_is_clipped() -> None:
 
 def test_segment_on_grid_lines_follows_floor_rule() -> None:
     grid = Grid(4, 4)
-    interior = ray_matrix(np.array([[-1.0, 2.0]]), np.array([[5.0, 2.0]]), grid).toarray().reshape(4, 4)
+    interior = (
+        ray_matrix(np.array([[-1.0, 2.0]]), np.array([[5.0, 2.0]]), grid).toarray().reshape(4, 4)
+    )
     np.testing.assert_allclose(interior[2], 1.0)  # the row whose lower edge is y = 2
     assert interior.sum() == pytest.approx(4.0)
-    bottom = ray_matrix(np.array([[-1.0, 0.0]]), np.array([[5.0, 0.0]]), grid).toarray().reshape(4, 4)
+    bottom = (
+        ray_matrix(np.array([[-1.0, 0.0]]), np.array([[5.0, 0.0]]), grid).toarray().reshape(4, 4)
+    )
     np.testing.assert_allclose(bottom[0], 1.0)
     for p0, p1 in (([-1.0, 4.0], [5.0, 4.0]), ([4.0, -1.0], [4.0, 5.0])):
         assert ray_matrix(np.array([p0]), np.array([p1]), grid).nnz == 0
@@ -134,7 +171,11 @@ def test_diagonal_through_corners_visits_diagonal_cells() -> None:
 
 def test_empty_rows_for_outside_and_zero_length() -> None:
     grid = Grid(4, 4)
-    psi = ray_matrix(np.array([[-3.0, -3.0], [1.0, 1.0], [5.0, 0.0]]), np.array([[-1.0, 9.0], [1.0, 1.0], [9.0, 5.0]]), grid)
+    psi = ray_matrix(
+        np.array([[-3.0, -3.0], [1.0, 1.0], [5.0, 0.0]]),
+        np.array([[-1.0, 9.0], [1.0, 1.0], [9.0, 5.0]]),
+        grid,
+    )
     assert psi.shape == (3, 16) and psi.nnz == 0
 
 
@@ -148,7 +189,9 @@ def test_reversal_and_scaling() -> None:
     s = 0.37
     scaled = ray_matrix(p0 * s, p1 * s, Grid(12, 7, s, (0.5 * s, -0.5 * s)))
     np.testing.assert_allclose(scaled.toarray(), s * a.toarray(), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(ray_matrix(p0, p1, grid, scale=LOG10_E).toarray(), LOG10_E * a.toarray())
+    np.testing.assert_allclose(
+        ray_matrix(p0, p1, grid, scale=LOG10_E).toarray(), LOG10_E * a.toarray()
+    )
 
 
 def test_matches_per_ray_loop_and_monte_carlo() -> None:
@@ -158,7 +201,9 @@ def test_matches_per_ray_loop_and_monte_carlo() -> None:
     p1 = rng.uniform(0, 6, (40, 2))
     psi = ray_matrix(p0, p1, grid).toarray()
     for i in range(40):
-        np.testing.assert_allclose(psi[i], reference_row(p0[i], p1[i], grid), rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(
+            psi[i], reference_row(p0[i], p1[i], grid), rtol=1e-12, atol=1e-13
+        )
     # Monte-Carlo: 10^6 uniform points along one long segment, histogram by cell
     a, b = np.array([0.7, 1.3]), np.array([5.6, 3.9])
     t = rng.uniform(0, 1, 1_000_000)
@@ -185,7 +230,9 @@ def test_floor_plan_decay_grid_attenuation_equals_psi_alpha() -> None:
 
     grid = Grid(20, 14, 0.25, (1.0, 2.0))
     alpha = np.random.default_rng(9).uniform(0, 30, grid.shape)
-    plan = FloorPlan("grid", (0.0, 0.0, 10.0, 10.0), decay_grid=DecayGrid(grid.origin_m, grid.cell_m, alpha))
+    plan = FloorPlan(
+        "grid", (0.0, 0.0, 10.0, 10.0), decay_grid=DecayGrid(grid.origin_m, grid.cell_m, alpha)
+    )
     rng = np.random.default_rng(10)
     tx, rx = rng.uniform(0, 8, (500, 2)), rng.uniform(0, 8, (500, 2))
     expected = ray_matrix(tx, rx, grid) @ alpha.ravel()

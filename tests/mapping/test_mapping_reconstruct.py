@@ -11,7 +11,13 @@ import pytest
 from click.testing import CliRunner
 
 from daq.cli import main
-from daq.mapping.geometry import Rays, angle_set, coordinated_rays, occluded_column_map, random_pair_rays
+from daq.mapping.geometry import (
+    Rays,
+    angle_set,
+    coordinated_rays,
+    occluded_column_map,
+    random_pair_rays,
+)
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import nmse
 from daq.mapping.pathloss_removal import links_from_table
@@ -24,13 +30,17 @@ BETA, ETA, SIGMA, DECAY = -30.0, 2.0, 0.5, 10.0
 def los_rays(grid: Grid, n: int, seed: int) -> Rays:
     """Links in open space beside the grid (they miss it): line-of-sight for the path-loss fit."""
     rng = np.random.default_rng(seed)
-    xmin, ymin, xmax, ymax = grid.extent_m
+    xmin, ymin, xmax, _ymax = grid.extent_m
     tx = np.column_stack([rng.uniform(xmin, xmax, n), np.full(n, ymin - 1.0)])
-    rx = np.column_stack([rng.uniform(xmin, xmax, n) + rng.uniform(1, 6, n), np.full(n, ymin - 2.0)])
+    rx = np.column_stack(
+        [rng.uniform(xmin, xmax, n) + rng.uniform(1, 6, n), np.full(n, ymin - 2.0)]
+    )
     return Rays(tx, rx, np.full(n, np.nan), np.full(n, np.nan))
 
 
-def sweep_table(grid: Grid, truth_db_per_m: np.ndarray, rays: Rays, *, repeats: int = 2, seed: int = 0) -> pd.DataFrame:
+def sweep_table(
+    grid: Grid, truth_db_per_m: np.ndarray, rays: Rays, *, repeats: int = 2, seed: int = 0
+) -> pd.DataFrame:
     rays = Rays.concat([rays, los_rays(grid, 60, seed)])
     psi = ray_matrix(rays.tx_xy_m, rays.rx_xy_m, grid)
     d = np.hypot(*(rays.tx_xy_m - rays.rx_xy_m).T)
@@ -39,10 +49,20 @@ def sweep_table(grid: Grid, truth_db_per_m: np.ndarray, rays: Rays, *, repeats: 
     rows = []
     for rep in range(repeats):
         rssi = mean + SIGMA * rng.standard_normal(mean.size)
-        rows.append(pd.DataFrame({
-            "t_s": np.arange(mean.size) + rep * 0.1, "rx_x_m": rays.rx_xy_m[:, 0], "rx_y_m": rays.rx_xy_m[:, 1],
-            "tx_x_m": rays.tx_xy_m[:, 0], "tx_y_m": rays.tx_xy_m[:, 1], "rssi_dbm": rssi, "tx_id": "tx1", "rx_id": "rx1",
-        }))
+        rows.append(
+            pd.DataFrame(
+                {
+                    "t_s": np.arange(mean.size) + rep * 0.1,
+                    "rx_x_m": rays.rx_xy_m[:, 0],
+                    "rx_y_m": rays.rx_xy_m[:, 1],
+                    "tx_x_m": rays.tx_xy_m[:, 0],
+                    "tx_y_m": rays.tx_xy_m[:, 1],
+                    "rssi_dbm": rssi,
+                    "tx_id": "tx1",
+                    "rx_id": "rx1",
+                }
+            )
+        )
     table = pd.concat(rows, ignore_index=True)
     table.loc[3, "rssi_dbm"] = np.nan  # a lost packet
     return table
@@ -56,7 +76,9 @@ def column_case() -> tuple[Grid, np.ndarray, pd.DataFrame]:
     return grid, truth, sweep_table(grid, truth, rays)
 
 
-def test_links_average_repeats_and_count_losses(column_case: tuple[Grid, np.ndarray, pd.DataFrame]) -> None:
+def test_links_average_repeats_and_count_losses(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame],
+) -> None:
     _, _, table = column_case
     links = links_from_table(table)
     assert links.dropped_lost == 1
@@ -64,7 +86,9 @@ def test_links_average_repeats_and_count_losses(column_case: tuple[Grid, np.ndar
     assert links.count.max() == 2 and links.count.min() == 1
 
 
-def test_pathloss_fit_recovers_beta_eta_and_obstructed_links_are_positive(column_case: tuple[Grid, np.ndarray, pd.DataFrame]) -> None:
+def test_pathloss_fit_recovers_beta_eta_and_obstructed_links_are_positive(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame],
+) -> None:
     grid, truth, table = column_case
     problem = prepare(table, grid)
     assert problem.pathloss.beta_dbm == pytest.approx(BETA, abs=0.5)
@@ -74,7 +98,9 @@ def test_pathloss_fit_recovers_beta_eta_and_obstructed_links_are_positive(column
     assert np.all(problem.y_db[clean > 10] > 0)
 
 
-def test_tv_maps_the_occluded_column(column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path) -> None:
+def test_tv_maps_the_occluded_column(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path
+) -> None:
     grid, truth, table = column_case
     result = reconstruct(table, grid, "tv")
     assert nmse(result.alpha_db_per_m, truth) < 0.05
@@ -86,11 +112,17 @@ def test_tv_maps_the_occluded_column(column_case: tuple[Grid, np.ndarray, pd.Dat
     assert back.grid == grid and back.info["method"] == "tv"
 
 
-@pytest.mark.parametrize("method", ["bcs", "tikhonov", "fourier", "wavelet", "romp", "omp", "tv-iso", "space-bp"])
+@pytest.mark.parametrize(
+    "method", ["bcs", "tikhonov", "fourier", "wavelet", "romp", "omp", "tv-iso", "space-bp"]
+)
 def test_every_method_runs_through_one_interface(method: str) -> None:
     grid = Grid(16, 16, 0.5)
     truth = DECAY * occluded_column_map(16)
-    rays = coordinated_rays(grid, [0.0, 90.0, 45.0, 135.0], 16) if method == "fourier" else random_pair_rays(grid, 120, seed=3)
+    rays = (
+        coordinated_rays(grid, [0.0, 90.0, 45.0, 135.0], 16)
+        if method == "fourier"
+        else random_pair_rays(grid, 120, seed=3)
+    )
     table = sweep_table(grid, truth, rays, repeats=1)
     result = reconstruct(table, grid, method)
     assert result.alpha_db_per_m.shape == (16, 16)
@@ -100,7 +132,9 @@ def test_every_method_runs_through_one_interface(method: str) -> None:
     assert (result.variance is not None) == (method == "bcs")
 
 
-def test_missing_line_of_sight_needs_pathloss(column_case: tuple[Grid, np.ndarray, pd.DataFrame]) -> None:
+def test_missing_line_of_sight_needs_pathloss(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame],
+) -> None:
     grid, truth, _ = column_case
     rays = coordinated_rays(grid, [0.0, 90.0], 32)
     full = sweep_table(grid, truth, rays)
@@ -116,16 +150,37 @@ def test_bad_tables_give_clear_errors() -> None:
     with pytest.raises(ValueError, match="lacks column"):
         reconstruct(pd.DataFrame({"tx_x_m": [0.0]}), grid)
     with pytest.raises(ValueError, match="unknown method"):
-        reconstruct(sweep_table(grid, np.zeros((4, 4)), random_pair_rays(grid, 10, seed=0)), grid, "magic")
+        reconstruct(
+            sweep_table(grid, np.zeros((4, 4)), random_pair_rays(grid, 10, seed=0)), grid, "magic"
+        )
 
 
-def test_cli_reconstruct_writes_npz_and_png(column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path) -> None:
-    grid, truth, table = column_case
+def test_cli_reconstruct_writes_npz_and_png(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path
+) -> None:
+    _grid, truth, table = column_case
     table.to_csv(tmp_path / "sweep.csv", index=False)
     out = tmp_path / "map.npz"
     png = tmp_path / "map.png"
-    args = ["map", "reconstruct", str(tmp_path / "sweep.csv"), "--grid", "32", "32", "--cell-m", "0.25",
-            "--origin", "2", "1", "--method", "tv", "--out", str(out), "--png", str(png)]
+    args = [
+        "map",
+        "reconstruct",
+        str(tmp_path / "sweep.csv"),
+        "--grid",
+        "32",
+        "32",
+        "--cell-m",
+        "0.25",
+        "--origin",
+        "2",
+        "1",
+        "--method",
+        "tv",
+        "--out",
+        str(out),
+        "--png",
+        str(png),
+    ]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
@@ -136,11 +191,26 @@ def test_cli_reconstruct_writes_npz_and_png(column_case: tuple[Grid, np.ndarray,
     assert png.stat().st_size > 1000
 
 
-def test_cli_reports_bad_grid_cleanly(column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path) -> None:
+def test_cli_reports_bad_grid_cleanly(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path
+) -> None:
     _, _, table = column_case
     table.to_csv(tmp_path / "sweep.csv", index=False)
-    args = ["map", "reconstruct", str(tmp_path / "sweep.csv"), "--grid", "8", "8", "--cell-m", "0.1",
-            "--origin", "100", "100", "--out", str(tmp_path / "m.npz")]
+    args = [
+        "map",
+        "reconstruct",
+        str(tmp_path / "sweep.csv"),
+        "--grid",
+        "8",
+        "8",
+        "--cell-m",
+        "0.1",
+        "--origin",
+        "100",
+        "100",
+        "--out",
+        str(tmp_path / "m.npz"),
+    ]
     result = CliRunner().invoke(main, args)
     assert result.exit_code != 0
     assert "no link crosses the grid" in result.output
@@ -159,7 +229,9 @@ def test_cli_study_writes_json_and_png(tmp_path: Path) -> None:
     assert bad.exit_code != 0 and "unknown study" in bad.output
 
 
-def test_cli_laser_map_fixes_free_cells(column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path) -> None:
+def test_cli_laser_map_fixes_free_cells(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame], tmp_path: Path
+) -> None:
     from daq.mapping.occupancy import OccupancyMap, write_map_yaml
 
     grid, truth, table = column_case
@@ -170,13 +242,28 @@ def test_cli_laser_map_fixes_free_cells(column_case: tuple[Grid, np.ndarray, pd.
     write_map_yaml(tmp_path / "laser.yaml", OccupancyMap(fine, prob))
     table.to_csv(tmp_path / "sweep.csv", index=False)
     out = tmp_path / "m.npz"
-    args = ["map", "reconstruct", str(tmp_path / "sweep.csv"), "--grid", "32", "32", "--cell-m", "0.25",
-            "--origin", "2", "1", "--laser-map", str(tmp_path / "laser.yaml"), "--out", str(out)]
+    args = [
+        "map",
+        "reconstruct",
+        str(tmp_path / "sweep.csv"),
+        "--grid",
+        "32",
+        "32",
+        "--cell-m",
+        "0.25",
+        "--origin",
+        "2",
+        "1",
+        "--laser-map",
+        str(tmp_path / "laser.yaml"),
+        "--out",
+        str(out),
+    ]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     with np.load(out) as data:
         alpha, binary = data["alpha"], data["binary"]
-    free = (truth == 0)
+    free = truth == 0
     free[12:20, 12:20] = False
     assert np.all(alpha[free] == 0.0) and np.all(binary[free] == 0)
     occupied = truth > 0

@@ -75,7 +75,7 @@ def test_omp_tol_is_squared_residual() -> None:
     x, k = omp(a, y, tol=0.5 * (y @ y))
     r = y - a @ x
     assert r @ r <= 0.5 * (y @ y) + 1e-12
-    x1, k1 = omp(a, y, tol=None, n_nonzero=k - 1)
+    x1, _k1 = omp(a, y, tol=None, n_nonzero=k - 1)
     r1 = y - a @ x1
     assert r1 @ r1 > 0.5 * (y @ y)
 
@@ -91,8 +91,12 @@ def test_romp_subset_is_comparable_with_largest_energy() -> None:
         assert set(sel) <= set(top.tolist())
         assert mag[sel].max() <= 2 * mag[sel].min() + 1e-15
         best = max(
-            (sum(mag[list(c)] ** 2) for r in range(1, s + 1) for c in combinations(top.tolist(), r)
-             if mag[list(c)].max() <= 2 * mag[list(c)].min()),
+            (
+                sum(mag[list(c)] ** 2)
+                for r in range(1, s + 1)
+                for c in combinations(top.tolist(), r)
+                if mag[list(c)].max() <= 2 * mag[list(c)].min()
+            ),
         )
         assert np.sum(mag[sel] ** 2) == pytest.approx(best, rel=1e-12)
 
@@ -113,7 +117,7 @@ def test_romp_recovers_gaussian_problems() -> None:
 def test_dictionary_drops_uncovered_columns() -> None:
     grid = Grid(8, 8)
     psi = ray_matrix(np.array([[-1.0, 0.5], [-1.0, 2.5]]), np.array([[9.0, 0.5], [9.0, 2.5]]), grid)
-    a, norms, kept = dictionary(psi, grid.shape, "space")
+    a, _norms, kept = dictionary(psi, grid.shape, "space")
     assert kept.size == 16 and np.allclose(np.linalg.norm(a, axis=0), 1.0)
 
 
@@ -126,7 +130,9 @@ def test_fourier_operator_adjoint_and_counts() -> None:
     for k in range(1, 13):
         count = len(radial_frequencies(64, np.arange(k) * 180.0 / k))
         assert 0.95 * (k * 63 + 1) <= count <= k * 63 + 1
-    assert len(radial_frequencies(132, np.arange(4) * 45.0)) / 132**2 == pytest.approx(0.0301, abs=5e-4)
+    assert len(radial_frequencies(132, np.arange(4) * 45.0)) / 132**2 == pytest.approx(
+        0.0301, abs=5e-4
+    )
 
 
 def test_nonideal_equals_ideal_at_0_and_90_degrees() -> None:

@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daq.mapping.geometry import angle_set, coordinated_rays, random_pair_rays, reference_t_map, t64_map
+from daq.mapping.geometry import (
+    angle_set,
+    coordinated_rays,
+    random_pair_rays,
+    reference_t_map,
+    t64_map,
+)
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import nmse
 from daq.mapping.studies import _simulate, _tv, run_study

@@ -17,7 +17,13 @@ from daq.mapping.tv import InfeasibleError, tv_discrepancy, tv_reconstruct
 from .helpers import random_problem
 
 
-def cvxpy_tv(psi: sp.spmatrix, y: np.ndarray, shape: tuple[int, int], eps: float, upper: np.ndarray | None = None) -> np.ndarray:
+def cvxpy_tv(
+    psi: sp.spmatrix,
+    y: np.ndarray,
+    shape: tuple[int, int],
+    eps: float,
+    upper: np.ndarray | None = None,
+) -> np.ndarray:
     x = cp.Variable(shape[0] * shape[1])
     cons = [cp.norm(psi @ x - y, 2) <= eps, x >= 0]
     if upper is not None:
@@ -44,7 +50,7 @@ def test_difference_operator_shape_and_norm() -> None:
 
 
 def test_lemma1_horizontal_wall_gives_constant_row() -> None:
-    grid, truth, psi, y = wall_problem(90.0)
+    grid, _truth, psi, y = wall_problem(90.0)
     expected = np.zeros((16, 16))
     expected[7, :] = 6 / 16
     ref = cvxpy_tv(psi, y, grid.shape, 1e-9)

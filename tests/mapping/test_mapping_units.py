@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from daq.mapping import pathloss_removal as pl
-from daq.mapping.geometry import angle_set, coordinated_rays, random_pair_rays, sweep_rays, t64_map, uniform_angles
+from daq.mapping.geometry import (
+    angle_set,
+    coordinated_rays,
+    random_pair_rays,
+    sweep_rays,
+    t64_map,
+    uniform_angles,
+)
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import binary_error, binary_map, display_map, nmse, sampling_rate
 from daq.mapping.raymodel import LOG10_E, ray_matrix
@@ -17,7 +24,9 @@ def test_unit_round_trips() -> None:
     np.testing.assert_allclose(pl.alpha_db_to_nat(pl.alpha_nat_to_db(a)), a)
     np.testing.assert_allclose(pl.alpha_ch5_to_db(pl.alpha_db_to_ch5(a)), a)
     np.testing.assert_allclose(pl.alpha_ch3_to_nat(pl.alpha_nat_to_ch3(a)), a)
-    np.testing.assert_allclose(pl.alpha_db_to_ch5(pl.alpha_nat_to_db(a)), 10 * a)  # α_Ch5 = 10·α_nat
+    np.testing.assert_allclose(
+        pl.alpha_db_to_ch5(pl.alpha_nat_to_db(a)), 10 * a
+    )  # α_Ch5 = 10·α_nat
     assert pl.eta_ch5_to_project(pl.eta_project_to_ch5(2.7)) == pytest.approx(2.7)
 
 
@@ -57,8 +66,12 @@ def test_metrics_and_display_threshold() -> None:
 def test_sweep_geometry_and_angle_sets() -> None:
     grid = Grid(16, 16)
     r90 = sweep_rays(grid, 90.0, 16)
-    np.testing.assert_allclose(r90.tx_xy_m[:, 1], np.arange(16) + 0.5)  # one ray per row, through centres
-    assert np.all(np.minimum(r90.tx_xy_m[:, 0], r90.rx_xy_m[:, 0]) < 0) and np.all(np.maximum(r90.tx_xy_m[:, 0], r90.rx_xy_m[:, 0]) > 16)
+    np.testing.assert_allclose(
+        r90.tx_xy_m[:, 1], np.arange(16) + 0.5
+    )  # one ray per row, through centres
+    assert np.all(np.minimum(r90.tx_xy_m[:, 0], r90.rx_xy_m[:, 0]) < 0) and np.all(
+        np.maximum(r90.tx_xy_m[:, 0], r90.rx_xy_m[:, 0]) > 16
+    )
     r0 = sweep_rays(grid, 0.0, 16)
     np.testing.assert_allclose(r0.tx_xy_m[:, 0], np.arange(16) + 0.5)
     np.testing.assert_allclose(uniform_angles(4), [0, 45, 90, 135])
@@ -73,5 +86,5 @@ def test_random_pairs_avoid_same_side_and_blocked_segments() -> None:
     rays = random_pair_rays(grid, 500, seed=3, blocked=[(0.0, 10.0)])
     assert len(rays) == 500
     assert not np.any((rays.tx_xy_m[:, 1] == 0) & (rays.tx_xy_m[:, 0] < 10))  # bottom side blocked
-    onside = lambda p: np.select([p[:, 1] == 0, p[:, 0] == 10, p[:, 1] == 10], [0, 1, 2], 3)  # noqa: E731
+    onside = lambda p: np.select([p[:, 1] == 0, p[:, 0] == 10, p[:, 1] == 10], [0, 1, 2], 3)
     assert np.all(onside(rays.tx_xy_m) != onside(rays.rx_xy_m))
