@@ -830,6 +830,10 @@ class Pioneer:
         """SIM_SET_POSE (simulators only): move the true pose; odometry is unchanged."""
         self._send(encode_sim_set_pose(round(x_mm), round(y_mm), round(th_deg)))
 
+    def sim_exit(self, code: int = 0) -> None:
+        """SIM_EXIT (simulators only): the simulator exits with `code`; the link then closes."""
+        self._command(Cmd.SIM_EXIT, int(code))
+
     def set_ticks_mm(self, v: int) -> None:
         """TICKSMM: working encoder ticks per mm (until controller reset; FLASH is untouched)."""
         self._positive_working_value("ticks_mm", v)

@@ -241,3 +241,11 @@ def test_a_stalling_adapter_bursts_and_the_pose_stays_continuous(sim: SimRobot) 
         assert robot.pose.x_mm == pytest.approx(odo_x, abs=1.0)
         assert not robot.link_lost and robot.decoder_stats.bad_checksum == 0
 
+
+
+def test_sim_exit_ends_the_simulator(sim: SimRobot) -> None:
+    robot = Pioneer.open(sim.url, clock=sim.clock())
+    robot.sim_exit(7)
+    assert sim.server.wait(5.0)
+    assert sim.server.model.exit_code == 7
+    robot.close()

@@ -132,6 +132,7 @@ def test_bare_form_sends_open_config_close_without_argument() -> None:
         (lambda r: r.request_gyro_packets(), [h("fafb063a3b01003b3b")]),
         (lambda r: r.request_sim_stat(2), [encode_command(Cmd.SIM_STAT, 2)]),
         (lambda r: r.sim_set_pose(1000, -2000, 90), [encode_sim_set_pose(1000, -2000, 90)]),
+        (lambda r: r.sim_exit(3), [encode_command(Cmd.SIM_EXIT, 3)]),
         (lambda r: r.set_rev_count(32550), [h("fafb06583b267f7eba")]),
         (lambda r: r.set_ticks_mm(138), [encode_command(Cmd.TICKSMM, 138)]),
         (lambda r: r.set_drift_factor(-30), [encode_command(Cmd.DRIFTFACTOR, -30)]),
