@@ -17,6 +17,18 @@ from daq.clock import RealClock
 from daq.store.export import run_chain
 
 
+def _has_servo_table(calibration: str | None) -> bool:
+    from daq.devices.servo import CalibrationError, ServoCalibration
+
+    if calibration is None:
+        return False
+    try:
+        ServoCalibration.load(calibration)
+    except CalibrationError:
+        return False
+    return True
+
+
 def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
             start_poses: dict[str, tuple[float, float, float]]) -> dict[str, Robot]:
     robots: dict[str, Robot] = {}
@@ -24,6 +36,11 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
         device = (urls or {}).get(name, {})
         if urls is None and robot.base_url is None:
             raise spec.error(("robots", name), "base.url is needed to run without --sim")
+        if urls is None and robot.servo is not None and robot.servo.url is not None:
+            if not _has_servo_table(robot.calibration):
+                raise spec.error(("robots", name, "servo"), "a real servo needs its measured "
+                                 "pulse-to-angle table: calibration: FILE with a servo: section "
+                                 "(see calibration/example-robot.yaml)")
         if urls is None and robot.role == "rx" and robot.rssi_url is None:
             raise spec.error(("robots", name), "the rx robot needs rssi: {source, url} to run "
                              "without --sim")

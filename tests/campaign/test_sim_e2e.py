@@ -228,3 +228,14 @@ def test_real_run_needs_device_urls(tmp_path: Path) -> None:
         ', rssi: {source: serial, url: /dev/null-rssi}', ''))
     with pytest.raises(SpecError, match=r"survey\.yaml:\d+: robots\.rx1: the rx robot needs rssi"):
         run_campaign(campaign, tmp_path / "runs", sim=False, progress=False, handle_signals=False)
+
+
+def test_real_servo_needs_a_calibration_table(tmp_path: Path) -> None:
+    from daq.campaign.spec import SpecError
+
+    text = SWEEP.replace("start_pose: {x_m: 2.0, y_m: 3.5, heading_deg: 90}, servo: {mount_yaw_deg: 90}",
+                         'base: {url: "socket://127.0.0.1:1"}, start_pose: {x_m: 2.0, y_m: 3.5, heading_deg: 90}, '
+                         'servo: {url: "/dev/ttyACM0", mount_yaw_deg: 90}')
+    campaign = write(tmp_path, "sweep.yaml", text)
+    with pytest.raises(SpecError, match=r"robots\.tx1\.servo: a real servo needs its measured pulse-to-angle table"):
+        run_campaign(campaign, tmp_path / "runs", sim=False, progress=False, handle_signals=False)
