@@ -3,7 +3,10 @@ our handshake and disconnect send the same packets in the same order as ARIA did
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+
+import pytest
 
 from daq.clock import RealClock
 from daq.devices.pioneer import Pioneer
@@ -35,3 +38,21 @@ def test_handshake_matches_aria_packet_for_packet() -> None:
     assert tail == [encode_command(Cmd.VEL, 0), encode_command(Cmd.RVEL, 0),
                     encode_command(Cmd.ENABLE, 0), c2r[-1]]
     assert c2r[-2:] == tail[-2:]  # ENABLE 0, CLOSE int 1 as ARIA ends
+
+
+def test_odometry_over_the_whole_capture_matches_arias_final_pose() -> None:
+    # The capture's last SIP: XPOS 3735, YPOS 0xFB64 (-1180, AMRISim's signed form), THPOS -534;
+    # ARIA's p3at units make that about (1737 mm, -549 mm, -46.9°).
+    transport = ReplayTransport(TRACE, speed=20.0, clock=RealClock())
+    robot = Pioneer(transport, clock=RealClock(20.0), link_timeout_s=100.0)
+    robot.connect()
+    deadline = time.monotonic() + 20
+    while not robot.link_lost:  # the reader sees the end of the log as a closed link
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    pose = robot.pose
+    assert pose.x_mm == pytest.approx(3735 * 0.465, abs=0.01)
+    assert pose.y_mm == pytest.approx(-1180 * 0.465, abs=0.01)
+    assert pose.th_deg == pytest.approx(-534 * 360 / 4096, abs=0.01)
+    assert robot.decoder_stats.bad_checksum == 0 and robot.decoder_stats.garbage_bytes == 0
+    robot.close()
