@@ -521,7 +521,7 @@ class Pioneer:
                 f"no SIP from {self.transport.url} for {silent_s:.1f} s "
                 f"(link timeout {self.link_timeout_s:.1f} s)")
             return
-        if silent_s > 2.5 * SIP_CYCLE_S and not self._sip_warned:
+        if silent_s > 2.5 * self.sip_cycle_s and not self._sip_warned:
             self._sip_warned = True
             self.link_warnings += 1
             log.warning("no SIP from %s for %.2f s (2 cycles missed)", self.transport.url, silent_s)
@@ -657,6 +657,13 @@ class Pioneer:
         """STALL&BUMPERS with the stall bits cleared: bits 1-7 rear, 9-15 front bumpers."""
         sip = self.latest_sip
         return (sip.stall_bumpers & 0xFEFE) if sip else 0
+
+    @property
+    def sip_cycle_s(self) -> float:
+        """Seconds between SIPs: CONFIGpac SipCycle (ms), else 100 ms."""
+        if self.config is not None and self.config.sip_cycle_ms > 0:
+            return self.config.sip_cycle_ms / 1000.0
+        return SIP_CYCLE_S
 
     @property
     def watchdog_s(self) -> float:
