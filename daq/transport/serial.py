@@ -37,9 +37,11 @@ class SerialTransport(FdTransport):
         super().__init__(port.fileno(), url or f"{device}?baud={baud}")
 
     def set_baud(self, baud: int) -> None:
-        """Switch the local line rate (after the peer was told, e.g. by HOSTBAUD)."""
+        """Switch the local line rate (after the peer was told, e.g. by HOSTBAUD). Bytes still
+        in the output queue go out at the old rate first (tcdrain)."""
         self._check_open()
         try:
+            self._port.flush()
             self._port.baudrate = baud
         except (pyserial.SerialException, ValueError) as exc:
             raise TransportError(f"{self.url}: cannot set {baud} baud: {exc}") from exc
