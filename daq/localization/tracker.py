@@ -69,6 +69,7 @@ class RobotTracker:
         ]
         self._link_error: BaseException | None = None
         self.gyro_overflows = 0
+        self._encoder_packets = 0
         self.gyro_packet_sizes: dict[int, int] = {}
         try:
             from daq.devices.pioneer import (
@@ -97,6 +98,7 @@ class RobotTracker:
 
     def _on_encoder(self, packet: EncoderPacket, t_s: float) -> None:
         with self._cond:
+            self._encoder_packets += 1
             self.filter.on_encoder(packet.left_ticks, packet.right_ticks, t_s)
             if self.mode == MODE_CLIENT:
                 self._seq += 1
@@ -140,9 +142,12 @@ class RobotTracker:
             return self._seq
 
     def pose(self, source: str = "fused") -> Pose2D:
-        """Fused pose, or `source="encoder"` for encoder-only odometry (mm, continuous degrees)."""
+        """Fused pose, or `source="encoder"` for encoder-only odometry (mm, continuous degrees).
+
+        With firmware fusion the encoder pose comes from ENCODERpac when the controller sends them,
+        else from the SIP pose (then calibrate with firmware gyro fusion off, GYRO #58 arg 0)."""
         with self._cond:
-            if source == "encoder" and self.mode == MODE_CLIENT:
+            if source == "encoder" and (self.mode == MODE_CLIENT or self._encoder_packets > 0):
                 return self.filter.encoder.pose
             return self.filter.pose
 

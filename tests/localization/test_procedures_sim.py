@@ -194,3 +194,65 @@ def test_drift_factor_sign_check_confirms_the_formula_on_the_simulated_firmware(
     assert abs(result.y_end_formula_mm) < 0.2 * abs(result.y_end_zero_mm)
     with pytest.raises(proc.ProcedureError, match="no sign"):
         proc.drift_factor_sign_check(s, 0)
+
+
+def test_firmware_fusion_mode_follows_the_sip_pose_and_re_anchors() -> None:
+    from daq.localization.tracker import RobotTracker
+
+    errors = PioneerErrors(gyro_noise_deg_s=0.5)
+    with session_on(errors) as (s, _srv, robot):
+        tracker = RobotTracker(robot, OdometryCalibration(), mode="firmware")
+        try:
+            tracker.wait_update()
+            tracker.reset_pose(Pose2D(1000.0, 2000.0, 90.0), "surveyed point")
+            s.pilot("encoder").straight(800.0)
+            for _ in range(3):
+                tracker.wait_update()
+            fw = tracker.pose()
+            enc = tracker.pose("encoder")  # ENCODERpac still integrated on the side
+        finally:
+            tracker.close()
+    assert fw.x_mm == pytest.approx(1000.0, abs=5.0) and fw.y_mm == pytest.approx(2800.0, abs=10.0)
+    assert enc.y_mm == pytest.approx(2800.0, abs=10.0)
+
+
+class TapeOperator:
+    """An operator who reads the simulator's true pose off the floor marks with a tape (mm)."""
+
+    def __init__(self, server: PioneerSimServer) -> None:
+        self.server = server
+        self.mark: tuple[float, float, float] | None = None
+        self.pending: list[str] = []
+
+    def ask(self, prompt: str) -> str:
+        with self.server.lock:
+            x, y, th = self.server.model.true_pose
+        if "marks are on the floor" in prompt or "sits on the marks" in prompt:
+            if "marks are on the floor" in prompt:
+                self.mark = (x, y, th)
+            return ""
+        if not self.pending:
+            assert self.mark is not None
+            mx, my, mth = self.mark
+            c, s_ = math.cos(math.radians(mth)), math.sin(math.radians(mth))
+            dx, dy = x - mx, y - my
+            self.pending = [f"{(c * dx + s_ * dy) / 1000:.4f} m", f"{(-s_ * dx + c * dy) / 10:.2f} cm"]
+        return self.pending.pop(0)
+
+
+def test_check_with_an_operator_measuring_each_straight() -> None:
+    errors = dataclasses.replace(SPEC_ERRORS, ticks_mm_scale=1.04)
+    with served(errors) as (server, url):
+        operator = TapeOperator(server)
+        robot = open_robot(url, TIME_SCALE)
+        s = proc.Session.start(robot, OperatorTruth(operator.ask, lambda _t: None), calibrated(truth_of(errors)),
+                               say=lambda _m: None)
+        try:
+            good = proc.check(s, n=3)
+            s.adopt(OdometryCalibration(gyro_bias_counts=truth_of(errors).gyro_bias_counts))
+            bad = proc.check(s, n=3)
+        finally:
+            s.close()
+            robot.close()
+    assert good.passed and good.max_mm_per_m < 10.0, good.errors_mm
+    assert not bad.passed, bad.errors_mm  # nominal wheel factors: the 4 % scale error shows
