@@ -78,6 +78,8 @@ class FdTransport:
 
     def read(self, max_bytes: int = 4096, timeout_s: float | None = 0.1) -> bytes:
         self._check_open()
+        if max_bytes <= 0:
+            raise TransportError(f"{self.url}: max_bytes must be > 0, got {max_bytes}")
         with self._read_lock:
             try:
                 ready, _, _ = select.select([self._fd], [], [], timeout_s)

@@ -62,6 +62,8 @@ class SocketTransport:
     def read(self, max_bytes: int = 4096, timeout_s: float | None = 0.1) -> bytes:
         if self._closed:
             raise TransportClosed(f"{self.url}: transport is closed")
+        if max_bytes <= 0:
+            raise TransportError(f"{self.url}: max_bytes must be > 0, got {max_bytes}")
         with self._read_lock:
             try:
                 ready, _, _ = select.select([self._sock], [], [], timeout_s)

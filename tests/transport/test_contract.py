@@ -143,3 +143,9 @@ def test_loop_url_echoes_writes() -> None:
     t.write(b"ping")
     assert read_exactly(t, 4) == b"ping"
     t.close()
+
+
+def test_read_of_zero_bytes_is_refused(pair: tuple[Transport, Transport]) -> None:
+    a, _ = pair
+    with pytest.raises(TransportError, match="max_bytes must be > 0"):
+        a.read(0)
