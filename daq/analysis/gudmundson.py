@@ -89,7 +89,7 @@ def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
     if route_s_m.size == 0:
         return 0.0
     codes = np.asarray(codes, dtype=np.int64)
-    if codes.min() >= 0 and codes.max() < 4 * codes.size + 1024:
+    if codes.min() >= 0 and codes.max() < codes.size + 1024:
         inverse = codes
     else:
         _, inverse = np.unique(codes, return_inverse=True)
@@ -116,7 +116,10 @@ def _subsample(
     if not along_route:
         pick = np.sort(rng.choice(s.size, size=max_samples, replace=False))
         return pick, "a seeded random subset"
-    order = np.lexsort((s, codes))
+    if np.all((codes[1:] > codes[:-1]) | ((codes[1:] == codes[:-1]) & (s[1:] >= s[:-1]))):
+        order = np.arange(s.size)  # already in route order, as the pipeline passes it
+    else:
+        order = np.lexsort((s, codes))
     cell = np.floor(s[order] / (bin_m / 2.0)).astype(np.int64)
     so = codes[order]
     first = np.concatenate([[True], (cell[1:] != cell[:-1]) | (so[1:] != so[:-1])])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -21,23 +22,24 @@ class LocalMean:
     average: str
     min_samples: int
 
+    @cached_property
     def _valid_n(self) -> np.ndarray:
         return self.n_window[np.isfinite(self.mean_db)]
 
-    @property
+    @cached_property
     def median_n(self) -> float:
-        n = self._valid_n()
+        n = self._valid_n
         return float(np.median(n)) if n.size else float("nan")
 
-    @property
+    @cached_property
     def min_n(self) -> int:
-        n = self._valid_n()
+        n = self._valid_n
         return int(n.min()) if n.size else 0
 
-    @property
+    @cached_property
     def fraction_below_min(self) -> float:
         """Fraction of samples whose window holds fewer than `min_samples` samples."""
-        n = self._valid_n()
+        n = self._valid_n
         return float(np.mean(n < self.min_samples)) if n.size else float("nan")
 
 

@@ -353,7 +353,8 @@ def analyze_group(
     device_names = names.get("_link")
     if n_links > 1:
         warnings.append(f"pooled over {n_links} links: one β per link, common η")
-    stream = frame["_route"].to_numpy() * 100_000 + frame["_link"].to_numpy()
+    link_codes = frame["_link"].to_numpy()
+    stream = frame["_route"].to_numpy() * (int(link_codes.max(initial=0)) + 1) + link_codes
 
     def path_loss() -> PathLossFit:
         if config.censoring == "tobit" and cens.any():
