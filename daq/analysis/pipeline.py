@@ -179,8 +179,11 @@ def _float_column(column: pd.Series) -> np.ndarray:
 
 def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
     """Integer codes (sorted by label) and labels of a label column; NaN becomes 'nan'."""
-    codes, uniques = pd.factorize(column.astype(str), sort=True)
-    return codes.astype(np.int64), tuple(str(u) for u in uniques)
+    codes, uniques = pd.factorize(column.astype(str), sort=False, use_na_sentinel=False)
+    labels = [str(u) for u in uniques]
+    rank = np.empty(len(labels), dtype=np.int64)
+    rank[np.argsort(labels, kind="stable")] = np.arange(len(labels))
+    return rank[codes], tuple(sorted(labels))
 
 
 def prepare_table(

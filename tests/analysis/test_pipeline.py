@@ -204,3 +204,12 @@ def test_kolakowski_reference_recipe_through_the_pipeline(kolakowski: pd.DataFra
     assert 1.515 < pooled.eta < 3.124
     assert pooled.sigma_db < 6.9
     assert "dual slope is fitted per link" in result.pooled.errors["dual_slope"]
+
+
+def test_missing_labels_form_their_own_group() -> None:
+    table = _simulate(6, nakagami_m=1.3).iloc[::4].reset_index(drop=True)
+    table["route"] = table["route"].astype(object)
+    table.loc[table["route"] == "r3", "route"] = None
+    result = analyze_table(table, AnalysisConfig(**FAST, by=("route",)))
+    assert [g.label["route"] for g in result.groups] == ["nan", "r0", "r1", "r2"]
+    assert result.groups[0].n_rows == int(table["route"].isna().sum())
