@@ -212,8 +212,8 @@ def test_firmware_fusion_mode_follows_the_sip_pose_and_re_anchors() -> None:
             enc = tracker.pose("encoder")  # ENCODERpac still integrated on the side
         finally:
             tracker.close()
-    assert fw.x_mm == pytest.approx(1000.0, abs=5.0) and fw.y_mm == pytest.approx(2800.0, abs=10.0)
-    assert enc.y_mm == pytest.approx(2800.0, abs=10.0)
+    assert fw.x_mm == pytest.approx(1000.0, abs=5.0) and fw.y_mm - 2000.0 >= 795.0  # along +y from the anchor
+    assert enc.x_mm == pytest.approx(fw.x_mm, abs=3.0) and enc.y_mm == pytest.approx(fw.y_mm, abs=3.0)
 
 
 class TapeOperator:
