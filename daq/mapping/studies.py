@@ -615,7 +615,7 @@ def study_adaptive(out: Path, seed: int, quick: bool) -> dict:
 
 
 def study_fourier(out: Path, seed: int, quick: bool) -> dict:
-    """S3/S5: ideal Fourier sampling (TV, Haar BP, ROMP) by angle count, and non-ideal vs coordinated space."""
+    """S3/S5: TV from ideal Fourier samples by angle count, and non-ideal Fourier vs coordinated space."""
     n = 64 if not quick else 32
     truth = t64_map() if not quick else t_column_map(32)
     grid = Grid(n, n)
