@@ -534,3 +534,48 @@ def drift_factor_sign_check(session: Session, drift_factor: int, distance_mm: fl
     ).stamped("drift_factor_sign")
     session.calibration = cal
     return DriftSignResult(y0, y1, sign, chosen, cal)
+
+
+# --- bias against temperature (spec §8.4) ------------------------------------------------------
+
+
+@dataclass
+class TemperatureResult:
+    """Rest biases (counts) at their mean temperatures (raw GYROpac units) and the fitted line."""
+
+    temperatures_raw: list[float]
+    biases_counts: list[float]
+    coeff_counts_per_unit: float
+    coeff_std_error: float
+    calibration: OdometryCalibration
+
+
+def temperature_test(session: Session, rests: int = 6, rest_s: float = 30.0, interval_s: float = 600.0) -> TemperatureResult:
+    """A rest of `rest_s` every `interval_s` (standing still in between, e.g. from a cold start
+    through the warm-up); fits bias(T) = b₀ + c·(T − T₀) and stores it in the calibration."""
+    if rests < 2:
+        raise ProcedureError("a temperature fit needs at least two rests at different temperatures")
+    temps: list[float] = []
+    biases: list[float] = []
+    pilot = session.pilot()
+    for i in range(rests):
+        if i:
+            pilot.rest(max(interval_s - rest_s, 0.0))
+        log = _rest_readings(session, rest_s)
+        biases.append(float(np.mean([c for _, c, _ in log])))
+        temps.append(float(np.mean([tmp for _, _, tmp in log])))
+        session.say(f"rest {i + 1}/{rests}: bias {biases[-1]:.3f} counts at temperature {temps[-1]:.1f}")
+    try:
+        fit = fit_bias_temperature(temps, biases)
+    except GyroError as exc:
+        raise ProcedureError(f"temperature fit: {exc}") from exc
+    cal0 = session.calibration
+    cal = dataclasses.replace(
+        cal0, gyro_temp_coeff_counts_per_unit=fit.coeff_counts_per_unit, gyro_temp_ref_raw=fit.t0_raw,
+        gyro_bias_counts=fit.bias0_counts,
+        uncertainties=_uncert(cal0, gyro_temp_coeff_counts_per_unit=fit.coeff_std_error),
+        raw=_raw(cal0, "temperature", {"temperatures_raw": temps, "biases_counts": biases,
+                                       "rest_s": rest_s, "interval_s": interval_s}),
+    ).stamped("temperature")
+    session.adopt(cal)
+    return TemperatureResult(temps, biases, fit.coeff_counts_per_unit, fit.coeff_std_error, cal)

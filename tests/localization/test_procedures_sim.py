@@ -256,3 +256,13 @@ def test_check_with_an_operator_measuring_each_straight() -> None:
             robot.close()
     assert good.passed and good.max_mm_per_m < 10.0, good.errors_mm
     assert not bad.passed, bad.errors_mm  # nominal wheel factors: the 4 % scale error shows
+
+
+def test_temperature_fit_from_rests_during_a_warm_up() -> None:
+    # 0.1 °/s per °C, warming 60 °C/h: six 20 s rests a minute apart span 5 °C
+    errors = PioneerErrors(gyro_noise_deg_s=0.5, gyro_temp_coeff_deg_s_per_c=0.1, temperature_ramp_c_per_h=60.0)
+    with session_on(errors, time_scale=100.0) as (s, _srv, _robot):
+        result = proc.temperature_test(s, rests=6, rest_s=20.0, interval_s=60.0)
+    assert max(result.temperatures_raw) - min(result.temperatures_raw) >= 4.0
+    assert result.coeff_counts_per_unit == pytest.approx(-0.1 / 0.954, rel=0.15)
+    assert result.calibration.procedure[-1] == "temperature"
