@@ -1,6 +1,7 @@
 """The supervisor side of an agent link: a signed MAVLink 2 client that drives one robot.
 
-It sends a signed HEARTBEAT at 2 Hz (the agent's watchdog stops the robot when they stop),
+Link timing (heartbeats, retransmissions, the link timeout) is in real seconds; command
+deadlines and sample stamps are on the run's clock. It sends a signed HEARTBEAT at 2 Hz (the agent's watchdog stops the robot when they stop),
 retransmits a COMMAND_LONG until it is acknowledged, follows IN_PROGRESS acknowledgements to the
 final result, and accepts telemetry only when the agent signed it with the shared key.
 """
@@ -57,6 +58,7 @@ class AgentClient:
         self.counts: Counter[str] = Counter()
         self.target_system: int | None = None
         self._pose: tuple[float, float, float] | None = None
+        self._pose_t_s = 0.0
         self._battery_v: float | None = None
         self._armed = False
         self._system_status: int | None = None
@@ -78,14 +80,14 @@ class AgentClient:
     # ---- state -----------------------------------------------------------------------------
     def wait_connected(self, timeout_s: float = 5.0) -> None:
         """Wait for the agent's first authentic heartbeat."""
-        deadline = self.clock.now() + timeout_s
+        deadline = time.monotonic() + timeout_s
         with self._heard:
             while self.target_system is None or self._pose is None:
-                remaining = deadline - self.clock.now()
+                remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise AgentError(f"no signed heartbeat from the agent at {self.url} within {timeout_s:.1f} s "
                                      "(is it running, and do both sides use the same key?)")
-                self._heard.wait(timeout=min(remaining / self.clock.time_scale, 0.1))
+                self._heard.wait(timeout=min(remaining, 0.1))
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -96,6 +98,12 @@ class AgentClient:
             return self._pose
 
     @property
+    def pose_time_s(self) -> float:
+        """When the last pose arrived, on this client's clock."""
+        with self._lock:
+            return self._pose_t_s
+
+    @property
     def battery_v(self) -> float | None:
         with self._lock:
             return self._battery_v
@@ -103,7 +111,7 @@ class AgentClient:
     @property
     def link_ok(self) -> bool:
         with self._lock:
-            return self._last_heard_s is not None and self.clock.now() - self._last_heard_s < self.link_timeout_s
+            return self._last_heard_s is not None and time.monotonic() - self._last_heard_s < self.link_timeout_s
 
     # ---- commands --------------------------------------------------------------------------
     def go_to(self, x_m: float, y_m: float, heading_deg: float | None = None, speed_m_s: float = 0.0,
@@ -156,21 +164,22 @@ class AgentClient:
         d = self.dialect
         if self.target_system is None:
             self.wait_connected()
-        pending = _Pending(command, threading.Event(), last_progress_s=self.clock.now())
+        pending = _Pending(command, threading.Event(), last_progress_s=time.monotonic())
         with self._lock:
             if command in self._pending:
                 raise AgentError(f"command {command} to {self.url} is already waiting for an answer")
             self._pending[command] = pending
         deadline = self.clock.now() + timeout_s
+        real_floor = time.monotonic() + min(timeout_s, 5.0)  # replies take real time on a sped-up clock
         confirmation = 0
         try:
             while True:
                 if pending.result is None or pending.result == d.MAV_RESULT_IN_PROGRESS and \
-                        self.clock.now() - pending.last_progress_s > 2 * RETRANSMIT_S:
+                        time.monotonic() - pending.last_progress_s > 2 * RETRANSMIT_S:
                     message = d.MAVLink_command_long_message(self.target_system, 0, command, confirmation, *params)
                     self._send(message)
                     confirmation = min(confirmation + 1, 255)
-                pending.event.wait(timeout=RETRANSMIT_S / self.clock.time_scale)
+                pending.event.wait(timeout=RETRANSMIT_S)
                 pending.event.clear()
                 if pending.result is not None and pending.result != d.MAV_RESULT_IN_PROGRESS:
                     break
@@ -179,7 +188,7 @@ class AgentClient:
                         self._pending.pop(command, None)
                     self.stop()
                     return 0
-                if self.clock.now() > deadline:
+                if self.clock.now() > deadline and time.monotonic() > real_floor:
                     raise AgentError(f"command {command} to {self.url} timed out after {timeout_s:.0f} s")
         finally:
             with self._lock:
@@ -202,7 +211,7 @@ class AgentClient:
         d = self.dialect
         while not self._stop.is_set():
             self._send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3))
-            self.clock.sleep(HEARTBEAT_PERIOD_S)
+            time.sleep(HEARTBEAT_PERIOD_S)
 
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
@@ -220,7 +229,7 @@ class AgentClient:
     def _on_message(self, m: Any) -> None:
         kind = m.get_type()
         with self._heard:
-            self._last_heard_s = self.clock.now()
+            self._last_heard_s = time.monotonic()
             if kind == "HEARTBEAT":
                 self.target_system = m.get_srcSystem()
                 self._armed = bool(m.base_mode & self.dialect.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -230,6 +239,7 @@ class AgentClient:
             elif kind == "LOCAL_POSITION_NED":
                 heading = self._pose[2] if self._pose else 0.0
                 self._pose = (m.y, m.x, heading)
+                self._pose_t_s = self.clock.now()
             elif kind == "ATTITUDE":
                 if self._pose is not None:
                     heading = (90.0 - math.degrees(m.yaw) + 180.0) % 360.0 - 180.0
@@ -241,7 +251,7 @@ class AgentClient:
                 if pending is not None:
                     pending.result = m.result
                     pending.value = m.result_param2
-                    pending.last_progress_s = self.clock.now()
+                    pending.last_progress_s = time.monotonic()
                     pending.event.set()
             elif kind == "DAQ_RSSI_SAMPLE":
                 self._samples.append((m.step, self._sample_from(m)))

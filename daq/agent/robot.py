@@ -58,8 +58,9 @@ class AgentRobot(Robot):
         return self.client
 
     def pose(self) -> RobotPose:
-        x_m, y_m, heading_deg = self._client().pose
-        return RobotPose(x_m, y_m, heading_deg, self.clock.now())
+        client = self._client()
+        x_m, y_m, heading_deg = client.pose
+        return RobotPose(x_m, y_m, heading_deg, client.pose_time_s)
 
     def _run(self, what: str, call: Any) -> Any:
         try:

@@ -80,7 +80,12 @@ def _unix_now() -> float:
 
 
 class Agent:
-    """Serve `robot` on `link`; call `serve()` (blocking) and `shutdown()` from another thread."""
+    """Serve `robot` on `link`; call `serve()` (blocking) and `shutdown()` from another thread.
+
+    Link timing (watchdog, telemetry, retransmissions) is in real seconds: the network does not
+    run faster when the robot is simulated faster than real time. Motion and dwell times are on
+    `clock`.
+    """
 
     def __init__(
         self,
@@ -91,7 +96,7 @@ class Agent:
         system_id: int = 1,
         clock: Clock | None = None,
         watchdog_s: float = 2.0,
-        telemetry_hz: float = 5.0,
+        telemetry_hz: float = 10.0,
         default_speed_m_s: float = 0.3,
         antenna_limits_deg: tuple[float, float] | None = None,
     ) -> None:
@@ -123,7 +128,7 @@ class Agent:
         self._health_detail = ""
         self._lock = threading.RLock()
         self._stop = threading.Event()
-        self._boot_s = self.clock.now()
+        self._boot_s = time.monotonic()
 
     # ---- main loop -------------------------------------------------------------------------
     def serve(self) -> None:
@@ -153,7 +158,7 @@ class Agent:
 
     # ---- receiving -------------------------------------------------------------------------
     def _handle(self, message: Any, peer: Peer) -> None:
-        now = self.clock.now()
+        now = time.monotonic()
         with self._lock:
             self._peers_heard[peer] = now
         verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=_unix_now())
@@ -180,7 +185,7 @@ class Agent:
             last = self._last_authentic_s
             if last is None or self._watchdog_tripped:
                 return
-            silent_s = self.clock.now() - last
+            silent_s = time.monotonic() - last
             if silent_s <= self.watchdog_s:
                 return
             self._watchdog_tripped = True
@@ -217,7 +222,7 @@ class Agent:
         key = (cmd,) + tuple(round(p, 6) if math.isfinite(p) else str(p) for p in params)
         with self._lock:
             done = self._done.get(key)
-            if done is not None and self.clock.now() - done[2] < RETRANSMIT_WINDOW_S:
+            if done is not None and time.monotonic() - done[2] < RETRANSMIT_WINDOW_S:
                 # a retransmission of a command that just finished: answer, do not redo it
                 self._ack(peer, cmd, done[0], done[1])
                 return
@@ -253,7 +258,7 @@ class Agent:
             if self._job is job:
                 self._job = None
             if result == d.MAV_RESULT_ACCEPTED and not job.cancel.is_set():
-                self._done[job.key] = (result, value, self.clock.now())
+                self._done[job.key] = (result, value, time.monotonic())
                 if len(self._done) > 256:
                     self._done.pop(next(iter(self._done)))
         self._ack(job.peer, job.command, result, value)
@@ -352,7 +357,7 @@ class Agent:
                     self._streamed += len(samples)
             elif samples:
                 self.counts["samples_without_supervisor"] += len(samples)
-            self.clock.sleep(SAMPLE_POLL_S)
+            time.sleep(SAMPLE_POLL_S)
 
     def _sample_message(self, s: RssiSample, x_m: float, y_m: float, heading_deg: float) -> Any:
         def centi(value: float | None) -> int:
@@ -387,7 +392,7 @@ class Agent:
             self._send_to(peer, message)
 
     def _live_peers(self) -> list[Peer]:
-        now = self.clock.now()
+        now = time.monotonic()
         with self._lock:
             return [p for p, t in self._peers_heard.items() if now - t < PEER_TIMEOUT_S]
 
@@ -401,7 +406,7 @@ class Agent:
     def _telemetry_loop(self) -> None:
         next_status = 0.0
         while not self._stop.is_set():
-            now = self.clock.now()
+            now = time.monotonic()
             peers = self._live_peers()
             if peers:
                 messages = self._pose_messages(now)
@@ -411,7 +416,7 @@ class Agent:
                 for peer in peers:
                     for message in messages:
                         self._send_to(peer, message)
-            self.clock.sleep(self.telemetry_period_s)
+            time.sleep(self.telemetry_period_s)
 
     def _pose_messages(self, now_s: float) -> list[Any]:
         x_m, y_m, heading_deg = self._pose()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from daq.campaign.plans import expand
 from daq.campaign.progress import RichProgress, RunProgress
@@ -29,10 +29,35 @@ def _has_servo_table(calibration: str | None) -> bool:
     return True
 
 
-def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
-            start_poses: dict[str, tuple[float, float, float]]) -> dict[str, Robot]:
+RobotFactory = Callable[
+    [CampaignSpec, RealClock, dict[str, dict[str, str]] | None, dict[str, tuple[float, float, float]]],
+    dict[str, Robot]]
+"""Builds a run's robots from the spec, its clock, the simulated device URLs (None on real
+robots) and start poses; the agent layer supplies one that reaches robots through agents."""
+
+
+def sped_up_device_options(time_scale: float) -> dict[str, Any]:
+    """LocalRobot driver options for simulators running `time_scale` times faster than real time.
+
+    Reply timeouts are clock seconds; on sped-up simulators keep them >= ~40 ms of real time,
+    or scheduling hiccups of a loaded machine read as lost replies.
+    """
+    slack = max(1.0, time_scale / 5.0)
+    return {"servo_options": {"ack_timeout_s": 0.2 * slack, "link_timeout_s": 3.0 * slack},
+            "pioneer_options": {"link_timeout_s": 8.0 * slack}}
+
+
+def local_robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
+                 start_poses: dict[str, tuple[float, float, float]],
+                 names: list[str] | None = None) -> dict[str, Robot]:
+    """Robots whose devices this process reaches through the real drivers (or `names` of them)."""
     robots: dict[str, Robot] = {}
     for name, robot in spec.robots.items():
+        if names is not None and name not in names:
+            continue
+        if urls is None and robot.agent_key_file is not None:
+            raise spec.error(("robots", name, "base", "url"), "an agent URL: run this campaign "
+                             "with `daq campaign run`, which drives robots through their agents")
         device = (urls or {}).get(name, {})
         if urls is None and robot.base_url is None:
             raise spec.error(("robots", name), "base.url is needed to run without --sim")
@@ -45,17 +70,12 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
             raise spec.error(("robots", name), "the rx robot needs rssi: {source, url} to run "
                              "without --sim")
         pose = start_poses.get(name)
-        # Reply timeouts are clock seconds; on sped-up simulators keep them >= ~40 ms of real
-        # time, or scheduling hiccups of a loaded machine read as lost replies.
-        slack = max(1.0, clock.time_scale / 5.0)
+        options = sped_up_device_options(clock.time_scale) if urls is not None else {}
         local = LocalRobot(
             robot, clock=clock, base_url=device.get("base", robot.base_url),
             start_xy_m=(pose[0], pose[1]) if pose else None,
             start_heading_deg=pose[2] if pose else None,
-            link_timeout_s=spec.suspenders.link_timeout_s,
-            servo_options={"ack_timeout_s": 0.2 * slack, "link_timeout_s": 3.0 * slack}
-            if urls is not None else None,
-            pioneer_options={"link_timeout_s": 8.0 * slack} if urls is not None else None)
+            link_timeout_s=spec.suspenders.link_timeout_s, **options)
         if urls is not None:  # simulated: only what the world serves
             local.servo_url = device.get("servo")
             local.rssi_url = device.get("rssi")
@@ -66,11 +86,14 @@ def _robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]
     return robots
 
 
+_robots = local_robots
+
+
 def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: float,
              seed: int | None, progress: bool | RunProgress, notes: str, campaign_file: str,
              resumes: list[str] | None = None, skip: list[str] | None = None,
              start_poses: dict[str, tuple[float, float, float]] | None = None,
-             handle_signals: bool = True) -> RunResult:
+             handle_signals: bool = True, robot_factory: RobotFactory | None = None) -> RunResult:
     steps = expand(spec)
     clock = RealClock(time_scale if sim else 1.0)
     start_poses = dict(start_poses or {})
@@ -83,7 +106,7 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
                              base_dir=base_dir)
         urls = world.start()
     try:
-        robots = _robots(spec, clock, urls, start_poses)
+        robots = (robot_factory or local_robots)(spec, clock, urls, start_poses)
         if isinstance(progress, RunProgress):
             sink = progress
         else:
@@ -103,11 +126,12 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
 def run_campaign(file: str | Path, out: str | Path, *, sim: bool = False,
                  time_scale: float = 1.0, seed: int | None = None,
                  progress: bool | RunProgress = True, notes: str = "",
-                 handle_signals: bool = True) -> RunResult:
+                 handle_signals: bool = True, robot_factory: RobotFactory | None = None) -> RunResult:
     """Validate `file`, then run it into `out/<uid>/` (on simulators when `sim`)."""
     spec = load_campaign(file)
     return _execute(spec, out, sim=sim, time_scale=time_scale, seed=seed, progress=progress,
-                    notes=notes, campaign_file=str(file), handle_signals=handle_signals)
+                    notes=notes, campaign_file=str(file), handle_signals=handle_signals,
+                    robot_factory=robot_factory)
 
 
 def _last_poses(chain: list[Any]) -> dict[str, tuple[float, float, float]]:
@@ -123,7 +147,7 @@ def _last_poses(chain: list[Any]) -> dict[str, tuple[float, float, float]]:
 
 def resume_campaign(run_dir: str | Path, *, sim: bool | None = None,
                     time_scale: float | None = None, progress: bool | RunProgress = True,
-                    handle_signals: bool = True) -> RunResult:
+                    handle_signals: bool = True, robot_factory: RobotFactory | None = None) -> RunResult:
     """A new run continuing `run_dir`: skips every step done in it (or in the runs it resumes).
 
     The robots are assumed to stand where the interrupted run last saw them.
@@ -152,4 +176,5 @@ def resume_campaign(run_dir: str | Path, *, sim: bool | None = None,
     return _execute(spec, run_dir.parent, sim=use_sim, time_scale=scale, seed=start.get("seed"),
                     progress=progress, notes=f"resumes {latest.uid}",
                     campaign_file=campaign_file, resumes=[latest.uid], skip=done,
-                    start_poses=_last_poses(chain), handle_signals=handle_signals)
+                    start_poses=_last_poses(chain), handle_signals=handle_signals,
+                    robot_factory=robot_factory)

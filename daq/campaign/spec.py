@@ -24,6 +24,7 @@ ANTENNA_TYPES = ("omni", "grid", "patch", "dipole")
 RSSI_SOURCES = ("serial", "iw", "procfs", "nl80211", "radiotap", "sim")
 MEASUREMENT_MODES = ("continuous", "stop")
 PLAN_KINDS = ("survey", "sweep", "random")
+AGENT_URL_SCHEMES = ("mavlink+udp://", "mavlink+tcp://")
 PERIMETER_SIDES = ("south", "east", "north", "west")
 
 
@@ -187,6 +188,7 @@ class RobotSpec:
     start_xy_m: tuple[float, float]
     start_heading_deg: float
     calibration: str | None = None
+    agent_key_file: str | None = None  # with a mavlink+udp:// or mavlink+tcp:// base URL
 
 
 @dataclass(frozen=True)
@@ -432,9 +434,19 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
                                   "antenna": False, "start_pose": False, "calibration": False})
         role = ctx.string(m["role"], p + ("role",), choices=ROLES)
         base_url = None
+        agent_key_file = None
         if "base" in m:
-            b = ctx.mapping(m["base"], p + ("base",), {"url": True})
+            b = ctx.mapping(m["base"], p + ("base",), {"url": True, "key_file": False})
             base_url = ctx.string(b["url"], p + ("base", "url"))
+            is_agent = base_url.startswith(AGENT_URL_SCHEMES)
+            if "key_file" in b:
+                if not is_agent:
+                    raise ctx.error(p + ("base", "key_file"), "a key file goes with an agent URL "
+                                    "(mavlink+udp://HOST:PORT or mavlink+tcp://HOST:PORT)")
+                agent_key_file = str(base / ctx.string(b["key_file"], p + ("base", "key_file")))
+            elif is_agent:
+                raise ctx.error(p + ("base",), "an agent URL needs key_file: the MAVLink 2 "
+                                "signing key shared with the robot's agent")
         calibration = None
         if "calibration" in m:
             calibration = str(base / ctx.string(m["calibration"], p + ("calibration",)))
@@ -461,7 +473,7 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
             rssi_source=rssi_source,
             antenna=_antenna(ctx, m.get("antenna", {}), p + ("antenna",), 0.27),
             servo=servo, start_xy_m=start_xy, start_heading_deg=start_heading,
-            calibration=calibration)
+            calibration=calibration, agent_key_file=agent_key_file)
     return robots
 
 

@@ -48,6 +48,7 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     from daq.agent.link import LinkError, MavLink
     from daq.agent.server import Agent, run_agent
     from daq.campaign.robot import RobotError
+    from daq.campaign.launch import sped_up_device_options
     from daq.campaign.robots import LocalRobot
     from daq.campaign.spec import SpecError
     from daq.clock import RealClock
@@ -60,7 +61,8 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     except (SpecError, KeyFileError) as exc:
         raise click.ClickException(str(exc)) from None
     clock = RealClock(time_scale)
-    robot = LocalRobot(config.robot, clock=clock)
+    options = sped_up_device_options(time_scale) if time_scale > 1.0 else {}
+    robot = LocalRobot(config.robot, clock=clock, **options)
     try:
         robot.connect()
     except RobotError as exc:

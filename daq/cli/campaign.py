@@ -104,17 +104,28 @@ def _report(result: object) -> None:
 @click.option("--seed", type=int, default=None, help="Seed of the simulators (default: sim.seed).")
 @click.option("--no-progress", is_flag=True, help="No live progress display.")
 @click.option("--notes", default="", help="Operator notes for the start document.")
+@click.option("--agents", is_flag=True,
+              help="With --sim: serve each simulated robot by its own `daq agent serve` process "
+                   "and drive it over signed MAVLink 2 on loopback.")
 def run(file: str, out: str, sim: bool, time_scale: float, seed: int | None, no_progress: bool,
-        notes: str) -> None:
-    """Run campaign FILE on its robots (or on simulators with --sim)."""
+        notes: str, agents: bool) -> None:
+    """Run campaign FILE on its robots (or on simulators with --sim).
+
+    Robots whose base URL is mavlink+udp:// or mavlink+tcp:// are driven through their agents.
+    """
+    from daq.agent.launch import AgentLauncher
     from daq.campaign.launch import run_campaign
 
     if time_scale <= 0:
         raise click.BadParameter(f"must be > 0, got {time_scale}", param_hint="--time-scale")
+    if agents and not sim:
+        raise click.UsageError("--agents goes with --sim (real robots name their agents in FILE)")
     _quiet_console_logging()
     try:
-        result = run_campaign(file, out, sim=sim, time_scale=time_scale, seed=seed,
-                              progress=not no_progress, notes=notes)
+        with AgentLauncher(sim_agents=agents) as launcher:
+            result = run_campaign(file, out, sim=sim, time_scale=time_scale, seed=seed,
+                                  progress=not no_progress, notes=notes,
+                                  robot_factory=launcher.factory)
     except (SpecError, RobotError, JournalError, OSError) as exc:
         raise click.ClickException(str(exc)) from exc
     _report(result)
@@ -127,14 +138,19 @@ def run(file: str, out: str, sim: bool, time_scale: float, seed: int | None, no_
 @click.option("--time-scale", type=float, default=None,
               help="Simulated seconds per real second (default: as the interrupted run).")
 @click.option("--no-progress", is_flag=True, help="No live progress display.")
-def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress: bool) -> None:
+@click.option("--agents", is_flag=True,
+              help="With simulators: serve each simulated robot by its own agent process.")
+def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress: bool,
+           agents: bool) -> None:
     """Continue the interrupted run in RUN_DIR: a new run that redoes the steps not done."""
+    from daq.agent.launch import AgentLauncher
     from daq.campaign.launch import resume_campaign
 
     _quiet_console_logging()
     try:
-        result = resume_campaign(run_dir, sim=sim, time_scale=time_scale,
-                                 progress=not no_progress)
+        with AgentLauncher(sim_agents=agents) as launcher:
+            result = resume_campaign(run_dir, sim=sim, time_scale=time_scale,
+                                     progress=not no_progress, robot_factory=launcher.factory)
     except (SpecError, RobotError, JournalError, OSError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     _report(result)

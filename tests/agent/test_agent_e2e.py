@@ -112,9 +112,9 @@ def test_cutting_the_supervisor_stops_the_robot_within_the_watchdog(sim, tmp_pat
         client.close()  # the link is cut: no stop command, no more heartbeats
         robot.client = None
         cut = time.monotonic()
-        assert wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=5.0)
-        stopped_after_s = (time.monotonic() - cut) * TIME_SCALE
-        assert stopped_after_s < 2.0 + 1.5  # watchdog 2 s + deceleration from 0.5 m/s
+        assert wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0), timeout_s=6.0)
+        stopped_after_s = time.monotonic() - cut  # the link watchdog runs on real time
+        assert stopped_after_s < 2.0 + 1.0  # watchdog 2 s + deceleration and a loaded machine
     finally:
         stop_agent(proc)
 
