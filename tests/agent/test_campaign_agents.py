@@ -73,3 +73,51 @@ def test_agents_flag_needs_sim(tmp_path: Path) -> None:
     result = subprocess.run([sys.executable, "-m", "daq.cli", "campaign", "run", str(campaign), "--agents",
                              "--out", str(tmp_path / "runs")], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--agents goes with --sim" in result.stderr
+
+
+def _journal_text(runs: Path) -> str:
+    return "".join(p.read_text() for p in runs.glob("*/journal.jsonl"))
+
+
+def test_link_cut_and_restore_suspends_then_resumes(tmp_path: Path) -> None:
+    """Freeze tx1's agent (its link goes silent) for a while mid-run: the simulated base stops on
+    its own watchdog, the supervisor suspends the run, and resumes once the agent answers again."""
+    import os
+    import signal
+    import time
+
+    campaign = tmp_path / "sweep.yaml"
+    campaign.write_text(SWEEP.replace("angles_deg: [0]", "angles_deg: [0, 90]"))
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "daq.cli", "campaign", "run", str(campaign), "--sim", "--agents",
+         "--time-scale", "10", "--out", str(runs), "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while _journal_text(runs).count('"type":"step_done"') < 1:
+            assert time.monotonic() < deadline and proc.poll() is None, "no step finished"
+            time.sleep(0.05)
+        found = subprocess.run(["pgrep", "-f", "agent serve --config .*tx1-agent.yaml"],
+                               capture_output=True, text=True).stdout.split()
+        assert found, "tx1's agent process not found"
+        agent_pid = int(found[0])
+        os.kill(agent_pid, signal.SIGSTOP)
+        try:
+            while '"state":"suspended"' not in _journal_text(runs).replace(" ", ""):
+                assert time.monotonic() < deadline and proc.poll() is None, "the run did not suspend"
+                time.sleep(0.05)
+        finally:
+            os.kill(agent_pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out + err
+    text = _journal_text(runs).replace(" ", "")
+    assert '"state":"resumed"' in text
+    (run_dir,) = [p.parent for p in runs.glob("*/journal.jsonl")]
+    journal = read_journal(run_dir)
+    assert journal.stop["exit_status"] == "success"
+    assert len(journal.done_step_ids()) == len(set(journal.done_step_ids()))
