@@ -2,7 +2,7 @@
 
 `ServoLogic` mirrors `firmware/src/servo_logic.c` step for step (a parity test compares pulse
 sequences with the C library); `ServoNodeModel` mirrors `node.c` (HEARTBEAT every 50 frames,
-SERVO_OUTPUT_RAW every 10, COMMAND_LONG `MAV_CMD_DO_SET_SERVO` answered by COMMAND_ACK) and
+SERVO_OUTPUT_RAW every 5 (10 Hz), COMMAND_LONG `MAV_CMD_DO_SET_SERVO` answered by COMMAND_ACK) and
 runs one 20 ms frame per 0.02 s of the injected clock. Served over a pty or TCP by
 `daq.sim.server.ByteModelServer`, so a machine without simavr still runs the real driver.
 """

@@ -125,7 +125,7 @@ uint16_t node_frame(void)
 {
     uint16_t pulse_us = servo_frame(&node.servo);
     node.frames++;
-    /* SERVO_OUTPUT_RAW first: it then leaves at a fixed phase of every 10th frame. */
+    /* SERVO_OUTPUT_RAW first: it then leaves at a fixed phase of every SOR_EVERY-th frame. */
     if (node.frames % SOR_EVERY == 0) {
         send_servo_output_raw(pulse_us);
     }
