@@ -319,16 +319,18 @@ class FusionFilter:
 
     # --- drift budget --------------------------------------------------------------------
 
-    def predicted_heading_error_deg(self) -> float:
-        """|b_g|·T_motion + ε·Σ|Δθ_turn| since the last reset, with the configured residuals (spec §10.3)."""
+    def predicted_heading_error_deg(self, extra_turn_deg: float = 0.0, extra_motion_s: float = 0.0) -> float:
+        """|b_g|·T_motion + ε·Σ|Δθ_turn| since the last reset, with the configured residuals (spec §10.3);
+        `extra_*` add the manoeuvres still to come before the measurement straight."""
         return (
-            self.config.residual_bias_deg_s * self._budget.motion_s
-            + self.config.residual_scale_error * self._budget.turned_deg
+            self.config.residual_bias_deg_s * (self._budget.motion_s + extra_motion_s)
+            + self.config.residual_scale_error * (self._budget.turned_deg + abs(extra_turn_deg))
         )
 
-    def needs_reset(self) -> bool:
-        """True when the predicted heading error has reached the limit (1° by default)."""
-        return self.predicted_heading_error_deg() >= self.config.reset_heading_limit_deg
+    def needs_reset(self, extra_turn_deg: float = 0.0, extra_motion_s: float = 0.0) -> bool:
+        """True when the predicted heading error at the start of the next straight (after the
+        given turn and motion) reaches the limit (1° by default)."""
+        return self.predicted_heading_error_deg(extra_turn_deg, extra_motion_s) >= self.config.reset_heading_limit_deg
 
     @property
     def motion_since_reset_s(self) -> float:

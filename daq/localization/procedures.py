@@ -438,8 +438,8 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
     """N random 1 m straights on the fused pose, each error measured against truth (spec §11.3).
 
     With a truth source that knows the world pose (a simulator), every segment starts with a rest
-    (bias update) and a position reset; the heading is reset only when the drift budget says so
-    (`reset_policy`), then a random turn precedes the straight. With the operator, each segment
+    (bias update) and a position reset; the heading is reset too when the drift budget predicted for
+    the start of the straight, after the coming random turn, reaches the limit (`reset_policy`). With the operator, each segment
     starts on fresh floor marks.
     """
     pilot = session.pilot("fused")
@@ -455,7 +455,9 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
         pilot.rest(rest_s)
         label = f"check {i + 1}"
         if world is not None:
-            if reset_policy and session.tracker.filter.needs_reset():
+            turn_deg = float(session.rng.uniform(-180.0, 180.0)) if random_turns else 0.0
+            turn_s = abs(turn_deg) / session.pilot_config.rot_speed_deg_s
+            if reset_policy and session.tracker.filter.needs_reset(turn_deg, turn_s):
                 surveyed = session.truth.surveyed_pose()
                 assert surveyed is not None
                 session.tracker.reset_pose(surveyed, "heading reset (drift budget)")
@@ -465,7 +467,7 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
                 assert here is not None
                 session.tracker.reset_position(here.x_mm, here.y_mm, "position reset")
             if random_turns:
-                pilot.turn_by(float(session.rng.uniform(-180.0, 180.0)))
+                pilot.turn_by(turn_deg)
                 pilot.rest(rest_s)
             start = pilot.pose
             end = pilot.straight(length_mm)

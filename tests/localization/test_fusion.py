@@ -172,3 +172,12 @@ def test_int32_wrap() -> None:
 def test_bad_mode_is_named() -> None:
     with pytest.raises(ValueError, match="fusion mode"):
         make_filter(mode="magic")
+
+
+def test_reset_prediction_includes_the_coming_turn() -> None:
+    f = make_filter()
+    s = Synth(f)
+    s.straight(3750.0)  # 15 s of motion: 0.75° predicted
+    assert not f.needs_reset()
+    assert f.needs_reset(extra_turn_deg=180.0, extra_motion_s=6.0)  # + 0.36° + 0.3°
+    assert f.predicted_heading_error_deg(90.0, 3.0) == pytest.approx(0.75 + 0.18 + 0.15, abs=0.02)
