@@ -517,11 +517,15 @@ class PioneerModel:
         if c == BATTEST and v is not None:
             self.battery_v = DEFAULT_BATTERY_V if v == 0 else min(max(v, 0), 255) / 10.0
             return []
-        if c == Cmd.TICKSMM and v is not None and v > 0:
-            self.ticks_mm = v
-            return []
-        if c == Cmd.REVCOUNT and v is not None and v > 0:
-            self.rev_count = v
+        if c in (Cmd.TICKSMM, Cmd.REVCOUNT) and v is not None:
+            # u16 FLASH words: a value above 32767 can only travel as its two's complement
+            # (0x1B + |v - 65536|); rebuild it as for the two-byte arguments.
+            word = cmd.u16()
+            if word > 0:
+                if c == Cmd.TICKSMM:
+                    self.ticks_mm = word
+                else:
+                    self.rev_count = word
             return []
         if c == Cmd.DRIFTFACTOR and v is not None:
             self.drift_factor = v

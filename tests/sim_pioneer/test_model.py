@@ -507,3 +507,14 @@ def test_ignored_commands_go_unanswered() -> None:
     kinds = [type(p) for f in out for p in dec.feed(f)]
     assert ConfigPacket not in kinds and kinds.count(Sip) == 3
     assert wire.faults.commands_lost == 1
+
+
+def test_revcount_above_32767_travels_as_twos_complement() -> None:
+    h = Harness()
+    h.connect()
+    h.send(Cmd.REVCOUNT, 33201 - 65536)  # 0x1B + 32335: the u16 word 33201
+    assert h.m.rev_count == 33201 and h.m.config().rev_count == 33201
+    h.send(Cmd.TICKSMM, 140)
+    assert h.m.ticks_mm == 140
+    h.send(Cmd.TICKSMM, 0)
+    assert h.m.ticks_mm == 140  # zero ticks per mm is refused
