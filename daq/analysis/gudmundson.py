@@ -281,6 +281,12 @@ def fit_gudmundson(
             f"route too short for Xc: L = {route_length:.3g} m is {route_length / xc:.1f}·Xc "
             "(< 50·Xc); finite-record bias makes Xc low"
         )
+    elif extent < route_length / 5 and extent < 50 * xc:
+        # A route that keeps revisiting a small area samples one patch of shadowing field.
+        warnings.append(
+            f"record too small for Xc: the route covers an area {extent:.3g} m across "
+            f"({extent / xc:.1f}·Xc < 50·Xc) however long it is; finite-record bias makes Xc low"
+        )
     if window_m and xc / window_m < 1:
         warnings.append(
             f"Xc/W = {xc / window_m:.2f} < 1: Xc is not separable from the {window_m:.3g} m "

@@ -16,6 +16,7 @@ from scipy import optimize, stats
 from daq.analysis.errors import AnalysisError
 
 LOG_DISTANCE_BIN_DECADES = 0.1
+ETA_PLAUSIBLE = (0.5, 8.0)  # a dual slope outside this range is fitting scatter, not a break
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class DualSlopeFit:
     bic_single: float
     selected: bool
     break_ci_m: tuple[float, float] | None = None
+    note: str | None = None
 
 
 @dataclass(frozen=True)
@@ -362,7 +364,8 @@ def fit_dual_slope(
 ) -> DualSlopeFit:
     """Continuous piecewise-linear path loss in log10 d with break d_b on a log grid (10–90 % of d).
 
-    Selected over a single slope only if the BIC drops by more than `bic_margin`.
+    Selected over a single slope only if the BIC drops by more than `bic_margin` and both
+    slopes are physically plausible (`ETA_PLAUSIBLE`).
     """
     name = "dual-slope path loss"
     d, p, n_excluded = _prepare(distance_m, power_db, d_min_m, name)
@@ -408,6 +411,8 @@ def fit_dual_slope(
     if best is None:
         raise AnalysisError(f"{name}: no break distance gives a solvable fit")
     rss, break_m, coef = best
+    eta1, eta2 = float(coef[1]), float(coef[1] + coef[2])
+    plausible = ETA_PLAUSIBLE[0] <= min(eta1, eta2) and max(eta1, eta2) <= ETA_PLAUSIBLE[1]
     bic_single = n * math.log(rss_single / n) + 3 * math.log(n)
     bic_dual = n * math.log(rss / n) + 5 * math.log(n)
     return DualSlopeFit(
@@ -418,7 +423,11 @@ def fit_dual_slope(
         sigma_db=math.sqrt(rss / (n - 4)),
         bic=bic_dual,
         bic_single=bic_single,
-        selected=bool(bic_single - bic_dual > bic_margin),
+        selected=bool(bic_single - bic_dual > bic_margin) and plausible,
+        note=None if plausible else (
+            f"not selected: slopes η1 = {eta1:.2f}, η2 = {eta2:.2f} outside "
+            f"[{ETA_PLAUSIBLE[0]:g}, {ETA_PLAUSIBLE[1]:g}] (a fit to the scatter, not a break)"
+        ),
     )
 
 

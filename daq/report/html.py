@@ -78,7 +78,8 @@ def _path_loss_rows(groups: Sequence[tuple[str, GroupResult]]) -> list[list[obje
         dual = g.dual_slope
         dual_text = (f"η1={dual.eta1:.2f}, η2={dual.eta2:.2f}, d_b={dual.break_m:.1f} m"
                      + (f" {_ci(dual.break_ci_m, 1)}" if dual.break_ci_m else "")
-                     + (" (selected)" if dual.selected else "")) if dual else "–"
+                     + (" (selected)" if dual.selected else "")
+                     + (f"; {dual.note}" if dual.note else "")) if dual else "–"
         rows.append([
             name, pl.method, pl.beta_db, _ci(pl.ci.get("beta_db")), pl.eta, _ci(pl.ci.get("eta")),
             pl.sigma_db, _ci(pl.ci.get("sigma_db")), pl.n,

@@ -106,6 +106,16 @@ def test_break_distance_bootstrap_ci_brackets_the_truth() -> None:
     assert lo < 13.0 < hi and lo < fit.break_m < hi and hi / lo < 2.0
 
 
+def test_implausible_dual_slope_is_not_selected() -> None:
+    rng = np.random.default_rng(13)
+    d = np.exp(rng.uniform(0.0, math.log(8.0), 3000))
+    # Flat to 5 m, then a cliff of 40 dB over one decade: BIC prefers it, physics does not.
+    p = -40.0 - 400 * np.maximum(0.0, np.log10(d / 5.0)) + rng.normal(0, 2.0, d.size)
+    fit = fit_dual_slope(d, p)
+    assert fit.bic_single - fit.bic > 10
+    assert not fit.selected and fit.note is not None and "outside" in fit.note
+
+
 def test_bic_selects_the_right_model_in_95_of_100_seeds() -> None:
     dual_picked = sum(fit_dual_slope(*_dual(100 + s), n_grid=40).selected for s in range(100))
     single_kept = sum(

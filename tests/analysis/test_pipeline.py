@@ -196,6 +196,10 @@ def test_kolakowski_reference_recipe_through_the_pipeline(kolakowski: pd.DataFra
         lo, hi = g.path_loss.ci["eta"]
         assert hi - lo > 6 * g.path_loss.se_ols["eta"]
         assert g.fading_all.loglik_nakagami > g.fading_all.loglik_lognormal
+        # 249 m of route inside a flat about 10 m across: one patch of the shadowing field.
+        assert "record too small for Xc" in (g.gudmundson.warning or "")
+        dual = g.dual_slope
+        assert not dual.selected or 0.5 <= min(dual.eta1, dual.eta2) <= max(dual.eta1, dual.eta2)
     assert any("pooled over 6 links: one β per link" in w for w in result.pooled.warnings)
     pooled = result.pooled.path_loss
     assert sorted(pooled.beta_by_device_db) == [f"tx_id={k}, rx_id=tag" for k in "123456"]
