@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import socket
 import stat
+import threading
 import time
 from pathlib import Path
 
@@ -59,11 +60,17 @@ def test_signed_client_drives_measures_and_points(served_agent, key_path, backen
                           and client.pose[2] == pytest.approx(90.0, abs=0.5))
         assert client.pose[1] == pytest.approx(0.2, abs=0.01)
         assert client.set_antenna_deg(25.0) == pytest.approx(25.0)
+        counted: dict[str, int] = {}
+        measuring = threading.Thread(
+            target=lambda: counted.setdefault("n", client.measure(step=4, packets=6, dwell_s=8.0)))
+        measuring.start()
+        assert wait_until(lambda: agent._job is not None)  # the step is open: samples now count
         now = backend.clock.now()
         with backend.lock:
             backend.pending_samples = [RssiSample(now, -50.0 - i, seq=i, channel_mhz=2437.0)
                                        for i in range(5)] + [RssiSample(now, float("nan"), seq=5)]
-        assert client.measure(step=4, packets=6, dwell_s=3.0) == 6
+        measuring.join(timeout=15)
+        assert counted["n"] == 6
         assert wait_until(lambda: len(client._samples) >= 6)
         pairs = client.take_samples()
         assert [step for step, _ in pairs] == [4] * 6
