@@ -328,6 +328,28 @@ def _route_s(frame: pd.DataFrame) -> np.ndarray:
     return cumulative - base
 
 
+HEADING_SPREAD_WARN_DB = 3.0
+
+
+def heading_gain_spread_db(
+    heading_deg: np.ndarray, residual_db: np.ndarray, *, bin_deg: float = 45.0,
+    min_samples: int = 100,
+) -> float | None:
+    """Range (dB) of the mean path-loss residual over heading bins holding ≥ `min_samples`."""
+    h = np.asarray(heading_deg, dtype=float)
+    r = np.asarray(residual_db, dtype=float)
+    ok = np.isfinite(h) & np.isfinite(r)
+    if not ok.any():
+        return None
+    bins = (np.mod(h[ok], 360.0) // bin_deg).astype(np.int64)
+    n = np.bincount(bins)
+    means = np.bincount(bins, r[ok]) / np.maximum(n, 1)
+    full = n >= min_samples
+    if np.count_nonzero(full) < 2:
+        return None
+    return float(means[full].max() - means[full].min())
+
+
 def _separate_links(frame: pd.DataFrame, h_gap_m: float) -> np.ndarray:
     """x offsets that put every link far from the others, so pairs only form within a link."""
     span = float(np.ptp(frame["rx_x_m"].to_numpy())) if len(frame) else 0.0
@@ -436,6 +458,14 @@ def analyze_group(
         )
 
     gud = _attempt(errors, "gudmundson", gudmundson)
+    if pl is not None and "rx_heading_deg" in frame:
+        spread = heading_gain_spread_db(frame["rx_heading_deg"].to_numpy(), p - pl.predict_db(
+            np.where(d > 0, d, 1.0), devices))
+        if spread is not None and spread > HEADING_SPREAD_WARN_DB:
+            warnings.append(
+                f"received power depends on heading: mean residuals of 45° heading bins spread "
+                f"{spread:.1f} dB; fit per heading bin or with the antenna pattern"
+            )
     if gud is not None:
         shadowing = [
             replace(sh, warnings=sh.warnings + (f"Xc/W = {gud.xc_m / sh.window_m:.2f}",))

@@ -217,3 +217,14 @@ def test_missing_labels_form_their_own_group() -> None:
     result = analyze_table(table, AnalysisConfig(**FAST, by=("route",)))
     assert [g.label["route"] for g in result.groups] == ["nan", "r0", "r1", "r2"]
     assert result.groups[0].n_rows == int(table["route"].isna().sum())
+
+
+def test_heading_dependent_gain_is_warned() -> None:
+    table = _simulate(7, nakagami_m=None, shadowing_sigma_db=2.0).iloc[::4].reset_index(drop=True)
+    table["rx_heading_deg"] = np.repeat([0.0, 90.0, 180.0, 270.0], np.ceil(len(table) / 4))[
+        :len(table)]
+    quiet = analyze_table(table, AnalysisConfig(**FAST))
+    assert not any("depends on heading" in w for w in quiet.pooled.warnings)
+    table.loc[table["rx_heading_deg"] == 90.0, "rssi_dbm"] += 8.0  # a directional antenna
+    loud = analyze_table(table, AnalysisConfig(**FAST))
+    assert any("depends on heading" in w for w in loud.pooled.warnings)
