@@ -331,6 +331,15 @@ def _route_s(frame: pd.DataFrame) -> np.ndarray:
 HEADING_SPREAD_WARN_DB = 3.0
 
 
+def _tx_motion_m(frame: pd.DataFrame) -> float:
+    """Largest extent (m) of the TX positions within any one link."""
+    if len(frame) == 0:
+        return 0.0
+    grouped = frame.groupby("_link")[["tx_x_m", "tx_y_m"]]
+    span = grouped.max() - grouped.min()
+    return float(np.hypot(span["tx_x_m"], span["tx_y_m"]).max())
+
+
 def heading_gain_spread_db(
     heading_deg: np.ndarray, residual_db: np.ndarray, *, bin_deg: float = 45.0,
     min_samples: int = 100,
@@ -458,6 +467,12 @@ def analyze_group(
         )
 
     gud = _attempt(errors, "gudmundson", gudmundson)
+    if gud is not None:
+        moved = _tx_motion_m(frame)
+        if moved > 0.1:
+            gud = replace(gud, warnings=gud.warnings + (
+                f"the transmitter moves by up to {moved:.2g} m within a link: Xc assumes a "
+                "fixed TX, so pairs mix different shadowing fields",))
     if pl is not None and "rx_heading_deg" in frame:
         spread = heading_gain_spread_db(frame["rx_heading_deg"].to_numpy(), p - pl.predict_db(
             np.where(d > 0, d, 1.0), devices))

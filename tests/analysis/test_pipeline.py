@@ -228,3 +228,12 @@ def test_heading_dependent_gain_is_warned() -> None:
     table.loc[table["rx_heading_deg"] == 90.0, "rssi_dbm"] += 8.0  # a directional antenna
     loud = analyze_table(table, AnalysisConfig(**FAST))
     assert any("depends on heading" in w for w in loud.pooled.warnings)
+
+
+def test_moving_transmitter_is_flagged_for_xc() -> None:
+    table = _simulate(8, nakagami_m=1.3).iloc[::2].reset_index(drop=True)
+    fixed = analyze_table(table, AnalysisConfig(**FAST))
+    assert "transmitter moves" not in (fixed.pooled.gudmundson.warning or "")
+    table["tx_x_m"] = np.linspace(0.0, 2.0, len(table))  # both ends move
+    moving = analyze_table(table, AnalysisConfig(**FAST))
+    assert "transmitter moves by up to 2 m" in moving.pooled.gudmundson.warning
