@@ -1,9 +1,12 @@
-"""`daq demo --out DIR`: a simulated P3-AT driven round a 1 m square by the real driver over a pty.
+"""`daq demo --out DIR`: the toolkit end to end on simulated devices, in under two minutes.
 
-The simulator runs as its own process (`daq sim pioneer --pty`); the driver reaches it only
-through the pty, exactly as it would a robot on a serial port. Ground truth comes over the
-same wire as SIMSTAT packets (as from MobileSim), so the odometry error is measured the way
-it would be against MobileSim.
+1. Odometry check: a simulated P3-AT (its own process, `daq sim pioneer --pty`) driven round a
+   square by the real driver over the pty; ground truth comes over the same wire as SIMSTAT
+   packets (as from MobileSim), so the odometry error is measured as against MobileSim.
+2. Campaign: `campaigns/demo.yaml` run with `--sim` (simulated Pioneer, RSSI sensor fed by the
+   channel model, all through the real drivers), its journal in DIR/runs/<uid>/.
+3. The measurement table exported to DIR/table.parquet and DIR/table.csv, then the channel
+   analysis (DIR/analysis.json) and the HTML report (DIR/report.html).
 """
 
 from __future__ import annotations
@@ -103,21 +106,89 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, time_scale: float
     }
 
 
+DEFAULT_CAMPAIGN = Path(__file__).resolve().parents[2] / "campaigns" / "demo.yaml"
+
+
+def run_campaign_stage(campaign: Path, out: Path, *, time_scale: float, seed: int | None,
+                       progress: bool) -> dict[str, Any]:
+    """Run the demo campaign on simulators, export its table, analyse it, write the report."""
+    from daq.campaign.launch import run_campaign
+    from daq.campaign.robot import RobotError
+    from daq.campaign.spec import SpecError, load_campaign
+    from daq.store.export import export_run
+    from daq.store.journal import JournalError
+
+    try:
+        spec = load_campaign(campaign)
+        result = run_campaign(campaign, out / "runs", sim=True, time_scale=time_scale, seed=seed,
+                              progress=progress, notes="daq demo")
+    except (SpecError, RobotError, JournalError, OSError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    if result.exit_status != "success":
+        raise click.ClickException(f"the demo campaign ended {result.exit_status}: {result.reason} "
+                                   f"(journal in {result.run_dir})")
+    rows = export_run(result.run_dir, out / "table.parquet", fmt="parquet")
+    export_run(result.run_dir, out / "table.csv", fmt="csv")
+    info: dict[str, Any] = {"run_dir": str(result.run_dir), "uid": result.uid,
+                            "steps": result.steps_done, "rssi_samples": rows,
+                            "table": str(out / "table.parquet")}
+    info.update(_analysis_stage(result.run_dir, out, spec.floor_plan))
+    return info
+
+
+def _analysis_stage(run_dir: Path, out: Path, floor_plan: Any) -> dict[str, Any]:
+    """Channel analysis JSON and HTML report, when `daq.analysis` and `daq.report` are there."""
+    try:
+        from daq.analysis.errors import AnalysisError
+        from daq.analysis.pipeline import AnalysisConfig, analyze_table
+        from daq.report import write_report
+    except ImportError as exc:  # the analysis is optional for the demo
+        return {"analysis": f"skipped: {exc}"}
+    from daq.store.table import read_measurement_table
+
+    table = read_measurement_table(run_dir)
+    try:
+        result = analyze_table(table, AnalysisConfig(n_boot=200, xc_boot=100, gof_boot=100),
+                               provenance={"input": str(run_dir), "source": "daq demo"})
+    except AnalysisError as exc:
+        return {"analysis": f"failed: {exc}"}
+    write_report(result, out / "report.html", out / "analysis.json", floor_plan=floor_plan)
+    pooled = result.pooled
+    summary: dict[str, Any] = {"analysis_json": str(out / "analysis.json"),
+                               "report_html": str(out / "report.html")}
+    if pooled.path_loss is not None:
+        summary["path_loss"] = {"beta_db": round(pooled.path_loss.beta_db, 2),
+                                "eta": round(pooled.path_loss.eta, 3),
+                                "sigma_db": round(pooled.path_loss.sigma_db, 2)}
+    if pooled.fading_all is not None:
+        summary["nakagami_m"] = round(pooled.fading_all.m, 2)
+    return summary
+
+
 @click.command("demo")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/demo", show_default=True,
-              help="Folder for pose_trace.csv and summary.json.")
-@click.option("--side-mm", type=float, default=1000.0, show_default=True, help="Side of the square, mm.")
-@click.option("--speed-mm-s", type=float, default=300.0, show_default=True, help="Driving speed, mm/s.")
+              help="Folder for the run, the table, the analysis and the report.")
+@click.option("--campaign", "campaign_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=DEFAULT_CAMPAIGN, show_default=True, help="Campaign to run on the simulators.")
+@click.option("--side-mm", type=float, default=1000.0, show_default=True,
+              help="Side of the odometry-check square, mm.")
+@click.option("--speed-mm-s", type=float, default=300.0, show_default=True,
+              help="Driving speed of the odometry check, mm/s.")
 @click.option("--time-scale", type=float, default=10.0, show_default=True,
               help="Simulated seconds per real second.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Simulator noise seed.")
-@click.option("--ideal", is_flag=True, help="A simulated robot without systematic errors.")
-def demo(out_dir: str, side_mm: float, speed_mm_s: float, time_scale: float, seed: int, ideal: bool) -> None:
-    """Drive a simulated P3-AT round a square over a pty; print odometry vs truth and the error."""
+@click.option("--ideal", is_flag=True, help="Odometry check on a robot without systematic errors.")
+@click.option("--no-progress", is_flag=True, help="No live progress display for the campaign.")
+def demo(out_dir: str, campaign_file: Path, side_mm: float, speed_mm_s: float, time_scale: float,
+         seed: int, ideal: bool, no_progress: bool) -> None:
+    """Odometry check, then the demo campaign on simulators, its table, analysis and report."""
     if side_mm <= 0 or speed_mm_s <= 0 or time_scale <= 0:
         raise click.BadParameter("--side-mm, --speed-mm-s and --time-scale must be > 0")
+    if not campaign_file.exists():
+        raise click.ClickException(f"{campaign_file}: no such campaign file (--campaign FILE)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    click.echo("== 1. odometry check: the real driver round a square on a simulated P3-AT")
     proc, url = _start_simulator(out, time_scale, seed, ideal)
     try:
         click.echo(f"simulated Pioneer 3-AT on {url} (time scale {time_scale:g})")
@@ -134,11 +205,24 @@ def demo(out_dir: str, side_mm: float, speed_mm_s: float, time_scale: float, see
         writer = csv.DictWriter(f, fieldnames=TRACE_COLUMNS)
         writer.writeheader()
         writer.writerows(trace)
-    (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
     _print_trace(trace)
     click.echo(f"final odometry {result['final_odometry']}  truth {result['final_truth']}")
     click.echo(f"odometry error after the {side_mm:.0f} mm square: {result['odometry_error_mm']:.1f} mm, "
                f"heading {result['heading_error_deg']:+.2f}°")
+    click.echo(f"== 2. campaign {campaign_file.name} on simulated devices")
+    result["campaign"] = run_campaign_stage(campaign_file, out, time_scale=time_scale,
+                                            seed=seed, progress=not no_progress)
+    (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+    c = result["campaign"]
+    click.echo(f"run {c['uid']}: {c['steps']} steps, {c['rssi_samples']} RSSI samples -> {c['table']}")
+    if "path_loss" in c:
+        pl = c["path_loss"]
+        click.echo(f"path loss: beta {pl['beta_db']} dBm, eta {pl['eta']}, sigma {pl['sigma_db']} dB"
+                   + (f"; Nakagami m {c['nakagami_m']}" if "nakagami_m" in c else ""))
+    if "report_html" in c:
+        click.echo(f"analysis {c['analysis_json']}, report {c['report_html']}")
+    else:
+        click.echo(f"analysis {c.get('analysis')}")
     click.echo(f"wrote {out / 'pose_trace.csv'} and {out / 'summary.json'}")
 
 
