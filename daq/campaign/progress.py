@@ -102,3 +102,5 @@ class RichProgress(RunProgress):
         if self._live is not None:
             self._live.stop()
             self._live = None
+            if not self.console.is_terminal:
+                self.console.print()  # the last frame ends without a newline off a terminal
