@@ -64,7 +64,7 @@ sim: {seed: 6, channel: {beta_dbm: -40, eta: 2.0, shadowing: {sigma_db: 0.0}, fa
 plan: {kind: sweep, structure_m: [3.5, 3.5, 4.5, 4.5], angles_deg: [0, 90], step_m: 0.5, standoff_m: 1.0, speed_m_s: 0.5}
 """
 
-SCALE = 25.0
+SCALE = 15.0  # fast, yet with slack for a loaded machine
 
 
 def write(tmp_path: Path, name: str, text: str) -> Path:
