@@ -377,18 +377,25 @@ def fit_dual_slope(
     n = d.size
     single = fit_path_loss(d, p, d0_m=1.0, d_min_m=0.0)
     rss_single = single.sigma_db**2 * (n - 2)
-    # Normal equations for every candidate break from cumulative sums over samples sorted by
-    # distance: the hinge column max(0, lg − lb) is non-zero only beyond the break.
-    order = np.argsort(lg)
-    lg_s, p_s = lg[order], p[order]
-    tail = lambda v: np.concatenate([np.cumsum(v[::-1])[::-1], [0.0]])  # noqa: E731
-    t1, tx, ty, txx, txy = (tail(v) for v in (np.ones(n), lg_s, p_s, lg_s * lg_s, lg_s * p_s))
-    sx, sy, sxx = lg_s.sum(), p_s.sum(), (lg_s**2).sum()
-    sxy, syy = (lg_s * p_s).sum(), (p_s**2).sum()
+    # Normal equations for every candidate break from sums over the samples beyond it (the
+    # hinge column max(0, lg − lb) is zero before the break): bin the samples between
+    # consecutive candidates once, then accumulate the bins from the far end.
+    breaks = np.geomspace(lo, hi, n_grid)
+    edges = np.log10(breaks)
+    interval = np.searchsorted(edges, lg, side="left")  # number of candidates below lg
+    size = n_grid + 1
+
+    def tail(v: np.ndarray | None) -> np.ndarray:
+        sums = np.bincount(interval, v, size)
+        return np.cumsum(sums[::-1])[::-1]  # [j] = Σ over interval ≥ j, i.e. lg > edges[j−1]
+
+    lg2, lgp = lg * lg, lg * p
+    t1, tx, ty, txx, txy = tail(None), tail(lg), tail(p), tail(lg2), tail(lgp)
+    sx, sy, sxx, sxy, syy = tx[0], ty[0], txx[0], txy[0], float(p @ p)
     best: tuple[float, float, np.ndarray] | None = None
-    for break_m in np.geomspace(lo, hi, n_grid):
-        lb = math.log10(float(break_m))
-        k = int(np.searchsorted(lg_s, lb, side="right"))
+    for j, break_m in enumerate(breaks):
+        lb = float(edges[j])
+        k = j + 1  # samples with lg > lb
         # Sums of h = lg − lb over the tail, h², h·lg, h·y.
         sh = tx[k] - lb * t1[k]
         shh = txx[k] - 2 * lb * tx[k] + lb * lb * t1[k]
