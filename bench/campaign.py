@@ -95,6 +95,9 @@ def survey(time_scale: float, out: Path) -> dict[str, float | int | str]:
             "rssi_samples": len(df), "planned_distance_m": summary.total_distance_m,
             "estimated_sim_s": summary.duration_s,
             "median_spacing_m": statistics.median(spacing) if spacing else math.nan,
+            "p90_spacing_m": statistics.quantiles(spacing, n=10)[-1] if len(spacing) > 10
+            else math.nan,
+            "lost_fraction": float(df["rssi_dbm"].isna().mean()),
             "wavelength_quarter_m": spec.wavelength_m / 4}
 
 
@@ -125,7 +128,9 @@ def main() -> int:
             print(f"{'  at time scale ' + str(args.time_scale):<28}{float(s['wall_min']):>13.2f}m"
                   f"{10:>11}m{float(s['wall_min']) / 10:>8.2f}")
             print(f"  {s['exit_status']}: {s['steps']} steps, {s['rssi_samples']} samples, "
-                  f"median spacing {float(s['median_spacing_m']) * 100:.2f} cm "
+                  f"spacing median {float(s['median_spacing_m']) * 100:.2f} cm, "
+                  f"p90 {float(s['p90_spacing_m']) * 100:.2f} cm, "
+                  f"lost {float(s['lost_fraction']) * 100:.1f} % "
                   f"(lambda/4 = {float(s['wavelength_quarter_m']) * 100:.2f} cm)")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2) + "\n")
