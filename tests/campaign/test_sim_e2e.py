@@ -239,3 +239,46 @@ def test_real_servo_needs_a_calibration_table(tmp_path: Path) -> None:
     campaign = write(tmp_path, "sweep.yaml", text)
     with pytest.raises(SpecError, match=r"robots\.tx1\.servo: a real servo needs its measured pulse-to-angle table"):
         run_campaign(campaign, tmp_path / "runs", sim=False, progress=False, handle_signals=False)
+
+
+def test_stop_button_and_low_battery_on_the_simulator_suspend_and_resume(tmp_path: Path) -> None:
+    from daq.campaign.simulate import SimulatedWorld
+
+    spec = parse_campaign(SURVEY.replace("max_suspend_s: 3.0", "max_suspend_s: 60.0"),
+                          source="survey.yaml")
+    world = SimulatedWorld(spec, time_scale=SCALE)
+    urls = world.start()
+    try:
+        clock = RealClock(SCALE)
+        robots = _robots(spec, clock, urls, {})
+        engine = RunEngine(spec, robots, runs_root=tmp_path, clock=clock, handle_signals=False)
+        server = world.pioneers["rx1"]
+
+        def operator() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and engine.n_rssi < 20:
+                time.sleep(0.02)
+            with server.lock:
+                server.model.stop_button = True  # someone presses the robot's STOP button
+            time.sleep(0.3)
+            with server.lock:
+                server.model.stop_button = False
+            journal_file = engine.run_dir / "journal.jsonl"
+            while time.monotonic() < deadline and b'"resumed"' not in journal_file.read_bytes():
+                time.sleep(0.02)
+            with server.lock:
+                server.model.battery_v = 10.4  # then the battery sags
+            time.sleep(0.3)
+            with server.lock:
+                server.model.battery_v = 12.8  # and is swapped for a charged one
+
+        threading.Thread(target=operator, daemon=True).start()
+        result = engine.run()
+    finally:
+        world.stop()
+    assert result.exit_status == "success", result.reason
+    journal = read_journal(result.run_dir)
+    reasons = [e["data"]["reason"] for e in journal.events("suspender") if e["data"]["state"] == "suspended"]
+    assert any("stop button pressed" in r for r in reasons), reasons
+    assert any("battery 10.4 V below 11.0 V" in r for r in reasons), reasons
+    assert sorted(journal.done_step_ids()) == ["a/leg00", "b/leg00", "c/leg00", "c/leg01"]
