@@ -49,8 +49,11 @@ MAX_GOF_SAMPLES = 1_000_000
 
 
 def gof_sample(x: np.ndarray, seed: int = 0, max_n: int = MAX_GOF_SAMPLES) -> np.ndarray:
-    """`x` itself, or a seeded random subset of `max_n` values for the distance metrics
-    (KS, NMSE, MSE_cdf) of very large samples; log-likelihoods always use all of `x`."""
+    """`x` itself, or at most `max_n` of its values for the distance metrics (KS, NMSE,
+    MSE_cdf) of very large samples: every k-th value from a seeded random start, which
+    spreads the subset evenly along the route. Log-likelihoods always use all of `x`."""
     if x.size <= max_n:
         return x
-    return x[np.random.default_rng(seed).choice(x.size, size=max_n, replace=False)]
+    step = -(-x.size // max_n)
+    start = int(np.random.default_rng(seed).integers(0, step))
+    return x[start::step]
