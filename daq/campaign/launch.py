@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-from daq.campaign.plans import expand
+from daq.campaign.plans import Step, expand
 from daq.campaign.progress import RichProgress, RunProgress
 from daq.campaign.robot import Robot
 from daq.campaign.robots import LocalRobot
@@ -93,8 +93,9 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
              seed: int | None, progress: bool | RunProgress, notes: str, campaign_file: str,
              resumes: list[str] | None = None, skip: list[str] | None = None,
              start_poses: dict[str, tuple[float, float, float]] | None = None,
-             handle_signals: bool = True, robot_factory: RobotFactory | None = None) -> RunResult:
-    steps = expand(spec)
+             handle_signals: bool = True, robot_factory: RobotFactory | None = None,
+             steps: list[Step] | None = None) -> RunResult:
+    steps = expand(spec) if steps is None else steps
     clock = RealClock(time_scale if sim else 1.0)
     start_poses = dict(start_poses or {})
     world: WorldProcess | None = None

@@ -1,10 +1,11 @@
-"""`daq campaign plan|run|resume`: expand, execute and continue campaign files."""
+"""`daq campaign plan|run|resume|extend`: expand, execute, continue and extend campaign files."""
 
 from __future__ import annotations
 
 import json
 import logging
 import sys
+from pathlib import Path
 
 import click
 from rich.console import Console
@@ -154,3 +155,69 @@ def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress
     except (SpecError, RobotError, JournalError, OSError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     _report(result)
+
+
+@campaign.command("extend")
+@click.argument("run_dir", type=click.Path(file_okay=False, exists=True))
+@click.option("--pairs", "n_pairs", type=int, required=True, help="Pairs to add.")
+@click.option("--rule", type=click.Choice(["adhoc", "variance"]), default="adhoc",
+              show_default=True,
+              help="adhoc: rays through the least-covered cells; variance: through the most "
+                   "uncertain cells (BCS).")
+@click.option("--estimator", type=click.Choice(["tv", "bcs"]), default=None,
+              help="Map estimate between pairs (default: tv for adhoc, bcs for variance).")
+@click.option("--batch", type=int, default=1, show_default=True,
+              help="Pairs chosen per estimate, each batch one run in the chain (1: fully online).")
+@click.option("--grid", "grid_n", type=int, nargs=2, default=None, metavar="NX NY",
+              help="Estimation grid cells (default: the perimeter box).")
+@click.option("--cell-m", type=float, default=0.1, show_default=True, help="Cell size (m).")
+@click.option("--origin", type=float, nargs=2, default=None, metavar="X Y",
+              help="Lower-left grid corner (m; default: the perimeter's).")
+@click.option("--spacing-m", type=float, default=0.5, show_default=True,
+              help="Spacing of candidate positions along the perimeter (m).")
+@click.option("--eta", type=float, default=None,
+              help="Path-loss exponent (default: fitted; 2 when the links span too few distances).")
+@click.option("--sim/--no-sim", default=None,
+              help="Use simulators (default: as the run being extended did).")
+@click.option("--time-scale", type=float, default=None,
+              help="Simulated seconds per real second (default: as the run being extended).")
+@click.option("--agents", is_flag=True,
+              help="With simulators: serve each simulated robot by its own agent process.")
+@click.option("--no-progress", is_flag=True, help="No live progress display.")
+def extend(run_dir: str, n_pairs: int, rule: str, estimator: str | None, batch: int,
+           grid_n: tuple[int, int] | None, cell_m: float, origin: tuple[float, float] | None,
+           spacing_m: float, eta: float | None, sim: bool | None, time_scale: float | None,
+           agents: bool, no_progress: bool) -> None:
+    """Add adaptively chosen TX/RX pairs to the random-plan run in RUN_DIR.
+
+    Re-estimates the map after each batch and measures the next pairs as a new run resuming
+    RUN_DIR (steps adaptive/NNN), so `daq export` of the last run gives one table.
+    """
+    from daq.agent.launch import AgentLauncher
+    from daq.campaign.adaptive import ExtendError, default_grid, extend_run, extension_summary
+    from daq.campaign.spec import RandomPlan
+    from daq.mapping.grid import Grid
+
+    if time_scale is not None and time_scale <= 0:
+        raise click.BadParameter(f"must be > 0, got {time_scale}", param_hint="--time-scale")
+    _quiet_console_logging()
+    try:
+        grid = None
+        if grid_n is not None or origin is not None or cell_m != 0.1:
+            from daq.campaign.adaptive import _latest, _spec_of
+
+            spec, _ = _spec_of(_latest(Path(run_dir))[1])
+            assert isinstance(spec.plan, RandomPlan)
+            box = default_grid(spec.plan, cell_m)
+            grid = Grid(grid_n[0] if grid_n else box.nx, grid_n[1] if grid_n else box.ny,
+                        cell_m, origin if origin is not None else box.origin_m)
+        with AgentLauncher(sim_agents=agents) as launcher:
+            result = extend_run(run_dir, n_pairs, rule=rule, estimator=estimator, batch=batch,
+                                grid=grid, spacing_m=spacing_m, eta=eta, sim=sim,
+                                time_scale=time_scale,
+                                progress=not no_progress, robot_factory=launcher.factory)
+    except (ExtendError, SpecError, RobotError, JournalError, OSError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(json.dumps(extension_summary(result)))
+    if result.exit_status != "success":
+        sys.exit(1)

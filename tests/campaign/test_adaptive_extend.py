@@ -1,0 +1,157 @@
+"""`daq campaign extend` on the simulators: a small random run around a walled room with a column,
+extended online pair by pair with each rule through the real runner, journal and export."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from daq.campaign.adaptive import (
+    ExtendError,
+    build_candidates,
+    default_grid,
+    estimate_map,
+    extend_run,
+    measured_used,
+    perimeter_positions,
+)
+from daq.campaign.launch import run_campaign
+from daq.campaign.spec import parse_campaign
+from daq.mapping.adaptive import admissible, score_adhoc, score_variance
+from daq.mapping.grid import Grid
+from daq.store.export import journal_table, run_chain
+
+ROOM = """\
+campaign: adaptive-room
+floor_plan:
+  bounds_m: [0, 0, 8, 8]
+  walls: [{points: [[2, 2], [6, 2], [6, 6], [2, 6], [2, 2]], thickness_m: 0.15, attenuation_db_per_m: 15}]
+  obstacles: [{name: column, polygon: [[3.6, 3.6], [4.4, 3.6], [4.4, 4.4], [3.6, 4.4]], attenuation_db_per_m: 40}]
+robots:
+  tx1: {role: tx, start_pose: {x_m: 1.0, y_m: 1.0, heading_deg: 0}}
+  rx1: {role: rx, start_pose: {x_m: 7.0, y_m: 7.0, heading_deg: 180}}
+measurement: {mode: stop, packets_per_stop: 4, dwell_s: 0.1, sample_rate_hz: 20}
+sim: {seed: 4, channel: {beta_dbm: -40, eta: 2.0, shadowing: {sigma_db: 0.5, xc_m: 2.0}, fading: {nakagami_m: null}}}
+plan:
+  kind: random
+  perimeter_m: [1, 1, 7, 7]
+  pairs: 4
+  seed: 3
+  margin_m: 0.5
+  forbidden_m: [[[1, 4], [1, 7]]]
+  speed_m_s: 0.7
+"""
+
+SCALE = 20.0
+GRID = Grid(24, 24, 0.25, (1.0, 1.0))
+
+
+@pytest.fixture(scope="module")
+def base_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("adaptive")
+    campaign = tmp / "room.yaml"
+    campaign.write_text(ROOM)
+    result = run_campaign(campaign, tmp / "runs", sim=True, time_scale=SCALE, progress=False,
+                          handle_signals=False)
+    assert result.exit_status == "success", result.reason
+    return result.run_dir
+
+
+def _on_forbidden(xy: tuple[float, float]) -> bool:
+    return abs(xy[0] - 1.0) < 1e-9 and 4.0 <= xy[1] <= 7.0
+
+
+def _check_chain(run_dir: Path, n_random: int, n_adaptive: int) -> None:
+    chain = run_chain(run_dir)
+    done = [s for j in chain for s in j.done_step_ids()]
+    assert len(done) == len(set(done)) == n_random + n_adaptive
+    assert sorted(s for s in done if s.startswith("adaptive/")) == [
+        f"adaptive/{i:03d}" for i in range(n_adaptive)]
+    table = journal_table(run_dir)
+    assert set(table["step_id"]) == set(done)
+    per_step = table.groupby("step_id").size()
+    assert (per_step == 4).all()  # every step once, its packets once
+
+
+def test_candidates_respect_plan_geometry() -> None:
+    spec = parse_campaign(ROOM)
+    positions, sides = perimeter_positions(spec, spec.plan, 0.5)  # type: ignore[arg-type]
+    assert not any(_on_forbidden(tuple(p)) for p in positions)
+    assert set(sides) == {"south", "east", "north", "west"}
+    assert np.all(positions[sides == "west"][:, 1] < 4.0)
+    cands = build_candidates(spec, GRID, 0.5)
+    assert np.all(cands.sides[cands.first] != cands.sides[cands.second])
+    assert default_grid(spec.plan).shape == (60, 60)  # type: ignore[arg-type]
+    with pytest.raises(ExtendError, match="spacing"):
+        perimeter_positions(spec, spec.plan, 0.0)  # type: ignore[arg-type]
+
+
+def test_extend_adhoc_online(base_run: Path) -> None:
+    before = journal_table(base_run)
+    result = extend_run(base_run, 2, rule="adhoc", grid=GRID, time_scale=SCALE, progress=False,
+                        handle_signals=False)
+    assert result.exit_status == "success", [r.reason for r in result.runs]
+    assert len(result.runs) == 2  # batch 1: one run per pair, re-estimated in between
+    assert run_chain(result.runs[1].run_dir)[-2].uid == result.runs[0].uid
+    _check_chain(result.run_dir, 4, 2)
+    spec = parse_campaign(ROOM)
+    cands = build_candidates(spec, GRID, 0.5)
+    tables = [before, journal_table(result.runs[0].run_dir)]
+    for choice, table in zip(result.choices, tables):
+        assert not _on_forbidden(choice.tx_xy_m) and not _on_forbidden(choice.rx_xy_m)
+        assert cands.sides[cands.first[choice.candidate]] != cands.sides[
+            cands.second[choice.candidate]]
+        est = estimate_map(table, GRID, "tv")
+        ok = admissible(cands, used=measured_used(cands, est.problem.links.tx_xy_m,
+                                                  est.problem.links.rx_xy_m))
+        assert ok[choice.candidate]
+        scores = score_adhoc(cands.rows, est.coverage_m, GRID.cell_m)
+        assert scores[choice.candidate] == pytest.approx(scores[ok].max())
+        assert scores[choice.candidate] >= choice.best_other_score
+    # the measured pair is where the robots were sent
+    table = journal_table(result.run_dir)
+    rows = table[table["step_id"] == "adaptive/000"]
+    assert np.allclose(rows[["tx_x_m", "tx_y_m"]].mean(), result.choices[0].tx_xy_m, atol=0.1)
+    assert np.allclose(rows[["rx_x_m", "rx_y_m"]].mean(), result.choices[0].rx_xy_m, atol=0.1)
+    with pytest.raises(ExtendError, match="already continued"):
+        extend_run(base_run, 1, grid=GRID, progress=False, handle_signals=False)
+
+
+def test_extend_variance_cli_batch(base_run: Path, tmp_path: Path) -> None:
+    from daq.cli.campaign import campaign
+
+    # a copy of the base run, so this chain is independent of the adhoc one
+    runs = tmp_path / "runs"
+    (runs / base_run.name).mkdir(parents=True)
+    for f in base_run.iterdir():
+        (runs / base_run.name / f.name).write_bytes(f.read_bytes())
+    before = journal_table(runs / base_run.name)
+    out = CliRunner().invoke(campaign, [
+        "extend", str(runs / base_run.name), "--pairs", "2", "--rule", "variance",
+        "--batch", "2", "--grid", "24", "24", "--cell-m", "0.25", "--origin", "1", "1",
+        "--time-scale", str(SCALE), "--no-progress"])
+    assert out.exit_code == 0, out.output
+    report = json.loads(out.output.strip().splitlines()[-1])
+    assert report["exit_status"] == "success"
+    assert len(report["runs"]) == 1 and report["runs"][0]["steps_done"] == 2
+    run_dir = Path(report["run_dir"])
+    _check_chain(run_dir, 4, 2)
+    spec = parse_campaign(ROOM)
+    cands = build_candidates(spec, GRID, 0.5)
+    est = estimate_map(before, GRID, "bcs")
+    assert est.variance is not None
+    ok = admissible(cands, used=measured_used(cands, est.problem.links.tx_xy_m,
+                                              est.problem.links.rx_xy_m))
+    scores = score_variance(cands.rows, est.variance)
+    first = report["pairs"][0]
+    assert first["score"] == pytest.approx(scores[ok].max(), rel=1e-6)
+    for pair in report["pairs"]:
+        assert not _on_forbidden(tuple(pair["tx_xy_m"])) and not _on_forbidden(
+            tuple(pair["rx_xy_m"]))
+    bad = CliRunner().invoke(campaign, ["extend", str(run_dir), "--pairs", "1",
+                                        "--rule", "variance", "--estimator", "tv"])
+    assert bad.exit_code != 0 and "BCS" in bad.output
