@@ -54,7 +54,8 @@ suspenders: {low_battery_v: 11.0, resume_battery_v: 11.5, link_timeout_s: 3.0, m
 
 sim:
   seed: 1
-  channel: {beta_dbm: -40.0, eta: 3.0, shadowing: {sigma_db: 5.0, xc_m: 3.0}, fading: {nakagami_m: 2.0}}
+  # a 20 dBm router: about -20 dBm at 1 m with 0 dBi antennas
+  channel: {beta_dbm: -20.0, eta: 3.0, shadowing: {sigma_db: 5.0, xc_m: 3.0}, fading: {nakagami_m: 2.0}}
 
 plan:
   kind: survey
