@@ -291,8 +291,10 @@ def extend_run(run_dir: str | Path, n_pairs: int, *, rule: str = "adhoc",
                robot_factory: RobotFactory | None = None) -> ExtensionResult:
     """Add `n_pairs` adaptively chosen pairs to the run chain ending at `run_dir`.
 
-    Each batch of `batch` pairs is one new run resuming the previous one; the map is
-    re-estimated from the whole chain before every batch. Stops early if a run does not succeed.
+    With `batch` 1 one new run resumes `run_dir` and the runner asks for each next pair after
+    the previous step_done (re-estimated from the whole chain, this run included); otherwise
+    each batch of `batch` pairs is one new run resuming the previous one. Stops early if a run
+    does not succeed.
     """
     if rule not in EXTEND_RULES:
         raise ExtendError(f"unknown rule {rule!r}: choose one of {list(EXTEND_RULES)}")
@@ -314,23 +316,23 @@ def extend_run(run_dir: str | Path, n_pairs: int, *, rule: str = "adhoc",
     scale = float(start.get("time_scale", 1.0)) if time_scale is None else time_scale
     rng = np.random.default_rng(seed)
     result = ExtensionResult(grid=grid)
-    warm: np.ndarray | None = None
-    added = 0
-    current = latest.path.parent
-    while added < n_pairs:
-        table = journal_table(current)
-        est = estimate_map(table, grid, estimator, warm=warm, source=str(current), eta=eta)
-        warm = est.alpha
+    warm: list[np.ndarray] = []
+
+    def plan_batch(current: Path, count: int, first_index: int) -> list[Step]:
+        """Estimate from the chain ending at `current`, choose `count` pairs, make their steps."""
+        chain_now = run_chain(current)
+        est = estimate_map(journal_table(current), grid, estimator,
+                           warm=warm[-1] if warm else None, source=str(current), eta=eta)
+        warm[:] = [est.alpha]
         result.estimate = est
         links = est.problem.links
         used = measured_used(cands, links.tx_xy_m, links.rx_xy_m)
-        done = _done_adaptive(chain)
-        picks = choose(rule, cands, used, est, grid, min(batch, n_pairs - added), rng)
-        poses = _last_poses(chain)
+        done = _done_adaptive(chain_now)
+        poses = _last_poses(chain_now)
         steps: list[Step] = []
-        for i, (k, score, other) in enumerate(picks):
+        for i, (k, score, other) in enumerate(choose(rule, cands, used, est, grid, count, rng)):
             step_id = f"{STEP_PREFIX}{len(done) + i:03d}"
-            step = pair_step(spec, cands, k, step_id, i, poses,
+            step = pair_step(spec, cands, k, step_id, first_index + i, poses,
                              {"rule": rule, "estimator": estimator, "score": score})
             steps.append(step)
             tx_t, rx_t = step.targets
@@ -338,20 +340,46 @@ def extend_run(run_dir: str | Path, n_pairs: int, *, rule: str = "adhoc",
                      rx_t.robot: (*rx_t.start_xy_m, rx_t.heading_deg)}
             result.choices.append(Choice(step_id, k, tx_t.start_xy_m, rx_t.start_xy_m,
                                          score, other))
-        run = _execute(spec, current.parent, sim=use_sim, time_scale=scale,
-                       seed=start.get("seed"), progress=progress,
-                       notes=f"adaptive extension ({rule}, {estimator}) of {chain[-1].uid}",
-                       campaign_file=campaign_file, resumes=[chain[-1].uid],
-                       start_poses=_last_poses(chain), handle_signals=handle_signals,
-                       robot_factory=robot_factory, steps=steps)
+        return steps
+
+    def execute(steps: list[Step], next_step: Any = None) -> RunResult:
+        return _execute(spec, current.parent, sim=use_sim, time_scale=scale,
+                        seed=start.get("seed"), progress=progress,
+                        notes=f"adaptive extension ({rule}, {estimator}) of {chain[-1].uid}",
+                        campaign_file=campaign_file, resumes=[chain[-1].uid],
+                        start_poses=_last_poses(chain), handle_signals=handle_signals,
+                        robot_factory=robot_factory, steps=steps, next_step=next_step)
+
+    current = latest.path.parent
+    if batch == 1:
+        # fully online: one run; after each step_done the runner asks for the next pair
+        made = [0]
+
+        def next_step(run_now: Path) -> Step | None:
+            if made[0] >= n_pairs:
+                return None
+            made[0] += 1
+            return plan_batch(run_now, 1, made[0] - 1)[0]
+
+        made[0] = 1
+        run = execute(plan_batch(current, 1, 0), next_step)
         result.runs.append(run)
-        if run.exit_status != "success":
-            return result
-        added += len(steps)
         current = run.run_dir
-        chain = run_chain(current)
-    table = journal_table(current)
-    result.estimate = estimate_map(table, grid, estimator, warm=warm, source=str(current), eta=eta)
+    else:
+        added = 0
+        while added < n_pairs:
+            steps = plan_batch(current, min(batch, n_pairs - added), 0)
+            run = execute(steps)
+            result.runs.append(run)
+            if run.exit_status != "success":
+                return result
+            added += len(steps)
+            current = run.run_dir
+            chain = run_chain(current)
+    if result.exit_status == "success":
+        result.estimate = estimate_map(journal_table(current), grid, estimator,
+                                       warm=warm[-1] if warm else None, source=str(current),
+                                       eta=eta)
     return result
 
 

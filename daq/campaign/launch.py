@@ -94,7 +94,8 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
              resumes: list[str] | None = None, skip: list[str] | None = None,
              start_poses: dict[str, tuple[float, float, float]] | None = None,
              handle_signals: bool = True, robot_factory: RobotFactory | None = None,
-             steps: list[Step] | None = None) -> RunResult:
+             steps: list[Step] | None = None,
+             next_step: Callable[[Path], Step | None] | None = None) -> RunResult:
     steps = expand(spec) if steps is None else steps
     clock = RealClock(time_scale if sim else 1.0)
     start_poses = dict(start_poses or {})
@@ -117,7 +118,8 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
             skip_step_ids=skip or [], progress=sink, handle_signals=handle_signals,
             campaign_file=str(Path(campaign_file).resolve()),
             start_extra={"sim": sim, "seed": spec.sim.seed if seed is None else seed,
-                         "notes_operator": notes, "device_urls": urls or {}})
+                         "notes_operator": notes, "device_urls": urls or {}},
+            next_step=next_step)
         return engine.run()
     finally:
         if world is not None:

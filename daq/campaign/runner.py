@@ -144,6 +144,7 @@ class RunEngine:
         campaign_file: str | None = None,
         uid: str | None = None,
         fsync_interval_s: float = 2.0,
+        next_step: Callable[[Path], Step | None] | None = None,
     ) -> None:
         missing = [name for name in spec.robots if name not in robots]
         if missing:
@@ -163,6 +164,9 @@ class RunEngine:
         self.uid = uid or new_uid(spec.name, clock.wall_time())
         self.run_dir = self.runs_root / self.uid
         self.fsync_interval_s = fsync_interval_s
+        # online plans: after the listed steps, called with the run directory once the journal
+        # holds every step_done so far; returns the next step, or None to end the run
+        self.next_step = next_step
         self._pause_requested = threading.Event()
         self._abort_requested = threading.Event()
         self._abort_reason = ""
@@ -304,6 +308,20 @@ class RunEngine:
                     self._checkpoint()
                     self._run_step(step)
                     steps_done += 1
+                while self.next_step is not None:
+                    self._checkpoint()
+                    assert self._journal is not None
+                    self._journal.checkpoint()
+                    step = self.next_step(self.run_dir)
+                    if step is None:
+                        break
+                    if any(s.step_id == step.step_id for s in self.steps):
+                        raise RunAborted("fail", f"the step source repeated step id "
+                                         f"{step.step_id!r}")
+                    self.steps.append(step)
+                    self._run_step(step)
+                    steps_done += 1
+                    reason = f"all {len(self.steps)} steps done"
                 if skipped:
                     reason = (f"{steps_done} steps done here, {skipped} done by the runs "
                               f"resumed; all {len(self.steps)} steps done")

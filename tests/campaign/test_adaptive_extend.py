@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,10 +21,14 @@ from daq.campaign.adaptive import (
     perimeter_positions,
 )
 from daq.campaign.launch import run_campaign
+from daq.campaign.plans import RobotTarget, Step, expand
+from daq.campaign.runner import RunEngine
 from daq.campaign.spec import parse_campaign
+from daq.clock import RealClock
 from daq.mapping.adaptive import admissible, score_adhoc, score_variance
 from daq.mapping.grid import Grid
 from daq.store.export import journal_table, run_chain
+from daq.store.journal import read_journal
 
 ROOM = """\
 campaign: adaptive-room
@@ -95,12 +100,16 @@ def test_extend_adhoc_online(base_run: Path) -> None:
     result = extend_run(base_run, 2, rule="adhoc", grid=GRID, time_scale=SCALE, progress=False,
                         handle_signals=False)
     assert result.exit_status == "success", [r.reason for r in result.runs]
-    assert len(result.runs) == 2  # batch 1: one run per pair, re-estimated in between
-    assert run_chain(result.runs[1].run_dir)[-2].uid == result.runs[0].uid
+    assert len(result.runs) == 1  # batch 1: one online run, re-estimated after each step_done
+    chain = run_chain(result.run_dir)
+    assert chain[-1].start["resumes"] == [chain[-2].uid] and chain[-2].path.parent == base_run
+    assert chain[-1].start["step_ids"] == ["adaptive/000"]  # the rest came from the step source
+    assert chain[-1].stop is not None and chain[-1].stop["steps_done"] == 2
     _check_chain(result.run_dir, 4, 2)
     spec = parse_campaign(ROOM)
     cands = build_candidates(spec, GRID, 0.5)
-    tables = [before, journal_table(result.runs[0].run_dir)]
+    after = journal_table(result.run_dir)
+    tables = [before, after[after["step_id"] != "adaptive/001"]]
     for choice, table in zip(result.choices, tables):
         assert not _on_forbidden(choice.tx_xy_m) and not _on_forbidden(choice.rx_xy_m)
         assert cands.sides[cands.first[choice.candidate]] != cands.sides[
@@ -155,3 +164,56 @@ def test_extend_variance_cli_batch(base_run: Path, tmp_path: Path) -> None:
     bad = CliRunner().invoke(campaign, ["extend", str(run_dir), "--pairs", "1",
                                         "--rule", "variance", "--estimator", "tv"])
     assert bad.exit_code != 0 and "BCS" in bad.output
+
+
+SWEEP = """\
+campaign: unit-online
+floor_plan: {bounds_m: [0, 0, 10, 10]}
+robots:
+  tx1: {role: tx, start_pose: {x_m: 3, y_m: 5}}
+  rx1: {role: rx, start_pose: {x_m: 7, y_m: 5}}
+measurement: {mode: stop, packets_per_stop: 3, dwell_s: 0.1, sample_rate_hz: 20}
+plan: {kind: sweep, structure_m: [4.5, 4.5, 5.5, 5.5], angles_deg: [0], step_m: 1.0, standoff_m: 1.0, speed_m_s: 0.6}
+"""
+
+
+def _online_engine(tmp_path: Path, kinematic_robot: Any, source: Any) -> RunEngine:
+    spec = parse_campaign(SWEEP, source="unit.yaml")
+    clock = RealClock(time_scale=20.0)
+    tx = kinematic_robot("tx1", clock, spec.tx_robot.start_xy_m)  # type: ignore[union-attr]
+    rx = kinematic_robot("rx1", clock, spec.rx_robot.start_xy_m, tx_xy=lambda: (tx.x, tx.y))
+    first = expand(spec)[:1]
+    return RunEngine(spec, {"tx1": tx, "rx1": rx}, runs_root=tmp_path, clock=clock,
+                     steps=first, handle_signals=False, next_step=source)
+
+
+def test_runner_step_source_runs_after_each_step_done(tmp_path: Path,
+                                                      kinematic_robot: Any) -> None:
+    seen: list[list[str]] = []
+
+    def source(run_dir: Path) -> Step | None:
+        seen.append(read_journal(run_dir).done_step_ids())  # durable before it is asked
+        if len(seen) > 2:
+            return None
+        k = len(seen)
+        return Step(f"online/{k:03d}", k, "stationary",
+                    (RobotTarget("tx1", (3.0, 5.0 + 0.5 * k), None, 0.0),
+                     RobotTarget("rx1", (7.0, 5.0 + 0.5 * k), None, 180.0)))
+
+    result = _online_engine(tmp_path, kinematic_robot, source).run()
+    assert result.exit_status == "success", result.reason
+    first = seen[0][0]
+    assert seen == [[first], [first, "online/001"], [first, "online/001", "online/002"]]
+    journal = read_journal(result.run_dir)
+    assert journal.stop["steps_done"] == 3 and journal.stop["steps_planned"] == 3
+    assert set(journal_table(result.run_dir)["step_id"]) == {first, "online/001", "online/002"}
+
+
+def test_runner_step_source_repeating_an_id_fails_cleanly(tmp_path: Path,
+                                                          kinematic_robot: Any) -> None:
+    def source(_run_dir: Path) -> Step | None:
+        return expand(parse_campaign(SWEEP))[0]
+
+    result = _online_engine(tmp_path, kinematic_robot, source).run()
+    assert result.exit_status == "fail" and "repeated step id" in result.reason
+    assert read_journal(result.run_dir).complete
