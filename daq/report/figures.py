@@ -219,7 +219,41 @@ def power_map(group: GroupResult, floor_plan: Any | None = None, max_points: int
     return _png(fig)
 
 
+def power_along_routes(group: GroupResult, max_routes: int = 6, max_points: int = 5_000) -> bytes:
+    """Received power (dBm) along each route (distance travelled, m): samples, the local means
+    and the path-loss line at the same positions; the first `max_routes` routes."""
+    frame = group.frame
+    if "route_s_m" not in frame.columns or not len(frame):
+        raise ValueError("no positions along a route in the table")
+    route_of_row = group.route_names()
+    routes = list(dict.fromkeys(route_of_row.tolist()))[:max_routes]
+    fig = Figure(figsize=(8, 2.2 * len(routes) + 0.6))
+    axes = fig.subplots(len(routes), 1, squeeze=False)[:, 0]
+    local_cols = sorted((c for c in frame.columns if c.startswith("local_mean_")),
+                        key=lambda c: float(c.split("_")[2]))
+    pl = group.path_loss
+    rng = np.random.default_rng(0)
+    for ax, route in zip(axes, routes, strict=True):
+        sub = frame[route_of_row == route].sort_values("route_s_m")
+        s_m = sub["route_s_m"].to_numpy()
+        shown = sub if len(sub) <= max_points else sub.iloc[np.sort(rng.choice(len(sub), max_points, replace=False))]
+        ax.plot(shown["route_s_m"], shown["power_db"], ".", ms=2, alpha=0.35, color="C0",
+                label="samples", rasterized=True)
+        for k, col in enumerate(local_cols):
+            ax.plot(s_m, sub[col], "-", lw=1.0 + 0.5 * k, color=f"C{k + 1}",
+                    label=f"local mean {col.split('_')[2]}λ")
+        if pl is not None:
+            ax.plot(s_m, pl.predict_db(sub["distance_m"].to_numpy()), "k--", lw=1.5, label="path loss")
+        ax.set_ylabel("dBm")
+        ax.set_title(f"route {route}", fontsize=9, loc="left")
+    axes[-1].set_xlabel("distance along the route (m)")
+    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    fig.tight_layout()
+    return _png(fig)
+
+
 FIGURES = {
+    "power_along_routes": ("Received power along each route", power_along_routes),
     "power_vs_distance": ("Received power vs distance", power_vs_distance),
     "fading": ("Small-scale fading: pdf and cdf", fading),
     "shadowing": ("Shadowing per window", shadowing),

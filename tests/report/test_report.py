@@ -1,4 +1,4 @@
-"""The HTML report embeds all six figure types and every table; the JSON holds every number."""
+"""The HTML report embeds all seven figure types and every table; the JSON holds every number."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def _images(html: str) -> list[tuple[str, bytes]]:
     return [(alt, base64.b64decode(data)) for alt, data in found]
 
 
-def test_report_embeds_all_six_figures_and_tables(survey_table: pd.DataFrame) -> None:
+def test_report_embeds_every_figure_and_table(survey_table: pd.DataFrame) -> None:
     plan = FloorPlan.from_mapping({
         "name": "test", "bounds_m": [-30, -30, 30, 30],
         "walls": [{"points": [[-10, 5], [10, 5]], "thickness_m": 0.2,
@@ -62,7 +62,7 @@ def test_write_report_writes_json_and_html(tmp_path: Path, survey_table: pd.Data
     assert {a["antenna"] for a in doc["antennas"]} == {"omni-dir", "omni-omni"}
     html = (tmp_path / "out" / "r.html").read_text()
     assert html.startswith("<!DOCTYPE html>") and html.rstrip().endswith("</html>")
-    assert len(_images(html)) == 12  # pooled and the first group
+    assert len(_images(html)) == 2 * len(FIGURES)  # pooled and the first group
     assert "Figures are drawn for the first 1 groups only" in html
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
@@ -71,4 +71,4 @@ def test_kolakowski_report_renders_every_figure_type(kolakowski: pd.DataFrame) -
     config = AnalysisConfig(d_min_m=0.0, n_boot=50, xc_boot=0, gof_boot=0)
     result = analyze_table(kolakowski[kolakowski["tx_id"] == "1"], config)
     images = _images(render_html(result))
-    assert len(images) == 6
+    assert len(images) == len(FIGURES)
