@@ -147,6 +147,23 @@ def measured_used(cands: Candidates, tx_xy_m: np.ndarray, rx_xy_m: np.ndarray,
     return used
 
 
+def measured_ends(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 2) TX and RX positions (m) of every measured link, lost packets included.
+
+    One link per step (per rounded pose pair without `step_id`): a pair whose every packet was
+    lost is measured too (below the receiver's sensitivity) and must not be chosen again.
+    """
+    cols = ["tx_x_m", "tx_y_m", "rx_x_m", "rx_y_m"]
+    df = table[cols].apply(pd.to_numeric, errors="coerce")
+    if "step_id" in table.columns and table["step_id"].notna().all():
+        keys = table["step_id"].astype(str)
+    else:
+        keys = (df.round(2).astype(str)).agg("/".join, axis=1)
+    ends = df.groupby(keys.to_numpy(), sort=False).mean().dropna()
+    xy = ends.to_numpy(dtype=float).reshape(-1, 4)
+    return xy[:, :2], xy[:, 2:]
+
+
 # ---- estimation ---------------------------------------------------------------------------------
 def _problem(table: pd.DataFrame, grid: Grid, source: str, eta: float | None) -> Problem:
     """Ψ and ỹ. With too few links missing the grid to fit the path loss, it is fitted on every
@@ -321,12 +338,13 @@ def extend_run(run_dir: str | Path, n_pairs: int, *, rule: str = "adhoc",
     def plan_batch(current: Path, count: int, first_index: int) -> list[Step]:
         """Estimate from the chain ending at `current`, choose `count` pairs, make their steps."""
         chain_now = run_chain(current)
-        est = estimate_map(journal_table(current), grid, estimator,
+        table = journal_table(current)
+        est = estimate_map(table, grid, estimator,
                            warm=warm[-1] if warm else None, source=str(current), eta=eta)
         warm[:] = [est.alpha]
         result.estimate = est
-        links = est.problem.links
-        used = measured_used(cands, links.tx_xy_m, links.rx_xy_m)
+        tx_xy, rx_xy = measured_ends(table)
+        used = measured_used(cands, tx_xy, rx_xy)
         done = _done_adaptive(chain_now)
         poses = _last_poses(chain_now)
         steps: list[Step] = []
@@ -401,5 +419,6 @@ def extension_summary(result: ExtensionResult) -> dict[str, Any]:
 
 
 __all__ = ["Choice", "Estimate", "ExtendError", "ExtensionResult", "build_candidates", "choose",
-           "default_grid", "estimate_map", "extend_run", "extension_summary", "measured_used",
+           "default_grid", "estimate_map", "extend_run", "extension_summary", "measured_ends",
+           "measured_used",
            "pair_step", "perimeter_positions", "rule_scores"]

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 
@@ -17,6 +18,7 @@ from daq.campaign.adaptive import (
     default_grid,
     estimate_map,
     extend_run,
+    measured_ends,
     measured_used,
     perimeter_positions,
 )
@@ -95,6 +97,22 @@ def test_candidates_respect_plan_geometry() -> None:
         perimeter_positions(spec, spec.plan, 0.0)  # type: ignore[arg-type]
 
 
+def test_a_pair_with_every_packet_lost_counts_as_measured() -> None:
+    spec = parse_campaign(ROOM)
+    cands = build_candidates(spec, GRID, 0.5)
+    k = 7
+    t, r = cands.positions_m[cands.first[k]], cands.positions_m[cands.second[k]]
+    table = pd.DataFrame({
+        "step_id": ["a", "a", "b", "b"], "rssi_dbm": [np.nan, np.nan, -60.0, -61.0],
+        "tx_x_m": [t[0] + 0.02, t[0], 1.0, 1.0], "tx_y_m": [t[1], t[1] - 0.02, 5.0, 5.0],
+        "rx_x_m": [r[0], r[0], 7.0, 7.0], "rx_y_m": [r[1], r[1], 5.5, 5.5]})
+    tx_xy, rx_xy = measured_ends(table)
+    assert tx_xy.shape == (2, 2)
+    used = measured_used(cands, tx_xy, rx_xy)
+    assert used[k]
+    assert measured_used(cands, rx_xy[:1], tx_xy[:1])[k]  # either robot at either end
+
+
 def test_extend_adhoc_online(base_run: Path) -> None:
     before = journal_table(base_run)
     result = extend_run(base_run, 2, rule="adhoc", grid=GRID, time_scale=SCALE, progress=False,
@@ -106,6 +124,7 @@ def test_extend_adhoc_online(base_run: Path) -> None:
     assert chain[-1].start["step_ids"] == ["adaptive/000"]  # the rest came from the step source
     assert chain[-1].stop is not None and chain[-1].stop["steps_done"] == 2
     _check_chain(result.run_dir, 4, 2)
+    assert len({c.candidate for c in result.choices}) == 2  # never the same pair twice
     spec = parse_campaign(ROOM)
     cands = build_candidates(spec, GRID, 0.5)
     after = journal_table(result.run_dir)
@@ -115,8 +134,7 @@ def test_extend_adhoc_online(base_run: Path) -> None:
         assert cands.sides[cands.first[choice.candidate]] != cands.sides[
             cands.second[choice.candidate]]
         est = estimate_map(table, GRID, "tv")
-        ok = admissible(cands, used=measured_used(cands, est.problem.links.tx_xy_m,
-                                                  est.problem.links.rx_xy_m))
+        ok = admissible(cands, used=measured_used(cands, *measured_ends(table)))
         assert ok[choice.candidate]
         scores = score_adhoc(cands.rows, est.coverage_m, GRID.cell_m)
         assert scores[choice.candidate] == pytest.approx(scores[ok].max())
@@ -153,8 +171,7 @@ def test_extend_variance_cli_batch(base_run: Path, tmp_path: Path) -> None:
     cands = build_candidates(spec, GRID, 0.5)
     est = estimate_map(before, GRID, "bcs")
     assert est.variance is not None
-    ok = admissible(cands, used=measured_used(cands, est.problem.links.tx_xy_m,
-                                              est.problem.links.rx_xy_m))
+    ok = admissible(cands, used=measured_used(cands, *measured_ends(before)))
     scores = score_variance(cands.rows, est.variance)
     first = report["pairs"][0]
     assert first["score"] == pytest.approx(scores[ok].max(), rel=1e-6)
