@@ -200,6 +200,9 @@ def extend(run_dir: str, n_pairs: int, rule: str, estimator: str | None, batch: 
 
     if time_scale is not None and time_scale <= 0:
         raise click.BadParameter(f"must be > 0, got {time_scale}", param_hint="--time-scale")
+    if agents and sim is False:
+        raise click.UsageError("--agents goes with simulators (real robots name their agents "
+                               "in the campaign file)")
     _quiet_console_logging()
     try:
         grid = None

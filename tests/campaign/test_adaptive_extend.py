@@ -234,3 +234,13 @@ def test_runner_step_source_repeating_an_id_fails_cleanly(tmp_path: Path,
     result = _online_engine(tmp_path, kinematic_robot, source).run()
     assert result.exit_status == "fail" and "repeated step id" in result.reason
     assert read_journal(result.run_dir).complete
+
+
+def test_cli_rejects_bad_options(base_run: Path) -> None:
+    from daq.cli.campaign import campaign
+
+    agents = CliRunner().invoke(campaign, ["extend", str(base_run), "--pairs", "1", "--agents",
+                                           "--no-sim"])
+    assert agents.exit_code != 0 and "--agents" in agents.output
+    zero = CliRunner().invoke(campaign, ["extend", str(base_run), "--pairs", "0"])
+    assert zero.exit_code != 0 and "--pairs" in zero.output
