@@ -30,7 +30,7 @@ from daq.campaign.plans import (
     perimeter_sides,
     wrap_deg,
 )
-from daq.campaign.progress import RunProgress
+from daq.campaign.progress import RichProgress, RunProgress
 from daq.campaign.runner import RunResult
 from daq.campaign.spec import CampaignSpec, RandomPlan, RobotSpec, parse_campaign
 from daq.mapping.adaptive import Candidates, admissible, candidate_pairs, select
@@ -262,6 +262,20 @@ def pair_step(spec: CampaignSpec, cands: Candidates, k: int, step_id: str, index
                 {**meta, "tx_side": side_a, "rx_side": side_b, "candidate": int(k)})
 
 
+class _PlannedProgress(RichProgress):
+    """The live display of an online run: its bar counts the pairs to add, not the steps known
+    when the run started (one)."""
+
+    def __init__(self, planned_steps: int) -> None:
+        super().__init__()
+        self.planned_steps = planned_steps
+
+    def start(self, campaign: str, total_steps: int, total_distance_m: float,
+              already_done: int = 0) -> None:
+        super().start(campaign, max(total_steps, self.planned_steps), total_distance_m,
+                      already_done)
+
+
 # ---- the chain ----------------------------------------------------------------------------------
 def _latest(run_dir: Path) -> tuple[list[Journal], Journal]:
     chain = run_chain(run_dir)
@@ -380,6 +394,8 @@ def extend_run(run_dir: str | Path, n_pairs: int, *, rule: str = "adhoc",
             return plan_batch(run_now, 1, made[0] - 1)[0]
 
         made[0] = 1
+        if progress is True:
+            progress = _PlannedProgress(n_pairs)
         run = execute(plan_batch(current, 1, 0), next_step)
         result.runs.append(run)
         current = run.run_dir
