@@ -137,13 +137,10 @@ def run_campaign_stage(campaign: Path, out: Path, *, time_scale: float, seed: in
 
 
 def _analysis_stage(run_dir: Path, out: Path, floor_plan: Any) -> dict[str, Any]:
-    """Channel analysis JSON and HTML report, when `daq.analysis` and `daq.report` are there."""
-    try:
-        from daq.analysis.errors import AnalysisError
-        from daq.analysis.pipeline import AnalysisConfig, analyze_table
-        from daq.report import write_report
-    except ImportError as exc:  # the analysis is optional for the demo
-        return {"analysis": f"skipped: {exc}"}
+    """Channel analysis JSON and HTML report of the run."""
+    from daq.analysis.errors import AnalysisError
+    from daq.analysis.pipeline import AnalysisConfig, analyze_table
+    from daq.report import write_report
     from daq.store.table import read_measurement_table
 
     table = read_measurement_table(run_dir)
