@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -43,6 +44,84 @@ class LocalMean:
         return float(np.mean(n < self.min_samples)) if n.size else float("nan")
 
 
+@dataclass(frozen=True)
+class _Basis:
+    """What every window of one local-mean computation shares: sorted keys and cumulative sums."""
+
+    ks: np.ndarray
+    order: np.ndarray | None
+    valid: np.ndarray
+    cum_v: np.ndarray
+    cum_n: np.ndarray
+    cum_c: np.ndarray | None
+    average: str
+
+
+def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored: np.ndarray | None,
+           average: str, linear: np.ndarray | None, widest_window_m: float) -> _Basis:
+    g = np.zeros(s.size, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    c = np.zeros(s.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
+    valid = np.isfinite(p) & np.isfinite(s)
+    if average == "linear":
+        value = np.power(10.0, p / 10.0) if linear is None else np.asarray(linear, dtype=float)
+    else:
+        value = p
+    value = np.where(valid, value, 0.0)
+    # Sort by (group, s); a window never crosses groups because groups are offset far apart.
+    span = (np.nanmax(s) - np.nanmin(s) + 10 * widest_window_m + 1.0) if s.size else 1.0
+    key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
+    # Rows in route order (the pipeline's) need no sort.
+    presorted = bool(np.all(key[1:] >= key[:-1])) if key.size > 1 else True
+    order = None if presorted else np.argsort(key, kind="stable")
+    take = (lambda a: a) if order is None else (lambda a: a[order])  # noqa: E731
+    cum_v = np.concatenate([[0.0], np.cumsum(take(value))])
+    cum_n = np.concatenate([[0], np.cumsum(take(valid))])
+    cum_c = np.concatenate([[0], np.cumsum(take(c))]) if bool(c.any()) else None
+    return _Basis(take(key), order, valid, cum_v, cum_n, cum_c, average)
+
+
+def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) -> LocalMean:
+    half = window_m / 2.0
+    ks = b.ks
+    lo = np.searchsorted(ks, ks - half, side="left")
+    hi = np.searchsorted(ks, ks + half, side="right")
+    count_sorted = b.cum_n[hi] - b.cum_n[lo]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = (b.cum_v[hi] - b.cum_v[lo]) / count_sorted
+        mean_db_sorted = 10.0 * np.log10(mean) if b.average == "linear" else mean
+    n = ks.size
+    if b.order is None:
+        mean_db, n_window = mean_db_sorted, count_sorted
+        n_cens = b.cum_c[hi] - b.cum_c[lo] if b.cum_c is not None else np.zeros(n, np.int64)
+    else:
+        mean_db = np.empty(n)
+        n_window = np.empty(n, dtype=np.int64)
+        n_cens = np.zeros(n, dtype=np.int64)
+        mean_db[b.order] = mean_db_sorted
+        n_window[b.order] = count_sorted
+        if b.cum_c is not None:
+            n_cens[b.order] = b.cum_c[hi] - b.cum_c[lo]
+    mean_db = np.where(b.valid, mean_db, np.nan)
+    return LocalMean(
+        window_lambda=float(window_lambda),
+        window_m=float(window_m),
+        mean_db=mean_db,
+        n_window=n_window,
+        n_censored=n_cens,
+        average=b.average,
+        min_samples=int(min_samples),
+    )
+
+
+def _check(s: np.ndarray, p: np.ndarray, window_lambda: float, average: str) -> None:
+    if s.shape != p.shape or s.ndim != 1:
+        raise AnalysisError("local mean: route distance and power must be 1-D of equal length")
+    if not np.isfinite(window_lambda) or window_lambda <= 0:
+        raise AnalysisError(f"local mean: window must be > 0 wavelengths, got {window_lambda}")
+    if average not in ("linear", "db"):
+        raise ValueError(f"average must be 'linear' or 'db', got {average!r}")
+
+
 def local_mean(
     route_s_m: np.ndarray,
     power_db: np.ndarray,
@@ -63,58 +142,33 @@ def local_mean(
     """
     s = np.asarray(route_s_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
-    if s.shape != p.shape or s.ndim != 1:
-        raise AnalysisError("local mean: route distance and power must be 1-D of equal length")
-    if not np.isfinite(window_lambda) or window_lambda <= 0:
-        raise AnalysisError(f"local mean: window must be > 0 wavelengths, got {window_lambda}")
-    if average not in ("linear", "db"):
-        raise ValueError(f"average must be 'linear' or 'db', got {average!r}")
-    g = np.zeros(s.size, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
-    c = np.zeros(s.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
+    _check(s, p, window_lambda, average)
     window_m = window_lambda * wavelength_m
-    half = window_m / 2.0
-    valid = np.isfinite(p) & np.isfinite(s)
-    if average == "linear":
-        value = np.power(10.0, p / 10.0) if linear is None else np.asarray(linear, dtype=float)
-    else:
-        value = p
-    value = np.where(valid, value, 0.0)
-    # Sort by (group, s); a window never crosses groups because groups are offset far apart.
-    span = (np.nanmax(s) - np.nanmin(s) + 10 * window_m + 1.0) if s.size else 1.0
-    key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
-    # Rows in route order (the pipeline's) need no sort.
-    presorted = bool(np.all(key[1:] >= key[:-1])) if key.size > 1 else True
-    order = None if presorted else np.argsort(key, kind="stable")
-    take = (lambda a: a) if order is None else (lambda a: a[order])  # noqa: E731
-    ks = take(key)
-    cum_v = np.concatenate([[0.0], np.cumsum(take(value))])
-    cum_n = np.concatenate([[0], np.cumsum(take(valid))])
-    any_censored = bool(c.any())
-    cum_c = np.concatenate([[0], np.cumsum(take(c))]) if any_censored else None
-    lo = np.searchsorted(ks, ks - half, side="left")
-    hi = np.searchsorted(ks, ks + half, side="right")
-    count_sorted = cum_n[hi] - cum_n[lo]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean = (cum_v[hi] - cum_v[lo]) / count_sorted
-        mean_db_sorted = 10.0 * np.log10(mean) if average == "linear" else mean
-    if order is None:
-        mean_db, n_window = mean_db_sorted, count_sorted
-        n_cens = cum_c[hi] - cum_c[lo] if cum_c is not None else np.zeros(s.size, np.int64)
-    else:
-        mean_db = np.empty(s.size)
-        n_window = np.empty(s.size, dtype=np.int64)
-        n_cens = np.zeros(s.size, dtype=np.int64)
-        mean_db[order] = mean_db_sorted
-        n_window[order] = count_sorted
-        if cum_c is not None:
-            n_cens[order] = cum_c[hi] - cum_c[lo]
-    mean_db = np.where(valid, mean_db, np.nan)
-    return LocalMean(
-        window_lambda=float(window_lambda),
-        window_m=float(window_m),
-        mean_db=mean_db,
-        n_window=n_window,
-        n_censored=n_cens,
-        average=average,
-        min_samples=int(min_samples),
-    )
+    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear,
+                   widest_window_m=window_m)
+    return _window(basis, window_lambda, window_m, min_samples)
+
+
+def local_means(
+    route_s_m: np.ndarray,
+    power_db: np.ndarray,
+    *,
+    windows_lambda: Sequence[float],
+    wavelength_m: float,
+    groups: np.ndarray | None = None,
+    censored: np.ndarray | None = None,
+    average: str = "linear",
+    min_samples: int = 10,
+    linear: np.ndarray | None = None,
+) -> dict[float, LocalMean]:
+    """`local_mean` for several windows at once (the sort and cumulative sums are shared)."""
+    s = np.asarray(route_s_m, dtype=float)
+    p = np.asarray(power_db, dtype=float)
+    for w in windows_lambda:
+        _check(s, p, w, average)
+    if not windows_lambda:
+        return {}
+    widest = max(windows_lambda) * wavelength_m
+    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear,
+                   widest_window_m=widest)
+    return {float(w): _window(basis, w, w * wavelength_m, min_samples) for w in windows_lambda}

@@ -21,7 +21,7 @@ from daq.analysis.geometry import (
     wavelength_m,
 )
 from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson, total_route_length_m
-from daq.analysis.local_mean import LocalMean, local_mean
+from daq.analysis.local_mean import LocalMean, local_mean, local_means
 from daq.analysis.pathloss import (
     DualSlopeFit,
     PathLossFit,
@@ -418,16 +418,21 @@ def analyze_group(
                                                     config.fading_window_lambda})
     with np.errstate(invalid="ignore"):
         linear = np.power(10.0, p / 10.0)
-    for w in windows:
-        lm = _attempt(
-            errors, f"local_mean[{w:g}λ]",
-            lambda w=w: local_mean(
-                s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
-                min_samples=config.min_samples, linear=linear,
-            ),
-        )
-        if lm is not None:
-            locals_[w] = lm
+    try:  # every window at once (shared sort and sums); one by one only to name a failure
+        locals_.update(local_means(
+            s, p, windows_lambda=windows, wavelength_m=lam, groups=stream, censored=cens,
+            min_samples=config.min_samples, linear=linear))
+    except (AnalysisError, ValueError):
+        for w in windows:
+            lm = _attempt(
+                errors, f"local_mean[{w:g}λ]",
+                lambda w=w: local_mean(
+                    s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
+                    min_samples=config.min_samples, linear=linear,
+                ),
+            )
+            if lm is not None:
+                locals_[w] = lm
     shadowing: list[ShadowingFit] = []
     shadow_by_w: dict[float, ShadowingFit] = {}
     for w in windows:
