@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 import threading
 from typing import Any, Iterator
 
@@ -9,7 +10,7 @@ from daq.clock import Clock
 from daq.devices.rssi import RssiSample, interface_info
 
 
-class PollReader:
+class PollReader(abc.ABC):
     """Subclasses implement `_check()` (raise RssiSourceError) and `_poll() -> list[RssiSample]`."""
 
     source = "poll"
@@ -43,8 +44,10 @@ class PollReader:
         return {"backend": self.source, "hz": self.hz, "polls": self.polls, "duplicates": self.duplicates,
                 **interface_info(self.iface)}
 
-    def _check(self) -> None:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _check(self) -> None:
+        """Raise RssiSourceError when the interface cannot be read."""
 
-    def _poll(self) -> list[RssiSample]:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _poll(self) -> list[RssiSample]:
+        """One poll of the source: the new samples (none when nothing changed)."""
