@@ -23,12 +23,19 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import ModuleType
 from typing import Any, Callable
 
 from daq.agent.link import LinkError, MavLink, Peer
 from daq.campaign.robot import Robot, RssiSample
-from daq.agent.signing import SignatureVerifier, Verdict, signing_timestamp
+from daq.agent.signing import (
+    SignatureVerifier,
+    Verdict,
+    load_stream_timestamps,
+    save_stream_timestamps,
+    signing_timestamp,
+)
 from daq.clock import Clock, RealClock
 
 log = logging.getLogger(__name__)
@@ -99,6 +106,7 @@ class Agent:
         telemetry_hz: float = 10.0,
         default_speed_m_s: float = 0.3,
         antenna_limits_deg: tuple[float, float] | None = None,
+        replay_state: str | Path | None = None,
     ) -> None:
         self.robot = robot
         self.link = link
@@ -113,6 +121,10 @@ class Agent:
             antenna_limits_deg = (servo.min_deg, servo.max_deg) if servo is not None else (-180.0, 180.0)
         self.antenna_limits_deg = antenna_limits_deg
         self.verifier = SignatureVerifier(key)
+        self.replay_state = Path(replay_state) if replay_state is not None else None
+        if self.replay_state is not None:
+            load_stream_timestamps(self.verifier, self.replay_state)
+        self._saved_streams: dict[tuple[int, int, int], int] = dict(self.verifier.stream_timestamps)
         self.signer = Signer(self.dialect, key, system_id=system_id,
                              component_id=self.dialect.MAV_COMP_ID_ONBOARD_COMPUTER)
         self.counts: Counter[str] = Counter()
@@ -152,6 +164,17 @@ class Agent:
             self.robot.stop()
             for thread in loops:
                 thread.join(timeout=2.0)
+            self._save_replay_state()
+
+    def _save_replay_state(self) -> None:
+        """Persist stream timestamps when they changed (at most about once a second)."""
+        if self.replay_state is None or self.verifier.stream_timestamps == self._saved_streams:
+            return
+        try:
+            save_stream_timestamps(self.verifier, self.replay_state)
+            self._saved_streams = dict(self.verifier.stream_timestamps)
+        except OSError as exc:  # replay protection across restarts is lost, not the robot
+            log.warning("cannot save replay-protection state %s: %s", self.replay_state, exc)
 
     def shutdown(self) -> None:
         self._stop.set()
@@ -413,6 +436,7 @@ class Agent:
                 if now >= next_status:
                     next_status = now + 1.0
                     messages.extend(self._status_messages())
+                    self._save_replay_state()
                 for peer in peers:
                     for message in messages:
                         self._send_to(peer, message)

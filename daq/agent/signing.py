@@ -11,10 +11,13 @@ from __future__ import annotations
 import enum
 import hashlib
 import hmac
+import json
 import logging
+import os
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 
 SIGNATURE_BLOCK_LEN = 13
 MAVLINK_IFLAG_SIGNED = 0x01
@@ -73,3 +76,34 @@ class SignatureVerifier:
             return Verdict.STALE_STREAM
         self.stream_timestamps[stream] = timestamp
         return Verdict.OK
+
+
+def save_stream_timestamps(verifier: SignatureVerifier, path: str | Path) -> None:
+    """Write the last authentic timestamp of every stream (atomically), so that a restarted
+    agent still rejects frames recorded before its restart."""
+    path = Path(path)
+    data = {f"{link},{system},{component}": ts
+            for (link, system, component), ts in dict(verifier.stream_timestamps).items()}
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as handle:
+        json.dump(data, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def load_stream_timestamps(verifier: SignatureVerifier, path: str | Path) -> int:
+    """Restore saved stream timestamps (a missing file is an empty history); returns the count."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return 0
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"replay-protection state {path} is unreadable: {exc}; delete it to start afresh") from exc
+    for key, ts in data.items():
+        link, system, component = (int(v) for v in key.split(","))
+        stream = (link, system, component)
+        verifier.stream_timestamps[stream] = max(int(ts), verifier.stream_timestamps.get(stream, 0))
+    return len(data)

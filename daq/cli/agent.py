@@ -72,7 +72,14 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     except LinkError as exc:
         robot.close()
         raise click.ClickException(str(exc)) from None
-    served = Agent(robot, link, key, system_id=config.system_id, clock=clock)
+    # signed-stream timestamps survive a restart, so frames recorded earlier stay rejected
+    state = config.key_file.with_name(config.key_file.name + f".streams-{config.system_id}.json")
+    try:
+        served = Agent(robot, link, key, system_id=config.system_id, clock=clock, replay_state=state)
+    except ValueError as exc:
+        robot.close()
+        link.close()
+        raise click.ClickException(str(exc)) from None
     click.echo(f"listening on {config.listen.scheme}:{config.listen.host}:{link.bound_port}")
     sys.stdout.flush()
     run_agent(served)

@@ -219,3 +219,33 @@ def test_watchdog_stops_the_robot_when_the_supervisor_goes_silent(served_agent, 
     assert time.monotonic() - cut_at < 3.0
     assert wait_until(lambda: backend.stops >= 1)
     assert agent.counts["watchdog_stops"] == 1
+
+
+def test_a_restarted_agent_still_rejects_frames_recorded_before(key_path, backend, tmp_path) -> None:
+    from daq.agent.link import LinkAddress, MavLink
+
+    d = load_dialect()
+    key = load_key_file(key_path)
+    state = tmp_path / "streams.json"
+    good = Signer(d, key, system_id=202, component_id=1)
+    frame = good.pack(d.MAVLink_command_long_message(7, 0, d.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def serve_once(send: bytes) -> Agent:
+        link = MavLink(d, LinkAddress("udp", "127.0.0.1", 0), server=True)
+        agent = Agent(backend, link, key, system_id=7, replay_state=state)
+        thread = threading.Thread(target=agent.serve, daemon=True)
+        thread.start()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.sendto(send, ("127.0.0.1", link.bound_port))
+        assert wait_until(lambda: sum(agent.counts.values()) >= 1)
+        sock.close()
+        agent.shutdown()
+        thread.join(timeout=5)
+        link.close()
+        return agent
+
+    first = serve_once(frame)
+    assert first.counts["authentic"] == 1 and state.exists()
+    assert stat.S_IMODE(state.stat().st_mode) == 0o600
+    second = serve_once(frame)  # the same recorded bytes, after a restart
+    assert second.counts["rejected_replayed"] == 1 and second.counts["authentic"] == 0
