@@ -2,7 +2,7 @@
 full 70-route basement survey on the simulators at a time scale (wall time, target < 10 min on
 2 cores). Prints a table, writes bench/results/campaign.json.
 
-Usage: python bench/campaign.py [--time-scale 25] [--skip-survey] [--samples 200000]
+Usage: python bench/campaign.py [--time-scale 20] [--skip-survey] [--samples 200000]
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def survey(time_scale: float, out: Path) -> dict[str, float | int | str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--time-scale", type=float, default=25.0)
+    parser.add_argument("--time-scale", type=float, default=20.0)
     parser.add_argument("--samples", type=int, default=200_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--skip-survey", action="store_true")
