@@ -209,7 +209,9 @@ class MavLink:
             if state is None or state.sock is None:
                 raise LinkError("no connected peer to send to")
             state.sock.sendall(frame)
-        except (ConnectionRefusedError, BrokenPipeError, ConnectionResetError) as exc:
+        except LinkError:
+            raise
+        except OSError as exc:  # refused, reset, or a socket another thread just closed
             self.counts["send_failed"] += 1
             if peer is not None and not isinstance(peer, tuple):
                 self.forget(peer)

@@ -98,7 +98,8 @@ def test_link_cut_and_restore_suspends_then_resumes(tmp_path: Path) -> None:
         while _journal_text(runs).count('"type":"step_done"') < 1:
             assert time.monotonic() < deadline and proc.poll() is None, "no step finished"
             time.sleep(0.05)
-        found = subprocess.run(["pgrep", "-f", "agent serve --config .*tx1-agent.yaml"],
+        # this run's own agent (its parent is our campaign process; other tests run agents too)
+        found = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "agent serve --config .*tx1-agent.yaml"],
                                capture_output=True, text=True).stdout.split()
         assert found, "tx1's agent process not found"
         agent_pid = int(found[0])
