@@ -17,7 +17,7 @@ from scipy.sparse.linalg import LinearOperator, cg, lsqr
 from daq.mapping.bcs import ExpCorrelation, posterior_woodbury
 from daq.mapping.grid import Grid
 from daq.mapping.operators import difference_operator
-from daq.mapping.tv import SolverResult
+from daq.mapping.tv import SolverResult, discrepancy_bisection
 
 
 def tikhonov_gradient(
@@ -71,18 +71,9 @@ def tikhonov_discrepancy(
     steps: int = 20,
 ) -> SolverResult:
     """Gradient Tikhonov with λ by the discrepancy principle (bisection on log λ, ‖Ψα̂ − ỹ‖ ≈ ε)."""
-    lo, hi = np.log(lam_range[0]), np.log(lam_range[1])
-    best: SolverResult | None = None
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        res = tikhonov_gradient(psi, y, shape, float(np.exp(mid)), rtol=1e-8)
-        if best is None or abs(res.residual - eps) < abs(best.residual - eps):
-            best = res
-        if res.residual > eps:
-            hi = mid
-        else:
-            lo = mid
-    assert best is not None
+    best = discrepancy_bisection(
+        lambda lam, _previous: tikhonov_gradient(psi, y, shape, lam, rtol=1e-8),
+        eps, lam_range=lam_range, steps=steps)
     best.info["method"] = "tikhonov-discrepancy"
     best.info["eps"] = eps
     return best

@@ -9,6 +9,7 @@ Imaging Vis. 40, 2011). The same iteration solves basis pursuit with R = W (Haar
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -252,6 +253,32 @@ def tv_reconstruct(
     return result
 
 
+def discrepancy_bisection(
+    solve: Callable[[float, SolverResult | None], SolverResult],
+    eps: float,
+    *,
+    lam_range: tuple[float, float],
+    steps: int,
+) -> SolverResult:
+    """Bisection on log λ for the discrepancy principle: the solution whose ‖Ψα̂ − y‖ is closest
+    to ε. `solve(λ, previous)` solves for one λ (`previous` allows a warm start); a larger λ
+    gives a larger residual."""
+    lo, hi = np.log(lam_range[0]), np.log(lam_range[1])
+    best: SolverResult | None = None
+    previous: SolverResult | None = None
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        previous = solve(float(np.exp(mid)), previous)
+        if best is None or abs(previous.residual - eps) < abs(best.residual - eps):
+            best = previous
+        if previous.residual > eps:
+            hi = mid
+        else:
+            lo = mid
+    assert best is not None
+    return best
+
+
 def tv_discrepancy(
     psi: sp.spmatrix,
     y: np.ndarray,
@@ -263,19 +290,10 @@ def tv_discrepancy(
     **kwargs: object,
 ) -> SolverResult:
     """TV-λ with λ chosen by the discrepancy principle: bisection on log λ until ‖Ψα̂ − y‖ ≈ ε."""
-    lo, hi = np.log(lam_range[0]), np.log(lam_range[1])
-    best: SolverResult | None = None
-    warm = None
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        res = tv_reconstruct(psi, y, shape, lam=float(np.exp(mid)), x0=warm, **kwargs)  # type: ignore[arg-type]
-        warm = res.alpha
-        if best is None or abs(res.residual - eps) < abs(best.residual - eps):
-            best = res
-        if res.residual > eps:
-            hi = mid
-        else:
-            lo = mid
-    assert best is not None
+    def solve(lam: float, previous: SolverResult | None) -> SolverResult:
+        x0 = None if previous is None else previous.alpha
+        return tv_reconstruct(psi, y, shape, lam=lam, x0=x0, **kwargs)  # type: ignore[arg-type]
+
+    best = discrepancy_bisection(solve, eps, lam_range=lam_range, steps=steps)
     best.info["method"] = "tv-lambda-discrepancy"
     return best
