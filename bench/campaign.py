@@ -1,8 +1,10 @@
-"""Benchmark: journal write throughput with the fsync policy (target >= 20,000 samples/s) and the
-full 70-route basement survey on the simulators at a time scale (wall time, target < 10 min on
-2 cores). Prints a table, writes bench/results/campaign.json.
+"""Benchmark: journal write throughput with the fsync policy (goal >= 20,000 samples/s) and the
+full 70-route basement survey on simulated devices in virtual time (goal <= 60 s wall on 2
+cores). The survey must succeed: every planned step done, samples recorded on every route;
+otherwise the benchmark exits 1 (with `--check`, a missed goal exits 2). Prints goal, measured,
+ratio, CPU time and the load average; writes bench/results/campaign.json.
 
-Usage: python bench/campaign.py [--time-scale 20] [--skip-survey] [--samples 200000]
+Usage: python bench/campaign.py [--skip-survey] [--samples 200000] [--check]
 """
 
 from __future__ import annotations
@@ -71,8 +73,12 @@ def journal_throughput(n_samples: int, directory: Path) -> dict[str, float]:
             "fsyncs": fsyncs, "journal_mb": size_mb, "read_docs_per_s": len(journal.documents) / read_s}
 
 
-def survey(time_scale: float, out: Path) -> dict[str, float | int | str]:
-    """The 70-route basement survey on the simulators; wall time and what it recorded."""
+SURVEY_GOAL_S = 60.0
+JOURNAL_GOAL = 20_000
+
+
+def survey(out: Path) -> dict[str, float | int | str]:
+    """The 70-route basement survey on the simulators; wall and CPU time and what it recorded."""
     from daq.campaign.launch import run_campaign
     from daq.campaign.plans import expand, summarize
     from daq.campaign.spec import load_campaign
@@ -80,18 +86,27 @@ def survey(time_scale: float, out: Path) -> dict[str, float | int | str]:
     campaign = ROOT / "campaigns" / "basement-survey.yaml"
     spec = load_campaign(campaign)
     summary = summarize(spec, expand(spec))
-    t0 = time.perf_counter()
-    result = run_campaign(campaign, out, sim=True, time_scale=time_scale, progress=False,
-                          handle_signals=False)
-    wall_s = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = run_campaign(campaign, out, sim=True, progress=False, handle_signals=False)
+    wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     df = journal_table(result.run_dir)
     spacing = []
     for _, g in df.groupby("step_id"):
         d = (g["rx_x_m"].diff() ** 2 + g["rx_y_m"].diff() ** 2) ** 0.5
         spacing.extend(d.dropna().tolist())
+    routes = len(spec.plan.routes)  # type: ignore[union-attr]
+    problems = []
+    if result.exit_status != "success":
+        problems.append(f"run ended {result.exit_status}: {result.reason}")
+    if result.steps_done != result.steps_planned:
+        problems.append(f"{result.steps_done} of {result.steps_planned} steps done")
+    heard = df.dropna(subset=["rssi_dbm"])["route"].nunique() if len(df) else 0
+    if heard != routes:
+        problems.append(f"samples heard on {heard} of {routes} routes")
     return {"exit_status": str(result.exit_status), "reason": result.reason,
-            "time_scale": time_scale, "wall_s": wall_s, "wall_min": wall_s / 60.0,
-            "steps": result.steps_done, "routes": len(spec.plan.routes),  # type: ignore[union-attr]
+            "problems": "; ".join(problems), "ok": not problems,
+            "wall_s": wall_s, "cpu_s": cpu_s, "steps": result.steps_done,
+            "steps_planned": result.steps_planned, "routes": routes,
             "rssi_samples": len(df), "planned_distance_m": summary.total_distance_m,
             "estimated_sim_s": summary.duration_s,
             "median_spacing_m": statistics.median(spacing) if spacing else math.nan,
@@ -103,39 +118,48 @@ def survey(time_scale: float, out: Path) -> dict[str, float | int | str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--time-scale", type=float, default=20.0)
+    parser.add_argument("--check", action="store_true", help="exit 2 when a goal is missed")
     parser.add_argument("--samples", type=int, default=200_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--skip-survey", action="store_true")
     args = parser.parse_args()
     results: dict[str, object] = {"machine": platform.platform(), "cpus": os.cpu_count(),
-                                  "python": sys.version.split()[0]}
+                                  "python": sys.version.split()[0],
+                                  "load_average_before": os.getloadavg()}
+    failed = slow = False
+    print(f"load average {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores")
+    print(f"{'':<30}{'goal':>12}{'measured':>12}{'ratio':>8}")
     with tempfile.TemporaryDirectory(dir=ROOT / "bench" / "results") as tmp:
         runs = [journal_throughput(args.samples, Path(tmp)) for _ in range(args.repeats)]
-        rates = [r["samples_per_s"] for r in runs]
-        results["journal"] = {"runs": runs, "median_samples_per_s": statistics.median(rates),
-                              "target_samples_per_s": 20_000,
-                              "ratio_to_target": statistics.median(rates) / 20_000}
-        print(f"{'journal write':<28}{'median':>14}{'target':>12}{'ratio':>8}")
-        print(f"{'  samples/s (fsync policy)':<28}{statistics.median(rates):>14,.0f}"
-              f"{20_000:>12,}{statistics.median(rates) / 20_000:>8.1f}")
-        print(f"{'  read docs/s':<28}{statistics.median(r['read_docs_per_s'] for r in runs):>14,.0f}")
+        rate = statistics.median(r["samples_per_s"] for r in runs)
+        results["journal"] = {"runs": runs, "median_samples_per_s": rate,
+                              "goal_samples_per_s": JOURNAL_GOAL, "ratio": rate / JOURNAL_GOAL}
+        slow |= rate < JOURNAL_GOAL
+        print(f"{'journal write samples/s':<30}{'>= ' + format(JOURNAL_GOAL, ','):>12}"
+              f"{rate:>12,.0f}{rate / JOURNAL_GOAL:>8.2f}")
         if not args.skip_survey:
-            s = survey(args.time_scale, Path(tmp) / "runs")
-            results["survey"] = {**s, "target_wall_min": 10.0,
-                                 "ratio_to_target": float(s["wall_min"]) / 10.0}
-            print(f"{'70-route survey (sim)':<28}{'wall':>14}{'target':>12}{'ratio':>8}")
-            print(f"{'  at time scale ' + str(args.time_scale):<28}{float(s['wall_min']):>13.2f}m"
-                  f"{10:>11}m{float(s['wall_min']) / 10:>8.2f}")
-            print(f"  {s['exit_status']}: {s['steps']} steps, {s['rssi_samples']} samples, "
+            s = survey(Path(tmp) / "runs")
+            wall = float(s["wall_s"])
+            results["survey"] = {**s, "goal_wall_s": SURVEY_GOAL_S, "ratio": wall / SURVEY_GOAL_S}
+            print(f"{'70-route survey wall s':<30}{'<= ' + format(SURVEY_GOAL_S, 'g'):>12}"
+                  f"{wall:>12.1f}{wall / SURVEY_GOAL_S:>8.2f}   (CPU {float(s['cpu_s']):.1f} s)")
+            print(f"  {s['exit_status']}: {s['steps']}/{s['steps_planned']} steps, "
+                  f"{s['rssi_samples']} samples, "
                   f"spacing median {float(s['median_spacing_m']) * 100:.2f} cm, "
                   f"p90 {float(s['p90_spacing_m']) * 100:.2f} cm, "
                   f"lost {float(s['lost_fraction']) * 100:.1f} % "
                   f"(lambda/4 = {float(s['wavelength_quarter_m']) * 100:.2f} cm)")
+            if not s["ok"]:
+                failed = True
+                print(f"  FAILED: {s['problems']}")
+            slow |= wall > SURVEY_GOAL_S
+    results["load_average_after"] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {RESULTS.relative_to(ROOT)}")
-    return 0
+    if failed:
+        return 1
+    return 2 if (slow and args.check) else 0
 
 
 if __name__ == "__main__":

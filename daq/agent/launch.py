@@ -34,6 +34,8 @@ class AgentLauncher:
 
     def __init__(self, *, sim_agents: bool = False, workdir: str | Path | None = None) -> None:
         self.sim_agents = sim_agents
+        # agent processes reach simulated devices over TCP/pty: the world then runs in real time
+        self.serves_agents = sim_agents
         self._tmp = tempfile.TemporaryDirectory(prefix="daq-agents-") if workdir is None else None
         self.workdir = Path(workdir) if workdir is not None else Path(self._tmp.name)  # type: ignore[union-attr]
         self.processes: dict[str, subprocess.Popen[str]] = {}

@@ -11,9 +11,9 @@ from daq.campaign.progress import RichProgress, RunProgress
 from daq.campaign.robot import Robot
 from daq.campaign.robots import LocalRobot
 from daq.campaign.runner import RunEngine, RunResult
-from daq.campaign.simulate import WorldProcess
+from daq.campaign.simulate import SimulatedWorld, WorldProcess
 from daq.campaign.spec import CampaignSpec, load_campaign, parse_campaign
-from daq.clock import RealClock
+from daq.clock import Clock, RealClock, VirtualClock
 from daq.store.export import run_chain
 
 
@@ -30,24 +30,24 @@ def _has_servo_table(calibration: str | None) -> bool:
 
 
 RobotFactory = Callable[
-    [CampaignSpec, RealClock, dict[str, dict[str, str]] | None, dict[str, tuple[float, float, float]]],
+    [CampaignSpec, Clock, dict[str, dict[str, str]] | None, dict[str, tuple[float, float, float]]],
     dict[str, Robot]]
 """Builds a run's robots from the spec, its clock, the simulated device URLs (None on real
 robots) and start poses; the agent layer supplies one that reaches robots through agents."""
 
 
-def sped_up_device_options(time_scale: float) -> dict[str, Any]:
-    """LocalRobot driver options for simulators running `time_scale` times faster than real time.
+def sped_up_device_options(clock: Clock) -> dict[str, Any]:
+    """LocalRobot driver options for simulators on `clock` (a sped-up real clock: agents).
 
     Reply timeouts are clock seconds; on sped-up simulators keep them >= ~40 ms of real time,
-    or scheduling hiccups of a loaded machine read as lost replies.
+    or scheduling hiccups of a loaded machine read as lost replies (virtual time: unchanged).
     """
-    slack = max(1.0, time_scale / 5.0)
-    return {"servo_options": {"ack_timeout_s": 0.2 * slack, "link_timeout_s": 3.0 * slack},
-            "pioneer_options": {"link_timeout_s": 8.0 * slack}}
+    return {"servo_options": {"ack_timeout_s": clock.timeout_s(0.2, min_real_s=0.04),
+                              "link_timeout_s": clock.timeout_s(3.0, min_real_s=0.6)},
+            "pioneer_options": {"link_timeout_s": clock.timeout_s(8.0, min_real_s=1.6)}}
 
 
-def local_robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
+def local_robots(spec: CampaignSpec, clock: Clock, urls: dict[str, dict[str, str]] | None,
                  start_poses: dict[str, tuple[float, float, float]],
                  names: list[str] | None = None) -> dict[str, Robot]:
     """Robots whose devices this process reaches through the real drivers (or `names` of them)."""
@@ -70,7 +70,7 @@ def local_robots(spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str,
             raise spec.error(("robots", name), "the rx robot needs rssi: {source, url} to run "
                              "without --sim")
         pose = start_poses.get(name)
-        options = sped_up_device_options(clock.time_scale) if urls is not None else {}
+        options = sped_up_device_options(clock) if urls is not None else {}
         local = LocalRobot(
             robot, clock=clock, base_url=device.get("base", robot.base_url),
             start_xy_m=(pose[0], pose[1]) if pose else None,
@@ -97,16 +97,30 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
              steps: list[Step] | None = None,
              next_step: Callable[[Path], Step | None] | None = None) -> RunResult:
     steps = expand(spec) if steps is None else steps
-    clock = RealClock(time_scale if sim else 1.0)
     start_poses = dict(start_poses or {})
-    world: WorldProcess | None = None
+    world: WorldProcess | SimulatedWorld | None = None
     urls = None
-    if sim:
+    clock: Clock
+    if sim and not getattr(robot_factory, "serves_agents", False):
+        # the whole world in this process, on virtual time: reproducible, as fast as the CPU
+        clock = VirtualClock()
+        world = SimulatedWorld(spec, clock=clock, seed=seed, start_poses=start_poses or None)
+        try:
+            urls = world.start(inproc=True)
+        except BaseException:
+            world.stop()
+            clock.detach()
+            raise
+    elif sim:
+        # agents in their own processes reach the devices over TCP and a pty: real time
+        clock = RealClock(time_scale)
         base_dir = Path(campaign_file).parent
         world = WorldProcess(campaign_file, time_scale=time_scale, seed=seed,
                              start_poses=start_poses or None, campaign_text=spec.yaml_text,
                              base_dir=base_dir)
         urls = world.start()
+    else:
+        clock = RealClock()
     try:
         robots = (robot_factory or local_robots)(spec, clock, urls, start_poses)
         if isinstance(progress, RunProgress):
@@ -124,6 +138,8 @@ def _execute(spec: CampaignSpec, out: str | Path, *, sim: bool, time_scale: floa
     finally:
         if world is not None:
             world.stop()
+        if isinstance(clock, VirtualClock):
+            clock.detach()
 
 
 def run_campaign(file: str | Path, out: str | Path, *, sim: bool = False,

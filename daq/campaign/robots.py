@@ -114,7 +114,7 @@ class RssiPart:
         self._queue: deque[RssiSample] = deque()
         self._last_heard: tuple[int, float] | None = None
         self.error: str | None = None
-        self._thread = threading.Thread(target=self._run, name="rssi-reader", daemon=True)
+        self._thread = clock.thread(self._run, name="rssi-reader")
         self._thread.start()
 
     def _lost_between(self, seq: int | None, t_s: float) -> None:
@@ -153,8 +153,7 @@ class RssiPart:
         now = self.clock.now()
         fit = getattr(self.reader, "clock_fit", None)
         if sample.t_dev_us is not None and fit is not None:
-            wall_s = fit.host_time(sample.t_dev_us * 1e-6)
-            return min(now, wall_s - (self.clock.wall_time() - now))
+            return min(now, fit.host_time(sample.t_dev_us * 1e-6))  # the fit is on this clock
         return sample.t_mono_ns / 1e9 if sample.t_mono_ns else now
 
     def read(self) -> list[RssiSample]:

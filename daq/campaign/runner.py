@@ -107,6 +107,7 @@ class RunResult:
     n_rssi: int
     disk_full: bool = False
     problems: list[str] = field(default_factory=list)
+    paused: bool = False  # ended at a checkpoint on the operator's request (Ctrl-C)
 
 
 PauseHandler = Callable[[], bool]
@@ -182,6 +183,7 @@ class RunEngine:
         self._cancel = threading.Event()  # set when one robot's action failed mid-step
         self._waiting: list[RssiSample] = []  # samples newer than the latest odometry
         self._robots_closed = False
+        self._paused = False
         self.n_rssi = 0
 
     # ---- operator requests -----------------------------------------------------------------
@@ -210,7 +212,8 @@ class RunEngine:
             self._journal.write(doc)
 
     def _event(self, stream: str, data: dict[str, Any], *, step_id: str | None,
-               attempt: int = 0, time_s: float | None = None) -> None:
+               attempt: int = 0, time_s: float | None = None,
+               clock_s: float | None = None) -> None:
         desc = self._descriptors[stream]
         with self._write_lock:
             self._seq[stream] = self._seq.get(stream, 0) + 1
@@ -219,6 +222,8 @@ class RunEngine:
                                  data={k: v for k, v in data.items() if v is not None},
                                  step_id=step_id)
             doc["attempt"] = attempt
+            # the run clock's reading (virtual seconds in simulation): what the table's t_s uses
+            doc["clock_s"] = self.clock.now() if clock_s is None else float(clock_s)
             assert self._journal is not None
             self._journal.write(doc)
 
@@ -250,7 +255,8 @@ class RunEngine:
                   "distance_m": summary.distance_m, "estimated_duration_s": summary.duration_s},
             step_ids=[s.step_id for s in self.steps], resumes=self.resumes,
             version=__version__, campaign_file=self.campaign_file,
-            time_scale=self.clock.time_scale, skipped_step_ids=sorted(self.skip),
+            clock=self.clock.kind, clock_s=self.clock.now(), time_scale=self.clock.time_scale,
+            skipped_step_ids=sorted(self.skip),
             **self.start_extra))
         for name, keys in (("rssi", RSSI_KEYS), ("pose", POSE_KEYS), ("servo", SERVO_KEYS),
                            ("suspender", SUSPENDER_KEYS)):
@@ -366,15 +372,18 @@ class RunEngine:
         except Exception as exc:  # the catalog is a cache; the journal is complete
             problems.append(f"catalog not updated: {exc}")
         return RunResult(self.uid, self.run_dir, exit_status, reason, len(self.steps),
-                         steps_done, skipped, self.n_rssi, problems=problems)
+                         steps_done, skipped, self.n_rssi, problems=problems,
+                         paused=self._paused or self._abort_requested.is_set())
 
     def _write_stop(self, exit_status: str, reason: str, steps_done: int) -> None:
         if self._journal is None or self._journal.closed:
             return
-        self._write(stop_document(
+        doc = stop_document(
             run_start=self.uid, time_s=self.clock.wall_time(), exit_status=exit_status,
             reason=reason, num_events=dict(self._seq),
-            steps_done=steps_done, steps_planned=len(self.steps)))
+            steps_done=steps_done, steps_planned=len(self.steps))
+        doc["clock_s"] = self.clock.now()
+        self._write(doc)
 
     def _close_journal(self, problems: list[str]) -> None:
         if self._journal is None:
@@ -421,6 +430,7 @@ class RunEngine:
             self.progress.finish()
             resume = self._ask_to_resume()
             if not resume or self._abort_requested.is_set():
+                self._paused = True
                 raise RunAborted("abort", self._abort_reason or (
                     f"paused by operator at a checkpoint; continue with "
                     f"`daq campaign resume {self.run_dir}`"))
@@ -550,7 +560,7 @@ class RunEngine:
                 errors.append(exc)
                 self._abort_robots_motion()
 
-        threads = [threading.Thread(target=run, args=(n, f), name=f"robot-{n}", daemon=True)
+        threads = [self.clock.thread(run, args=(n, f), name=f"robot-{n}")
                    for n, f in work.items()]
         for t in threads:
             t.start()
@@ -698,7 +708,7 @@ class RunEngine:
             self._waiting = [s for s in self._waiting if s.t_s > horizon]
         for sample in ready:
             self._event("rssi", self._sample_row(sample, step), step_id=step.step_id,
-                        attempt=attempt, time_s=self._wall_of(sample.t_s))
+                        attempt=attempt, time_s=self._wall_of(sample.t_s), clock_s=sample.t_s)
         self.n_rssi += len(ready)
         return len(ready)
 
@@ -753,7 +763,7 @@ class RunEngine:
                 done.set()
 
         self._status_all(f"sampling at {speed:.2f} m/s")
-        driver = threading.Thread(target=drive, name="leg", daemon=True)
+        driver = self.clock.thread(drive, name="leg")
         driver.start()
         n = 0
         self._waiting = []

@@ -1,12 +1,15 @@
-"""Simulated devices of a campaign (`--sim`), hosted in a separate "world" process.
+"""Simulated devices of a campaign (`--sim`).
 
 The world holds the physical state all simulated devices share: one Pioneer model per robot
-(served over TCP, P2OS), one servo node model per robot with a servo (MAVLink 2 over TCP), and
-for the RX robot a serial RSSI sensor (our line protocol on a pty) whose samples come from the
-channel model with the campaign's floor plan, at the robots' *true* poses and antenna pointing.
-The runner reaches all of them only through the real drivers over those byte pipes.
+(P2OS), one servo node model per robot with a servo (MAVLink 2), and for the RX robot a serial
+RSSI sensor (our line protocol) whose samples come from the channel model with the campaign's
+floor plan, at the robots' *true* poses and antenna pointing. The runner reaches all of them
+only through the real drivers over byte pipes.
 
-Run as `python -m daq.campaign.simulate CAMPAIGN.yaml [--time-scale X] [--seed N]
+`SimulatedWorld(spec, clock=VirtualClock()).start(inproc=True)` serves every device on
+`inproc://` pipes in this process, on virtual time: what `daq campaign run --sim` does. A world
+served over TCP and a pty in a separate real-time process (`WorldProcess`) is what agents
+(`--sim --agents`) connect to. Run it as `python -m daq.campaign.simulate CAMPAIGN.yaml [--time-scale X] [--seed N]
 [--start-poses JSON]`: it prints one JSON line `{"robots": {name: {"base": url, "servo": url,
 "rssi": url}}}` and serves until its stdin closes or it receives SIGTERM/SIGINT.
 """
@@ -26,7 +29,7 @@ from typing import Any
 
 from daq.campaign.robots import servo_table
 from daq.campaign.spec import CampaignSpec, load_campaign, parse_campaign
-from daq.clock import RealClock
+from daq.clock import Clock, RealClock
 
 WORLD_START_TIMEOUT_S = 30.0
 
@@ -44,15 +47,17 @@ class SimulatedWorld:
     """The simulated devices of one campaign, in this process, sharing physical state."""
 
     def __init__(self, spec: CampaignSpec, *, time_scale: float = 1.0, seed: int | None = None,
-                 start_poses: dict[str, tuple[float, float, float]] | None = None) -> None:
+                 start_poses: dict[str, tuple[float, float, float]] | None = None,
+                 clock: Clock | None = None) -> None:
         self.spec = spec
-        self.clock = RealClock(time_scale)
+        self.clock: Clock = clock if clock is not None else RealClock(time_scale)
         self.seed = spec.sim.seed if seed is None else seed
         self.start_poses = dict(start_poses or {})
         self.pioneers: dict[str, Any] = {}
         self.servos: dict[str, tuple[Any, Any]] = {}  # name -> (server, calibration)
         self.sensor: Any = None
         self._sensor_master: Any = None
+        self._sensor_line: Any = None
         self.urls: dict[str, dict[str, str]] = {}
 
     def _true_pose(self, name: str) -> tuple[float, float, float]:
@@ -95,8 +100,9 @@ class SimulatedWorld:
             tx_point = None
         return LinkPoses(tx_xyz, (x, y, rx.antenna.height_m), tx_point, rx_point)
 
-    def start(self) -> dict[str, dict[str, str]]:
-        """Start every simulated device; returns robot -> {"base", "servo", "rssi"} URLs."""
+    def start(self, *, inproc: bool = False) -> dict[str, dict[str, str]]:
+        """Start every simulated device; returns robot -> {"base", "servo", "rssi"} URLs
+        (`inproc://` pipes on this world's clock when `inproc`, else TCP ports and a pty)."""
         from daq.sim.channel import ChannelParams, ChannelWorld
         from daq.sim.pioneer import PioneerModel, PioneerSimServer
         from daq.sim.rssi_sensor import SimRssiSensor
@@ -110,11 +116,15 @@ class SimulatedWorld:
             model = PioneerModel(name=name, seed=self.seed * 100 + i,
                                  start_pose=(x * 1000.0, y * 1000.0, heading))
             server = PioneerSimServer(model, clock=self.clock)
-            server.serve_tcp("127.0.0.1", 0)
+            if inproc:
+                server.serve_inproc()
+            else:
+                server.serve_tcp("127.0.0.1", 0)
             self.pioneers[name] = server
             self.urls[name] = {"base": server.url()}
             if robot.servo is not None:
-                servo_server, url = serve_servo_model(clock=self.clock, tcp_port=0)
+                servo_server, url = (serve_servo_model(clock=self.clock, inproc=True) if inproc
+                                     else serve_servo_model(clock=self.clock, tcp_port=0))
                 self.servos[name] = (servo_server, servo_table(robot))
                 self.urls[name]["servo"] = url
         params = ChannelParams.from_mapping(spec.sim.channel, source=f"{spec.source}: sim.channel")
@@ -125,7 +135,12 @@ class SimulatedWorld:
                                          rx_antenna=_pattern(spec.rx_robot.antenna))
         params = dataclasses.replace(params, carrier_mhz=spec.frequency_mhz)
         world = ChannelWorld(params, spec.floor_plan, self.seed)
-        master, slave = open_pty_pair()
+        if inproc:
+            from daq.transport.inproc import serial_line
+
+            slave, master, self._sensor_line = serial_line(self.clock)
+        else:
+            master, slave = open_pty_pair()
         self._sensor_master = master
         channel = _wlan_channel(spec.frequency_mhz)
         self.sensor = SimRssiSensor(world, self.link_poses, master,
@@ -144,6 +159,9 @@ class SimulatedWorld:
             except OSError:
                 pass
             self._sensor_master = None
+        if self._sensor_line is not None:
+            self._sensor_line.close()
+            self._sensor_line = None
         for server, _ in self.servos.values():
             server.stop()
         for server in self.pioneers.values():

@@ -61,7 +61,7 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     except (SpecError, KeyFileError) as exc:
         raise click.ClickException(str(exc)) from None
     clock = RealClock(time_scale)
-    options = sped_up_device_options(time_scale) if time_scale > 1.0 else {}
+    options = sped_up_device_options(clock) if time_scale > 1.0 else {}
     robot = LocalRobot(config.robot, clock=clock, **options)
     try:
         robot.connect()

@@ -30,14 +30,20 @@ STEPS = ("gyro_bias", "straight", "rotation", "umbmark")
 
 def _common(f: Callable[..., Any]) -> Callable[..., Any]:
     options = [
-        click.option("--url", required=True, help="Robot URL: /dev/ttyUSB0?baud=9600, socket://host:8101, ..."),
+        click.option("--url", default=None,
+                     help="Robot URL: /dev/ttyUSB0?baud=9600, socket://host:8101, ... (without it, "
+                          "--truth sim calibrates a simulator started in this process, on "
+                          "virtual time)."),
+        click.option("--sim-errors", "sim_errors", type=click.Path(dir_okay=False, exists=True),
+                     default=None, help="Without --url: the simulator's errors file (as "
+                                        "`daq sim pioneer --errors`)."),
         click.option("--robot", "robot_name", required=True, help="Robot name: the file is <dir>/<robot>.yaml."),
         click.option("--truth", type=click.Choice(["operator", "sim"]), default="operator", show_default=True,
                      help="Ground truth: the operator's tape, or a simulator's SIMSTAT true pose."),
         click.option("--dir", "directory", type=click.Path(file_okay=False), default="calibration",
                      show_default=True, help="Folder of the calibration files."),
         click.option("--time-scale", type=float, default=1.0, show_default=True,
-                     help="Clock scale; match a simulator started with --time-scale."),
+                     help="With --url: match a simulator started with --time-scale."),
         click.option("--speed", "speed_mm_s", type=float, default=300.0, show_default=True,
                      help="Straight-line speed, mm/s (use the routes' speed)."),
         click.option("--rot-speed", "rot_speed_deg_s", type=float, default=30.0, show_default=True,
@@ -55,14 +61,56 @@ def calibrate() -> None:
 
 
 @contextmanager
-def _session(url: str, robot_name: str, truth_kind: str, directory: str, time_scale: float,
+def _own_simulator(errors_file: str | None) -> Any:
+    """A simulated P3-AT in this process on virtual time: (its URL, the clock)."""
+    from daq.clock import VirtualClock
+    from daq.sim.pioneer import PioneerErrors, PioneerErrorsError, PioneerModel, PioneerSimServer
+
+    try:
+        errors = PioneerErrors.from_yaml(errors_file) if errors_file else PioneerErrors()
+    except PioneerErrorsError as exc:
+        raise click.BadParameter(str(exc), param_hint="--sim-errors") from exc
+    clock = VirtualClock()
+    server = PioneerSimServer(PioneerModel(errors=errors), clock=clock)
+    try:
+        yield server.serve_inproc(), clock
+    finally:
+        server.stop()
+        clock.detach()
+
+
+@contextmanager
+def _session(url: str | None, robot_name: str, truth_kind: str, directory: str, time_scale: float,
              speed_mm_s: float, rot_speed_deg_s: float, *, say: Callable[[str], None], seed: int = 0,
-             nominal: bool = False) -> Any:
+             nominal: bool = False, sim_errors: str | None = None) -> Any:
+    if url is None:
+        if truth_kind != "sim":
+            raise click.UsageError("--url is needed (or --truth sim without --url to calibrate "
+                                   "a simulator started here)")
+        with _own_simulator(sim_errors) as (own_url, clock):
+            with _robot_session(own_url, robot_name, truth_kind, directory, speed_mm_s,
+                                rot_speed_deg_s, say=say, seed=seed, nominal=nominal,
+                                clock=clock) as out:
+                yield out
+        return
+    if sim_errors is not None:
+        raise click.UsageError("--sim-errors goes with a simulator started here (no --url)")
+    from daq.clock import RealClock
+
+    with _robot_session(url, robot_name, truth_kind, directory, speed_mm_s, rot_speed_deg_s,
+                        say=say, seed=seed, nominal=nominal, clock=RealClock(time_scale)) as out:
+        yield out
+
+
+@contextmanager
+def _robot_session(url: str, robot_name: str, truth_kind: str, directory: str, speed_mm_s: float,
+                   rot_speed_deg_s: float, *, say: Callable[[str], None], seed: int,
+                   nominal: bool, clock: Any) -> Any:
     from daq.localization.link import open_robot  # deferred: `daq calibrate --help` needs no driver
 
     path = calibration_path(robot_name, directory)
     try:
-        robot = open_robot(url, time_scale)
+        robot = open_robot(url, clock)
     except Exception as exc:
         raise click.ClickException(f"cannot connect to {url}: {exc}") from exc
     session = None
@@ -125,12 +173,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _run(steps: list[str], url: str, robot_name: str, truth: str, directory: str, time_scale: float,
+def _run(steps: list[str], url: str | None, robot_name: str, truth: str, directory: str, time_scale: float,
          speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, apply: bool, yes: bool,
          params: dict[str, Any]) -> None:
     say = (lambda m: click.echo(m, err=True)) if as_json else click.echo
+    sim_errors = params.pop("sim_errors", None)
     try:
-        with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, say=say) as (s, path, robot):
+        with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, say=say,
+                      sim_errors=sim_errors) as (s, path, robot):
             summary: dict[str, Any] = {"robot": robot_name, "truth": truth}
             for step in steps:
                 if step == "gyro_bias":
@@ -185,7 +235,7 @@ def _procedure_command(name: str, steps: list[str], help_text: str) -> click.Com
     @click.option("--side-mm", type=float, default=2000.0, show_default=True, help="UMBmark square side, mm.")
     @click.option("--square-runs", type=int, default=5, show_default=True, help="UMBmark runs each way per pass.")
     @click.option("--duration-s", type=float, default=7200.0, show_default=True, help="Allan run length, s.")
-    def command(url: str, robot_name: str, truth: str, directory: str, time_scale: float, speed_mm_s: float,
+    def command(url: str | None, robot_name: str, truth: str, directory: str, time_scale: float, speed_mm_s: float,
                 rot_speed_deg_s: float, as_json: bool, apply: bool, yes: bool, **params: Any) -> None:
         _run(steps, url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, as_json, apply,
              yes, params)
@@ -209,14 +259,14 @@ _procedure_command("all", list(STEPS), "Bias, straight, rotation, two UMBmark pa
 @click.option("--limit-mm-per-m", type=float, default=25.0, show_default=True, help="Pass limit, mm per metre.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random turns.")
 @click.option("--nominal", is_flag=True, help="Ignore the calibration file (nominal values: a negative control).")
-def check_command(url: str, robot_name: str, truth: str, directory: str, time_scale: float, speed_mm_s: float,
-                  rot_speed_deg_s: float, as_json: bool, n: int, length_mm: float, limit_mm_per_m: float,
-                  seed: int, nominal: bool) -> None:
+def check_command(url: str | None, robot_name: str, truth: str, directory: str, time_scale: float,
+                  speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, n: int, length_mm: float,
+                  limit_mm_per_m: float, seed: int, nominal: bool, sim_errors: str | None) -> None:
     """Drive N random straights on the fused pose and report the error per metre (max, median)."""
     say = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     try:
         with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, say=say,
-                      seed=seed, nominal=nominal) as (s, _path, _robot):
+                      seed=seed, nominal=nominal, sim_errors=sim_errors) as (s, _path, _robot):
             res = proc.check(s, n, length_mm, limit_mm_per_m=limit_mm_per_m)
     except (proc.ProcedureError, TruthError, CalibrationFileError, PilotError, TrackerTimeout) as exc:
         raise click.ClickException(str(exc)) from exc
@@ -237,13 +287,14 @@ def check_command(url: str, robot_name: str, truth: str, directory: str, time_sc
 @calibrate.command(name="drift-sign")
 @_common
 @click.option("--distance-mm", type=float, default=5000.0, show_default=True, help="Straight length, mm.")
-def drift_sign_command(url: str, robot_name: str, truth: str, directory: str, time_scale: float,
-                       speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, distance_mm: float) -> None:
+def drift_sign_command(url: str | None, robot_name: str, truth: str, directory: str, time_scale: float,
+                       speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, distance_mm: float,
+                       sim_errors: str | None) -> None:
     """Check the DriftFactor sign on this firmware: a straight with 0, then with the computed value."""
     say = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     try:
         with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s,
-                      say=say) as (s, path, robot):
+                      say=say, sim_errors=sim_errors) as (s, path, robot):
             cal = controller_values(s.calibration, rev_count_basis=None)
             if cal.drift_factor is None or cal.drift_factor == 0:
                 raise click.ClickException(f"{path}: no wheel ratio calibrated yet (run daq calibrate umbmark)")

@@ -75,6 +75,13 @@ def _quiet_console_logging() -> None:
     logging.getLogger("daq").addHandler(logging.NullHandler())
 
 
+EXIT_FAILED = 1
+"""Exit code of a run that failed (a step failed too often, a device did not answer)."""
+EXIT_RESUMABLE = 3
+"""Exit code of a run stopped at a checkpoint and resumable with `daq campaign resume`: paused
+or aborted by the operator (Ctrl-C), or the disk filled up."""
+
+
 def _report(result: object) -> None:
     from daq.campaign.runner import RunResult
 
@@ -84,13 +91,17 @@ def _report(result: object) -> None:
         "reason": result.reason, "steps_planned": result.steps_planned,
         "steps_done": result.steps_done, "steps_skipped": result.steps_skipped,
         "rssi_samples": result.n_rssi, "disk_full": result.disk_full,
-        "problems": result.problems}))
+        "paused": result.paused, "problems": result.problems}))
     if result.disk_full:
         click.echo(f"disk full: robots stopped, journal closed at {result.run_dir}; "
                    f"free space, then `daq campaign resume {result.run_dir}`", err=True)
-        sys.exit(3)
+        sys.exit(EXIT_RESUMABLE)
+    if result.paused:
+        click.echo(f"stopped by the operator; continue with `daq campaign resume "
+                   f"{result.run_dir}`", err=True)
+        sys.exit(EXIT_RESUMABLE)
     if result.exit_status != "success":
-        sys.exit(1)
+        sys.exit(EXIT_FAILED)
 
 
 @campaign.command("run")
@@ -98,10 +109,12 @@ def _report(result: object) -> None:
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Runs folder: the run is written to OUT/<uid>/journal.jsonl.")
 @click.option("--sim", is_flag=True,
-              help="Start simulated devices (separate processes) and drive them instead of the "
+              help="Simulate the devices in this process on virtual time (reproducible, as fast "
+                   "as the CPU allows) and drive them through the real drivers instead of the "
                    "URLs in FILE.")
 @click.option("--time-scale", type=float, default=1.0, show_default=True,
-              help="Simulated seconds per real second (with --sim).")
+              help="Simulated seconds per real second for --sim --agents (agent processes run "
+                   "on real time; plain --sim needs no scale).")
 @click.option("--seed", type=int, default=None, help="Seed of the simulators (default: sim.seed).")
 @click.option("--no-progress", is_flag=True, help="No live progress display.")
 @click.option("--notes", default="", help="Operator notes for the start document.")
@@ -137,7 +150,8 @@ def run(file: str, out: str, sim: bool, time_scale: float, seed: int | None, no_
 @click.option("--sim/--no-sim", default=None,
               help="Use simulators (default: as the interrupted run did).")
 @click.option("--time-scale", type=float, default=None,
-              help="Simulated seconds per real second (default: as the interrupted run).")
+              help="With --agents: simulated seconds per real second (default: as the "
+                   "interrupted run).")
 @click.option("--no-progress", is_flag=True, help="No live progress display.")
 @click.option("--agents", is_flag=True,
               help="With simulators: serve each simulated robot by its own agent process.")
@@ -180,7 +194,8 @@ def resume(run_dir: str, sim: bool | None, time_scale: float | None, no_progress
 @click.option("--sim/--no-sim", default=None,
               help="Use simulators (default: as the run being extended did).")
 @click.option("--time-scale", type=float, default=None,
-              help="Simulated seconds per real second (default: as the run being extended).")
+              help="With --agents: simulated seconds per real second (default: as the run "
+                   "being extended).")
 @click.option("--agents", is_flag=True,
               help="With simulators: serve each simulated robot by its own agent process.")
 @click.option("--no-progress", is_flag=True, help="No live progress display.")

@@ -1,7 +1,7 @@
 """`daq demo --out DIR`: the toolkit end to end on simulated devices, in under two minutes.
 
-1. Odometry check: a simulated P3-AT (its own process, `daq sim pioneer --pty`) driven round a
-   square by the real driver over the pty; ground truth comes over the same wire as SIMSTAT
+1. Odometry check: a simulated P3-AT (`daq.sim.pioneer`, on an `inproc://` pipe) driven round
+   a square by the real driver over P2OS; ground truth comes over the same wire as SIMSTAT
    packets (as from MobileSim), so the odometry error is measured as against MobileSim.
 2. Campaign: `campaigns/demo.yaml` run with `--sim` (simulated Pioneer, RSSI sensor fed by the
    channel model, all through the real drivers), its journal in DIR/runs/<uid>/.
@@ -14,16 +14,15 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 import threading
 from pathlib import Path
 from typing import Any
 
 import click
 
-from daq.clock import RealClock
+from daq.clock import Clock, VirtualClock
 from daq.devices.pioneer import Pioneer, PioneerError
+from daq.sim.pioneer import PioneerErrors, PioneerModel, PioneerSimServer
 from daq.protocols.p2os import SimStatPacket
 from daq.transport import TransportError
 
@@ -36,32 +35,23 @@ DEMO_ERRORS = {
 TRACE_COLUMNS = ["t_s", "leg", "odo_x_mm", "odo_y_mm", "odo_th_deg", "true_x_mm", "true_y_mm", "true_th_deg"]
 
 
-def _start_simulator(out: Path, time_scale: float, seed: int, ideal: bool) -> tuple[subprocess.Popen[str], str]:
-    args = [sys.executable, "-c", "from daq.cli import main; main()", "sim", "pioneer", "--pty",
-            "--time-scale", str(time_scale), "--seed", str(seed)]
-    if not ideal:
-        errors_file = out / "sim-errors.yaml"
-        errors_file.write_text("".join(f"{k}: {v}\n" for k, v in DEMO_ERRORS.items()))
-        args += ["--errors", str(errors_file)]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    path = proc.stdout.readline().strip()
-    if not path.startswith("/"):
-        proc.kill()
-        proc.wait()
-        raise click.ClickException(f"the simulator did not start (first line {path!r})")
-    return proc, path
+def _simulator(clock: VirtualClock, seed: int, ideal: bool) -> PioneerSimServer:
+    """A simulated P3-AT (with mild systematic errors unless `ideal`) on `inproc://`."""
+    errors = PioneerErrors() if ideal else PioneerErrors(**DEMO_ERRORS)
+    server = PioneerSimServer(PioneerModel(errors=errors, seed=seed), clock=clock)
+    server.serve_inproc("demo-p3at")
+    return server
 
 
 def _wrap_deg(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def run_square(url: str, *, side_mm: float, speed_mm_s: float, time_scale: float) -> dict[str, Any]:
+def run_square(url: str, *, side_mm: float, speed_mm_s: float, clock: Clock) -> dict[str, Any]:
     """Drive a square (CCW) on `url`, recording odometry against SIMSTAT truth each cycle."""
     rows: list[dict[str, Any]] = []
     leg = [0]
-    with Pioneer.open(url, clock=RealClock(time_scale)) as robot:
+    with Pioneer.open(url, clock=clock) as robot:
         lock = threading.Lock()
 
         def on_truth(p: SimStatPacket, t_s: float) -> None:
@@ -96,7 +86,7 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, time_scale: float
                   "subclass": identity.subclass if identity else None, "url": url},
         "side_mm": side_mm,
         "speed_mm_s": speed_mm_s,
-        "time_scale": time_scale,
+        "clock": clock.kind,
         "samples": len(trace),
         "final_odometry": {"x_mm": last["odo_x_mm"], "y_mm": last["odo_y_mm"], "th_deg": last["odo_th_deg"]},
         "final_truth": {"x_mm": last["true_x_mm"], "y_mm": last["true_y_mm"], "th_deg": last["true_th_deg"]},
@@ -109,7 +99,7 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, time_scale: float
 DEFAULT_CAMPAIGN = Path(__file__).resolve().parents[2] / "campaigns" / "demo.yaml"
 
 
-def run_campaign_stage(campaign: Path, out: Path, *, time_scale: float, seed: int | None,
+def run_campaign_stage(campaign: Path, out: Path, *, seed: int | None,
                        progress: bool) -> dict[str, Any]:
     """Run the demo campaign on simulators, export its table, analyse it, write the report."""
     from daq.campaign.launch import run_campaign
@@ -120,7 +110,7 @@ def run_campaign_stage(campaign: Path, out: Path, *, time_scale: float, seed: in
 
     try:
         spec = load_campaign(campaign)
-        result = run_campaign(campaign, out / "runs", sim=True, time_scale=time_scale, seed=seed,
+        result = run_campaign(campaign, out / "runs", sim=True, seed=seed,
                               progress=progress, notes="daq demo")
     except (SpecError, RobotError, JournalError, OSError) as exc:
         raise click.ClickException(str(exc)) from exc
@@ -171,32 +161,33 @@ def _analysis_stage(run_dir: Path, out: Path, floor_plan: Any) -> dict[str, Any]
               help="Side of the odometry-check square, mm.")
 @click.option("--speed-mm-s", type=float, default=300.0, show_default=True,
               help="Driving speed of the odometry check, mm/s.")
-@click.option("--time-scale", type=float, default=10.0, show_default=True,
-              help="Simulated seconds per real second.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Simulator noise seed.")
+@click.option("--seed", type=int, default=None,
+              help="Simulator seed (default: 0 for the odometry check, sim.seed for the campaign).")
 @click.option("--ideal", is_flag=True, help="Odometry check on a robot without systematic errors.")
 @click.option("--no-progress", is_flag=True, help="No live progress display for the campaign.")
-def demo(out_dir: str, campaign_file: Path, side_mm: float, speed_mm_s: float, time_scale: float,
-         seed: int, ideal: bool, no_progress: bool) -> None:
-    """Odometry check, then the demo campaign on simulators, its table, analysis and report."""
-    if side_mm <= 0 or speed_mm_s <= 0 or time_scale <= 0:
-        raise click.BadParameter("--side-mm, --speed-mm-s and --time-scale must be > 0")
+def demo(out_dir: str, campaign_file: Path, side_mm: float, speed_mm_s: float,
+         seed: int | None, ideal: bool, no_progress: bool) -> None:
+    """Odometry check, then the demo campaign on simulators, its table, analysis and report.
+
+    Everything runs on virtual time in this process: the same options give the same results
+    on any machine, however busy."""
+    if side_mm <= 0 or speed_mm_s <= 0:
+        raise click.BadParameter("--side-mm and --speed-mm-s must be > 0")
     if not campaign_file.exists():
         raise click.ClickException(f"{campaign_file}: no such campaign file (--campaign FILE)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     click.echo("== 1. odometry check: the real driver round a square on a simulated P3-AT")
-    proc, url = _start_simulator(out, time_scale, seed, ideal)
+    clock = VirtualClock()
+    server = _simulator(clock, 0 if seed is None else seed, ideal)
     try:
-        click.echo(f"simulated Pioneer 3-AT on {url} (time scale {time_scale:g})")
-        result = run_square(url, side_mm=side_mm, speed_mm_s=speed_mm_s, time_scale=time_scale)
+        click.echo(f"simulated Pioneer 3-AT on {server.url()} (virtual time)")
+        result = run_square(server.url(), side_mm=side_mm, speed_mm_s=speed_mm_s, clock=clock)
     except (PioneerError, TransportError) as exc:
         raise click.ClickException(str(exc)) from exc
     finally:
-        proc.terminate()
-        proc.wait(10)
-        if proc.stdout is not None:
-            proc.stdout.close()
+        server.stop()
+        clock.detach()
     trace = result.pop("trace")
     with (out / "pose_trace.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=TRACE_COLUMNS)
@@ -207,8 +198,8 @@ def demo(out_dir: str, campaign_file: Path, side_mm: float, speed_mm_s: float, t
     click.echo(f"odometry error after the {side_mm:.0f} mm square: {result['odometry_error_mm']:.1f} mm, "
                f"heading {result['heading_error_deg']:+.2f}°")
     click.echo(f"== 2. campaign {campaign_file.name} on simulated devices")
-    result["campaign"] = run_campaign_stage(campaign_file, out, time_scale=time_scale,
-                                            seed=seed, progress=not no_progress)
+    result["campaign"] = run_campaign_stage(campaign_file, out, seed=seed,
+                                            progress=not no_progress)
     (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
     c = result["campaign"]
     click.echo(f"run {c['uid']}: {c['steps']} steps, {c['rssi_samples']} RSSI samples -> {c['table']}")

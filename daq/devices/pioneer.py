@@ -162,15 +162,15 @@ class Pioneer:
         self._decoder = ServerPacketDecoder()
         self._pending: deque[tuple[ServerPacket, float]] = deque()
         self._tracker = PoseTracker(self.dist_conv_factor)
-        self._write_lock = threading.Lock()
-        self._cond = threading.Condition()
+        self._write_lock = self.clock.lock()  # held across the command-gap sleep
+        self._cond = self.clock.condition()
         self._seq: dict[type, int] = {}
         self._latest: dict[type, tuple[ServerPacket, float]] = {}
         self._subscribers: dict[type, list[Callback]] = {}
         self._sub_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
-        self._running = threading.Event()
-        self._stopping = threading.Event()
+        self._running = self.clock.event()
+        self._stopping = self.clock.event()
         self._state_lock = threading.Lock()
         self._last_sent_s = -math.inf
         self._last_setpoint_sent_s = -math.inf
@@ -454,15 +454,15 @@ class Pioneer:
             remaining = deadline - self.clock.now()
             if remaining <= 0:
                 last_look = True  # bytes that arrived while this thread was not scheduled count
-            real_s = min(max(remaining, 0.0) / self.clock.time_scale, 0.05)
             try:
-                data = self.transport.read(4096, timeout_s=max(real_s, 0.0005))
+                wait_s = self.clock.poll_s(max(remaining, 0.0005), max_real_s=0.05)
+                data = self.transport.read(4096, timeout_s=self.clock.real_s(wait_s or 0.0))
             except TransportClosed as exc:
                 raise NoRobotResponding(f"no robot responding on {self._describe_link()}: "
                                         f"the link closed ({exc})") from exc
             if data:
                 now = self.clock.now()
-                for pkt in self._decoder.feed(data, now / self.clock.time_scale):
+                for pkt in self._decoder.feed(data, self.clock.wire_time_s()):
                     self._pending.append((pkt, now))
         return self._pending.popleft()
 
@@ -472,8 +472,8 @@ class Pioneer:
         self._stopping.clear()
         self._running.set()
         self._threads = [
-            threading.Thread(target=self._reader_loop, name="pioneer-reader", daemon=True),
-            threading.Thread(target=self._ticker_loop, name="pioneer-ticker", daemon=True),
+            self.clock.thread(self._reader_loop, name="pioneer-reader"),
+            self.clock.thread(self._ticker_loop, name="pioneer-ticker"),
         ]
         for t in self._threads:
             t.start()
@@ -497,7 +497,7 @@ class Pioneer:
             if not data:
                 continue
             now = self.clock.now()
-            for pkt in self._decoder.feed(data, now / self.clock.time_scale):
+            for pkt in self._decoder.feed(data, self.clock.wire_time_s()):
                 self._handle_packet(pkt, now)
 
     def _ticker_loop(self) -> None:
@@ -510,7 +510,7 @@ class Pioneer:
                 return
             except LinkLost:
                 return
-            self._stopping.wait(max(TICK_S / self.clock.time_scale, 0.002))
+            self._stopping.wait(self.clock.timeout_s(TICK_S, min_real_s=0.002))
 
     def _tick(self) -> None:
         now = self.clock.now()
@@ -607,7 +607,7 @@ class Pioneer:
                 if remaining <= 0:
                     raise PioneerTimeout(f"no {packet_type.__name__} packet from "
                                          f"{self.transport.url} within {timeout_s:.2f} s")
-                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+                self._cond.wait(self.clock.poll_s(remaining, max_real_s=0.05))
             return self._latest[packet_type][0]
 
     def latest(self, packet_type: type) -> tuple[ServerPacket, float] | None:
@@ -699,9 +699,9 @@ class Pioneer:
             self._write_spaced(packet)
 
     def _write_spaced(self, packet: bytes) -> None:
-        # The gap protects the controller's serial input: it is real time, also when the
+        # The gap protects the controller's serial input: at least real time, also when the
         # clock runs a scaled simulation.
-        needed = self.command_gap_s * self.clock.time_scale
+        needed = self.clock.timeout_s(self.command_gap_s, min_real_s=self.command_gap_s)
         gap = self.clock.now() - self._last_sent_s
         if gap < needed:
             self.clock.sleep(needed - gap)

@@ -8,7 +8,6 @@ in `t_s` and the arrival time in `t_host_ns`.
 
 from __future__ import annotations
 
-import threading
 from collections import deque
 from typing import Any, Iterator
 
@@ -83,7 +82,7 @@ class SerialReader:
         self._header = header.split(",") if header else None
         self._esp_buf = bytearray()
         self.clock_fit = DeviceClockFit()
-        self._stop = threading.Event()
+        self._stop = clock.event()
         self.bad_records = 0
 
     def open(self) -> None:
@@ -126,12 +125,14 @@ class SerialReader:
     def feed(self, chunk: bytes) -> list[RssiSample]:
         """Decode a chunk of sensor bytes into samples stamped with the host clocks now."""
         t, host_ns, mono_ns = host_times(self.clock)
+        now_s = self.clock.now()
         out: list[RssiSample] = []
         if self.fmt == "line":
             for r, raw in self._line.feed(chunk):
-                self.clock_fit.add(r.dev_us * 1e-6, t)
+                # the fit maps device time to the run clock; t_s is its epoch equivalent
+                self.clock_fit.add(r.dev_us * 1e-6, now_s)
                 out.append(RssiSample(
-                    t_s=self.clock_fit.host_time(r.dev_us * 1e-6), rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
+                    t_s=t - (now_s - self.clock_fit.host_time(r.dev_us * 1e-6)), rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
                     noise_dbm=r.noise_dbm, channel_mhz=_channel_mhz(r.channel), tx_mac=r.src_mac, seq=r.seq,
                     t_dev_us=r.dev_us, raw=raw.decode("ascii", "replace").rstrip("\n")))
         elif self.fmt == "multispin":

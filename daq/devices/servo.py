@@ -252,21 +252,20 @@ class ServoController:
         self.on_reset: Callable[[ResetEvent], None] | None = None
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.robust_parsing = True
-        self._cond = threading.Condition()
+        self._cond = self.clock.condition()
         self._acks: list[tuple[float, Any]] = []
         self._sor_seq = 0  # SERVO_OUTPUT_RAW messages seen
         self._last_time_usec: int | None = None
         self._time_wraps = 0
         self._was_enabled = False
         self._resend = False
-        self._heartbeating = threading.Event()
-        self._stop = threading.Event()
+        self._heartbeating = self.clock.event()
+        self._stop = self.clock.event()
         self._reader: threading.Thread | None = None
         self._beater: threading.Thread | None = None
         self._write_lock = threading.Lock()
         self._reader_error: BaseException | None = None
         self._connected = False
-        self._last_heartbeat_real = 0.0
 
     @classmethod
     def open(cls, url: str, **kwargs: Any) -> ServoController:
@@ -351,8 +350,8 @@ class ServoController:
     def _start_threads(self) -> None:
         self._connected = True
         self._heartbeating.set()
-        self._reader = threading.Thread(target=self._read_loop, name="servo-reader", daemon=True)
-        self._beater = threading.Thread(target=self._beat_loop, name="servo-heartbeat", daemon=True)
+        self._reader = self.clock.thread(self._read_loop, name="servo-reader")
+        self._beater = self.clock.thread(self._beat_loop, name="servo-heartbeat")
         self._reader.start()
         self._beater.start()
 
@@ -443,7 +442,6 @@ class ServoController:
         st.rx_overflows = (msg.custom_mode >> 16) & 0xFF
         st.heartbeats += 1
         st.last_heartbeat_s = self.clock.now()
-        self._last_heartbeat_real = time.monotonic()
         if self._was_enabled and not st.output_enabled:
             self._note_reset(f"node reports STANDBY (output off) after ACTIVE; reset cause "
                              f"MCUSR=0x{st.reset_cause:02x}")
@@ -482,9 +480,9 @@ class ServoController:
         if self._reader_error is not None:
             raise LinkLost(f"{self.transport.url}: link failed: {self._reader_error}")
         last = self.status.last_heartbeat_s
-        real_silence_s = time.monotonic() - self._last_heartbeat_real
-        if last is None or (self.clock.now() - last > self.link_timeout_s
-                            and real_silence_s > min(self.link_timeout_s, 1.0)):
+        limit_s = self.clock.timeout_s(self.link_timeout_s,
+                                       min_real_s=min(self.link_timeout_s, 1.0))
+        if last is None or self.clock.now() - last > limit_s:
             raise LinkLost(
                 f"{self.transport.url}: no HEARTBEAT from the servo node for more than "
                 f"{self.link_timeout_s:g} s: check cable and power")
@@ -504,16 +502,13 @@ class ServoController:
         `timeout_s` is clock time; with a sped-up clock, `min_real_s` keeps a floor of real
         seconds, since bytes on a pipe take real time whatever the clock says.
         """
-        deadline = self.clock.now() + timeout_s
-        real_deadline = time.monotonic() + min_real_s
+        deadline = self.clock.now() + self.clock.timeout_s(timeout_s, min_real_s=min_real_s)
         with self._cond:
             while not predicate():
                 remaining = deadline - self.clock.now()
-                real_remaining = real_deadline - time.monotonic()
-                if (remaining <= 0 and real_remaining <= 0) or self._reader_error is not None:
+                if remaining <= 0 or self._reader_error is not None:
                     return predicate()
-                wait_real = max(remaining / self.clock.time_scale, real_remaining)
-                self._cond.wait(min(max(wait_real, 0.001), 0.05))
+                self._cond.wait(self.clock.poll_s(remaining, max_real_s=0.05))
         return True
 
     def set_pulse_us(self, pulse_us: float, *, wait: bool = True) -> int:

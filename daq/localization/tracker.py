@@ -7,7 +7,6 @@ if the controller sends them, still feed the encoder-only pose.
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 from daq.clock import Clock
@@ -28,7 +27,7 @@ MIN_REAL_TIMEOUT_S = 2.0
 
 def scaled_timeout_s(clock: Clock, timeout_s: float) -> float:
     """`timeout_s` clock seconds, but never less than MIN_REAL_TIMEOUT_S of real time."""
-    return max(timeout_s, MIN_REAL_TIMEOUT_S * clock.time_scale)
+    return clock.timeout_s(timeout_s, min_real_s=MIN_REAL_TIMEOUT_S)
 
 
 GYRO_PACKET_FULL = 80
@@ -60,7 +59,7 @@ class RobotTracker:
         cycle_ms = getattr(cfg, "sip_cycle_ms", 0) or 100
         self.filter = FusionFilter(calibration, config, self.mode, cycle_s=cycle_ms / 1000.0)
         self.update_timeout_s = update_timeout_s
-        self._cond = threading.Condition()
+        self._cond = self.clock.condition()
         self._seq = 0
         self._unsubscribe = [
             robot.subscribe(EncoderPacket, self._on_encoder),
@@ -138,7 +137,7 @@ class RobotTracker:
                         f"no {what} from the robot on {getattr(self.robot.transport, 'url', '?')} "
                         f"within {timeout:.1f} s: is the link up and does the controller send them?"
                     )
-                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+                self._cond.wait(self.clock.poll_s(remaining, max_real_s=0.05))
             return self._seq
 
     def pose(self, source: str = "fused") -> Pose2D:

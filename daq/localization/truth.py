@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import re
-import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -71,7 +70,7 @@ class SimTruth:
         self.robot = robot
         self.clock = clock
         self.timeout_s = timeout_s
-        self._cond = threading.Condition()
+        self._cond = clock.condition()
         self._seq = 0
         self._last: SimStatPacket | None = None
         self._th_unwrapped = 0.0
@@ -99,7 +98,7 @@ class SimTruth:
 
     def _fresh(self, n: int = 2) -> tuple[SimStatPacket, float]:
         """Wait for `n` SIMSTAT packets newer than now; returns the last and the unwrapped heading."""
-        deadline = self.clock.now() + max(self.timeout_s, 2.0 * self.clock.time_scale)
+        deadline = self.clock.now() + self.clock.timeout_s(self.timeout_s, min_real_s=2.0)
         with self._cond:
             target = self._seq + n
             while self._seq < target:
@@ -109,7 +108,7 @@ class SimTruth:
                         "no SIMSTAT packets from the robot: --truth sim needs a simulator "
                         "(daq sim pioneer, MobileSim or AMRISim) that answers SIM_STAT #237"
                     )
-                self._cond.wait(min(remaining / self.clock.time_scale, 0.05))
+                self._cond.wait(self.clock.poll_s(remaining, max_real_s=0.05))
             assert self._last is not None
             return self._last, self._th_unwrapped
 

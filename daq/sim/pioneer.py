@@ -573,7 +573,11 @@ class PioneerModel:
     def next_due_s(self) -> float | None:
         """Model time of the next periodic frame (None when no session is open)."""
         if self._conn == "open":
-            return self._next_sip_s
+            # frames go out on the physics grid: the first step at or after the SIP time
+            if self._t is None:
+                return self._next_sip_s
+            k = max(0, math.ceil((self._next_sip_s - self._t - 1e-9) / self.dt))
+            return max(self._t + k * self.dt, self._next_sip_s - 1e-9)
         if self._conn in ("sync", "synced"):
             return self._hs_start_s + HANDSHAKE_LIMIT_S
         return None
@@ -924,9 +928,9 @@ class PioneerWire:
     """Adapts a PioneerModel to the byte-model server: P2OS framing in, frames out, with
     optional link faults."""
 
-    def __init__(self, model: PioneerModel, *, time_scale: float = 1.0) -> None:
+    def __init__(self, model: PioneerModel, *, clock: Clock | None = None) -> None:
         self.model = model
-        self.time_scale = time_scale
+        self.clock: Clock = clock if clock is not None else RealClock()
         self.decoder = CommandDecoder()
         self.faults = LinkFaults()
         self._held: list[bytes] = []
@@ -955,8 +959,8 @@ class PioneerWire:
     def on_bytes(self, data: bytes, now_s: float) -> list[bytes]:
         out: list[bytes] = []
         if not self.faults.deaf:
-            # Link timing (inter-byte timeout, command spacing) is in real seconds.
-            real_s = now_s / self.time_scale
+            # Link timing (inter-byte timeout, command spacing) is on the link's time base.
+            real_s = self.clock.real_s(now_s)
             for cmd in self.decoder.feed(data, real_s):
                 gap = self.faults.min_command_gap_s
                 last, self._last_cmd_real_s = self._last_cmd_real_s, real_s
@@ -1014,7 +1018,7 @@ class PioneerSimServer:
     def __init__(self, model: PioneerModel, *, clock: Clock | None = None) -> None:
         self.model = model
         self.clock: Clock = clock if clock is not None else RealClock()
-        self.wire = PioneerWire(model, time_scale=self.clock.time_scale)
+        self.wire = PioneerWire(model, clock=self.clock)
         self._server = ByteModelServer(self.wire, clock=self.clock, name="pioneer-sim")
 
     @property
@@ -1056,6 +1060,10 @@ class PioneerSimServer:
         """Serve on a new pseudo-terminal in a background thread; returns the slave path."""
         return self._server.serve_pty()
 
+    def serve_inproc(self, name: str | None = None) -> str:
+        """Serve `inproc://NAME` in this process, on the server's clock; returns the URL."""
+        return self._server.serve_inproc(name)
+
     def url(self) -> str:
         """The transport URL of the running server (socket://host:port or the pty path)."""
         if self._server.address is not None:
@@ -1063,6 +1071,8 @@ class PioneerSimServer:
             return f"socket://{host}:{port}"
         if self._server.pty_path is not None:
             return self._server.pty_path
+        if self._server.inproc_url is not None:
+            return self._server.inproc_url
         raise RuntimeError("the simulator is not serving yet: call serve_tcp() or serve_pty()")
 
     def wait(self, timeout_s: float | None = None) -> bool:

@@ -53,7 +53,7 @@ class SimRssiSensor:
         self.channel = channel
         self.noise_dbm = noise_dbm
         self._stream = world.stream(tx_id=tx_id)
-        self._stop = threading.Event()
+        self._stop = self.clock.event()
         self._thread: threading.Thread | None = None
         self.seq = 0
         self.sent = 0
@@ -76,7 +76,7 @@ class SimRssiSensor:
         return line
 
     def start(self) -> "SimRssiSensor":
-        self._thread = threading.Thread(target=self._run, name="sim-rssi-sensor", daemon=True)
+        self._thread = self.clock.thread(self._run, name="sim-rssi-sensor")
         self._thread.start()
         return self
 
@@ -90,7 +90,7 @@ class SimRssiSensor:
                 self.error = str(exc)
                 return
             next_t += period
-            self.clock.sleep(max(0.0, next_t - self.clock.now()))
+            self._stop.wait(max(0.0, next_t - self.clock.now()))
 
     def stop(self) -> None:
         self._stop.set()

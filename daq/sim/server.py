@@ -1,4 +1,6 @@
-"""Serve a byte-oriented device model on a TCP port or a pseudo-terminal, in a background thread.
+"""Serve a byte-oriented device model on a TCP port, a pseudo-terminal or an in-process endpoint
+(`inproc://`, on the server's clock: virtual time when the world is simulated in one process),
+in a background thread.
 
 A model sees bytes in and returns bytes out; the server owns the socket/pty, the timing loop and
 client turnover. TCP accepts one client at a time and a new one after the previous leaves; a pty
@@ -16,9 +18,10 @@ import threading
 import time
 import tty
 from types import TracebackType
-from typing import Protocol, Self
+from typing import Any, Protocol, Self
 
 from daq.clock import Clock, RealClock
+from daq.transport.base import TransportError
 
 __all__ = ["ByteModel", "ByteModelServer", "ServerError"]
 
@@ -83,14 +86,16 @@ class ByteModelServer:
         self.pty_path: str | None = None
         self.clients_served = 0
         self.error: BaseException | None = None
-        self._stop = threading.Event()
-        self._done = threading.Event()
+        self._stop = self.clock.event()
+        self._done = self.clock.event()
         self._thread: threading.Thread | None = None
         self._listen: socket.socket | None = None
         self._client: socket.socket | None = None
         self._master: int | None = None
         self._pty_listener = False
         self._tx = bytearray()
+        self._listener: Any = None
+        self.inproc_url: str | None = None
         self.bytes_dropped = 0  # output lost because the client did not read (overrun)
 
     # ------------------------------------------------------------------ public
@@ -125,9 +130,25 @@ class ByteModelServer:
         self._start(self._run_pty)
         return self.pty_path
 
+    def serve_inproc(self, name: str | None = None) -> str:
+        """Serve `inproc://NAME` (None: a new unique name) on this server's clock; returns the URL.
+
+        Like TCP: one client at a time, each connection a fresh link."""
+        from daq.transport.inproc import listen
+
+        self._check_unused()
+        self._listener = listen(name, self.clock)
+        self.inproc_url = self._listener.url
+        self._start(self._run_inproc)
+        return self.inproc_url
+
     def stop(self, timeout_s: float = 5.0) -> None:
         """Stop serving and release the socket/pty (idempotent)."""
         self._stop.set()
+        listener = self._listener
+        if listener is not None:
+            with listener.cond:
+                listener.cond.notify_all()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
         self._close_all()
@@ -158,9 +179,7 @@ class ByteModelServer:
             raise ServerError(f"{self.name}: this server is already serving; create another")
 
     def _start(self, target: object) -> None:
-        self._thread = threading.Thread(
-            target=self._guard, args=(target,), name=f"{self.name}-server", daemon=True
-        )
+        self._thread = self.clock.thread(self._guard, args=(target,), name=f"{self.name}-server")
         self._thread.start()
 
     def _guard(self, target: object) -> None:
@@ -180,6 +199,8 @@ class ByteModelServer:
                 except OSError:
                     pass
         self._client = self._listen = None
+        if self._listener is not None:
+            self._listener.close()
         if self._master is not None:
             try:
                 os.close(self._master)
@@ -190,14 +211,18 @@ class ByteModelServer:
     def _now(self) -> float:
         return self.clock.now()
 
-    def _wait_s(self) -> float:
-        """Real seconds until the model's next due time (bounded)."""
+    def _until_due_s(self) -> float | None:
+        """Clock seconds until the model's next due time (>= 0), or None."""
         with self.lock:
             due = self.model.next_due_s()
-        if due is None:
+        return None if due is None else max(due - self._now(), 0.0)
+
+    def _wait_s(self) -> float:
+        """Real seconds until the model's next due time, bounded for select() (real links)."""
+        until = self._until_due_s()
+        if until is None:
             return _IDLE_POLL_S
-        real = (due - self._now()) / self.clock.time_scale
-        return min(max(real, 0.0), _MAX_WAIT_S)
+        return min(self.clock.real_s(until), _MAX_WAIT_S)
 
     def _exit_requested(self) -> bool:
         return self._stop.is_set() or self.model.exit_code is not None
@@ -286,6 +311,68 @@ class ByteModelServer:
         self._tx.clear()
         with self.lock:
             self.model.on_disconnect(self._now(), persistent_link=False)
+
+    # in-process --------------------------------------------------------
+
+    def _run_inproc(self) -> None:
+        listener = self._listener
+        assert listener is not None
+        client: Any = None
+
+        def woken() -> bool:
+            return (self._stop.is_set() or listener.has_pending()
+                    or (client is not None and client.readable()))
+
+        while not self._exit_requested():
+            with listener.cond:
+                if not woken():
+                    listener.cond.wait_for(woken, self._until_due_s())
+            if self._stop.is_set():
+                break
+            newcomer = listener.accept()
+            if newcomer is not None:
+                if client is not None:  # one link at a time: the new one replaces the old
+                    client.close()
+                    with self.lock:
+                        self.model.on_disconnect(self._now(), persistent_link=False)
+                client = newcomer
+                self.clients_served += 1
+                with self.lock:
+                    out = self.model.on_connect(self._now(), persistent_link=False)
+                client = self._send_inproc(client, out)
+            if client is not None and client.readable():
+                try:
+                    data = client.read(4096, timeout_s=0.0)
+                except TransportError:
+                    data = b""
+                if not data:
+                    client = self._drop_inproc(client)
+                else:
+                    with self.lock:
+                        out = self.model.on_bytes(data, self._now())
+                    client = self._send_inproc(client, out)
+            with self.lock:
+                out = self.model.poll(self._now())
+            client = self._send_inproc(client, out)
+            if client is not None and self.model.drop_client:
+                client = self._drop_inproc(client)
+        if client is not None:
+            client.close()
+
+    def _send_inproc(self, client: Any, frames: list[bytes]) -> Any:
+        if client is None or not frames:
+            return client
+        try:
+            client.write(b"".join(frames))
+        except TransportError:
+            return self._drop_inproc(client)
+        return client
+
+    def _drop_inproc(self, client: Any) -> None:
+        client.close()
+        with self.lock:
+            self.model.on_disconnect(self._now(), persistent_link=False)
+        return None
 
     # pty ---------------------------------------------------------------
 

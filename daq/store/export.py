@@ -61,7 +61,33 @@ def run_chain(run: str | Path) -> list[Journal]:
     return ordered
 
 
-def _rows(journal: Journal, t0_s: float, include_partial: bool) -> list[dict[str, Any]]:
+def _time_base(journal: Journal, t0_s: float, offset_s: float) -> tuple[float, float | None]:
+    """(offset, clock origin) placing this run's clock readings on the chain's time axis.
+
+    A run on a virtual clock follows the previous one directly (its pause is not simulated);
+    one on a real clock sits where its start's wall time puts it. Journals without clock
+    readings use their events' wall times (clock origin None)."""
+    start = journal.start
+    clock0 = start.get("clock_s")
+    if not isinstance(clock0, (int, float)):
+        return 0.0, None
+    if start.get("clock") == "virtual":
+        return offset_s, float(clock0)
+    return float(start["time"]) - t0_s, float(clock0)
+
+
+def _run_span_s(journal: Journal, clock0: float) -> float:
+    """Clock seconds from the run's start to its last reading."""
+    last = clock0
+    for doc in journal.documents:
+        value = doc.get("clock_s")
+        if isinstance(value, (int, float)):
+            last = max(last, float(value))
+    return last - clock0
+
+
+def _rows(journal: Journal, t0_s: float, include_partial: bool,
+          base: tuple[float, float | None] = (0.0, None)) -> list[dict[str, Any]]:
     # step id -> the attempt that completed it (None: any attempt counts)
     done = {d["step_id"]: d.get("attempt") for d in journal.of_type("step_done")}
     rows = []
@@ -73,8 +99,12 @@ def _rows(journal: Journal, t0_s: float, include_partial: bool) -> list[dict[str
             if done[step_id] is not None and event.get("attempt", 0) != done[step_id]:
                 continue  # an interrupted attempt, redone later in this run
         row = dict(event["data"])
-        stamp = event["timestamps"].get("rssi_dbm", event["time"])
-        row["t_s"] = float(stamp) - t0_s
+        offset_s, clock0 = base
+        if clock0 is not None and isinstance(event.get("clock_s"), (int, float)):
+            row["t_s"] = offset_s + float(event["clock_s"]) - clock0
+        else:
+            stamp = event["timestamps"].get("rssi_dbm", event["time"])
+            row["t_s"] = float(stamp) - t0_s
         row["step_id"] = step_id
         row["run_uid"] = journal.uid
         rows.append(row)
@@ -89,8 +119,12 @@ def journal_table(run: str | Path, *, include_partial: bool = False) -> pd.DataF
     chain = run_chain(run)
     t0_s = float(chain[0].start["time"])
     rows: list[dict[str, Any]] = []
+    offset_s = 0.0
     for journal in chain:
-        rows.extend(_rows(journal, t0_s, include_partial))
+        base = _time_base(journal, t0_s, offset_s)
+        rows.extend(_rows(journal, t0_s, include_partial, base))
+        if base[1] is not None:
+            offset_s = base[0] + _run_span_s(journal, base[1])
     if not rows:
         return pd.DataFrame({c: np.array([], dtype=float) for c in REQUIRED_COLUMNS})
     df = pd.DataFrame(rows)

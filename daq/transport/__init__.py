@@ -6,6 +6,7 @@
   (default 9600 baud, the Pioneer's power-on rate)
 - `socket://host:port`: a TCP client (MobileSim/AMRISim and our simulator use port 8101)
 - `loop://`: an in-process loop that echoes writes back
+- `inproc://NAME`: a device simulated in this process (`daq.transport.inproc`), on its clock
 - `replay:FILE[?speed=1&strict=0]`: the R2C side of a wire log, played back
 - pty pairs for tests and simulators: `daq.transport.pty.open_pty_pair()`
 
@@ -38,7 +39,7 @@ __all__ = [
 ]
 
 _URL_HELP = ("expected a device path (/dev/ttyUSB0?baud=9600), serial:PATH, socket://host:port, "
-             "loop:// or replay:FILE")
+             "loop://, inproc://NAME or replay:FILE")
 
 
 def _split_query(rest: str, url: str, allowed: set[str]) -> tuple[str, dict[str, str]]:
@@ -61,6 +62,11 @@ def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
         return "socket", target, options
     if text.startswith("loop://"):
         return "loop", "", {}
+    if text.startswith("inproc://"):
+        target = text[len("inproc://"):]
+        if not target:
+            raise TransportError(f"{url}: expected inproc://NAME")
+        return "inproc", target, {}
     if text.startswith("replay:"):
         target, options = _split_query(text[len("replay:"):], url, {"speed", "strict"})
         if not target:
@@ -88,6 +94,10 @@ def open_transport(url: str, *, record: str | Path | None = None) -> Transport:
         transport = SocketTransport(host.strip("[]"), int(port_text), url=url)
     elif kind == "loop":
         transport = LoopTransport(url)
+    elif kind == "inproc":
+        from daq.transport.inproc import connect
+
+        transport = connect(target)
     elif kind == "replay":
         from daq.transport.replay import ReplayTransport
 

@@ -26,7 +26,7 @@ from daq.campaign.launch import run_campaign
 from daq.campaign.plans import RobotTarget, Step, expand
 from daq.campaign.runner import RunEngine
 from daq.campaign.spec import parse_campaign
-from daq.clock import RealClock
+from daq.clock import VirtualClock
 from daq.mapping.adaptive import admissible, score_adhoc, score_variance
 from daq.mapping.grid import Grid
 from daq.store.export import journal_table, run_chain
@@ -53,7 +53,6 @@ plan:
   speed_m_s: 0.7
 """
 
-SCALE = 20.0
 GRID = Grid(24, 24, 0.25, (1.0, 1.0))
 
 
@@ -62,7 +61,7 @@ def base_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("adaptive")
     campaign = tmp / "room.yaml"
     campaign.write_text(ROOM)
-    result = run_campaign(campaign, tmp / "runs", sim=True, time_scale=SCALE, progress=False,
+    result = run_campaign(campaign, tmp / "runs", sim=True, progress=False,
                           handle_signals=False)
     assert result.exit_status == "success", result.reason
     return result.run_dir
@@ -115,7 +114,7 @@ def test_a_pair_with_every_packet_lost_counts_as_measured() -> None:
 
 def test_extend_adhoc_online(base_run: Path) -> None:
     before = journal_table(base_run)
-    result = extend_run(base_run, 2, rule="adhoc", grid=GRID, time_scale=SCALE, progress=False,
+    result = extend_run(base_run, 2, rule="adhoc", grid=GRID, progress=False,
                         handle_signals=False)
     assert result.exit_status == "success", [r.reason for r in result.runs]
     assert len(result.runs) == 1  # batch 1: one online run, re-estimated after each step_done
@@ -160,7 +159,7 @@ def test_extend_variance_cli_batch(base_run: Path, tmp_path: Path) -> None:
     out = CliRunner().invoke(campaign, [
         "extend", str(runs / base_run.name), "--pairs", "2", "--rule", "variance",
         "--batch", "2", "--grid", "24", "24", "--cell-m", "0.25", "--origin", "1", "1",
-        "--time-scale", str(SCALE), "--no-progress"])
+        "--no-progress"])
     assert out.exit_code == 0, out.output
     report = json.loads(out.output.strip().splitlines()[-1])
     assert report["exit_status"] == "success"
@@ -196,7 +195,7 @@ plan: {kind: sweep, structure_m: [4.5, 4.5, 5.5, 5.5], angles_deg: [0], step_m: 
 
 def _online_engine(tmp_path: Path, kinematic_robot: Any, source: Any) -> RunEngine:
     spec = parse_campaign(SWEEP, source="unit.yaml")
-    clock = RealClock(time_scale=20.0)
+    clock = VirtualClock()
     tx = kinematic_robot("tx1", clock, spec.tx_robot.start_xy_m)  # type: ignore[union-attr]
     rx = kinematic_robot("rx1", clock, spec.rx_robot.start_xy_m, tx_xy=lambda: (tx.x, tx.y))
     first = expand(spec)[:1]

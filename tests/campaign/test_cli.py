@@ -14,7 +14,7 @@ from click.testing import CliRunner
 from daq.campaign.runner import RunEngine
 from daq.campaign.spec import load_campaign
 from daq.cli import main
-from daq.clock import RealClock
+from daq.clock import VirtualClock
 from daq.store.table import read_measurement_table
 
 CAMPAIGNS = Path(__file__).resolve().parents[2] / "campaigns"
@@ -52,7 +52,7 @@ def test_plan_error_is_one_clear_line(tmp_path: Path) -> None:
 
 def test_runs_list_show_export(tmp_path: Path, kinematic_robot: Any) -> None:
     spec = load_campaign(CAMPAIGNS / "demo.yaml")
-    clock = RealClock(time_scale=40.0)
+    clock = VirtualClock()
     tx = spec.transmitter.position_m  # type: ignore[union-attr]
     robot = kinematic_robot("rx1", clock, spec.rx_robot.start_xy_m, tx_xy=lambda: tx)
     result = RunEngine(spec, {"rx1": robot}, runs_root=tmp_path, clock=clock,

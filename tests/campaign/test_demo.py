@@ -28,7 +28,7 @@ plan:
 def test_demo_campaign_stage_writes_table_analysis_report(tmp_path: Path) -> None:
     campaign = tmp_path / "small.yaml"
     campaign.write_text(SMALL)
-    info = run_campaign_stage(campaign, tmp_path, time_scale=20.0, seed=None, progress=False)
+    info = run_campaign_stage(campaign, tmp_path, seed=None, progress=False)
     table = read_measurement_table(tmp_path / "table.parquet")
     assert len(table) == info["rssi_samples"] > 200
     assert len(read_measurement_table(tmp_path / "table.csv")) == len(table)

@@ -3,7 +3,6 @@ disk full, devices that do not answer."""
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +12,7 @@ from daq.campaign.plans import expand
 from daq.campaign.robot import DeviceNotResponding
 from daq.campaign.runner import RunEngine
 from daq.campaign.spec import parse_campaign
-from daq.clock import RealClock
+from daq.clock import VirtualClock
 from daq.store.export import journal_table
 from daq.store.journal import JournalWriter, read_journal
 
@@ -46,7 +45,7 @@ plan: {kind: sweep, structure_m: [4.5, 4.5, 5.5, 5.5], angles_deg: [0, 90], step
 
 def engine(tmp_path: Path, kinematic_robot: Any, text: str = SURVEY, **kwargs: Any) -> tuple[RunEngine, dict[str, Any]]:
     spec = parse_campaign(text, source="unit.yaml")
-    clock = RealClock(time_scale=20.0)
+    clock = VirtualClock()
     robots: dict[str, Any] = {}
     if spec.tx_robot is None:
         robots["rx1"] = kinematic_robot("rx1", clock, spec.rx_robot.start_xy_m, tx_xy=lambda: (1.0, 1.0))
@@ -103,12 +102,12 @@ def test_low_battery_suspends_and_resumes(tmp_path: Path, kinematic_robot: Any) 
 
     def drain_then_charge() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         rx.battery_v = 10.5
-        threading.Event().wait(0.05)
+        run.clock.sleep(0.05)
         rx.battery_v = 12.0
 
-    threading.Thread(target=drain_then_charge, daemon=True).start()
+    run.clock.thread(drain_then_charge, name="drain_then_charge").start()
     result = run.run()
     assert result.exit_status == "success", result.reason
     journal = read_journal(result.run_dir)
@@ -127,10 +126,10 @@ def test_lost_link_that_never_returns_aborts_cleanly(tmp_path: Path, kinematic_r
 
     def cut() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         rx.link_ok = False
 
-    threading.Thread(target=cut, daemon=True).start()
+    run.clock.thread(cut, name="cut").start()
     result = run.run()
     assert result.exit_status == "fail"
     assert "link lost" in result.reason and "not cleared within 4 s" in result.reason
@@ -146,10 +145,10 @@ def test_lost_link_that_returns(tmp_path: Path, kinematic_robot: Any) -> None:
 
     def cut() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         rx.link_ok = False
 
-    threading.Thread(target=cut, daemon=True).start()
+    run.clock.thread(cut, name="cut").start()
     result = run.run()
     assert result.exit_status == "success", result.reason
     assert len(read_journal(result.run_dir).done_step_ids()) == 3
@@ -161,17 +160,17 @@ def test_pause_then_resume_run(tmp_path: Path, kinematic_robot: Any) -> None:
 
     def press_ctrl_c() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         run._on_sigint(2, None)  # what SIGINT calls
 
-    threading.Thread(target=press_ctrl_c, daemon=True).start()
+    run.clock.thread(press_ctrl_c, name="press_ctrl_c").start()
     result = run.run()
     assert result.exit_status == "abort" and "daq campaign resume" in result.reason
     first = read_journal(result.run_dir)
     assert first.done_step_ids() == ["a/leg00"]  # the step in progress finished first
     # resume: a new run skipping what is done
     spec = parse_campaign(SURVEY, source="unit.yaml")
-    clock = RealClock(time_scale=20.0)
+    clock = VirtualClock()
     robot = kinematic_robot("rx1", clock, (rx.x, rx.y), tx_xy=lambda: (1.0, 1.0))
     second = RunEngine(spec, {"rx1": robot}, runs_root=tmp_path, clock=clock, handle_signals=False,
                        resumes=[first.uid], skip_step_ids=first.done_step_ids()).run()
@@ -187,11 +186,11 @@ def test_second_ctrl_c_aborts_mid_step(tmp_path: Path, kinematic_robot: Any) -> 
 
     def press_twice() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         run._on_sigint(2, None)
         run._on_sigint(2, None)
 
-    threading.Thread(target=press_twice, daemon=True).start()
+    run.clock.thread(press_twice, name="press_twice").start()
     result = run.run()
     assert result.exit_status == "abort" and "second Ctrl-C" in result.reason
     journal = read_journal(result.run_dir)
@@ -242,10 +241,10 @@ def test_pause_resumes_when_the_operator_says_so(tmp_path: Path, kinematic_robot
 
     def press_ctrl_c() -> None:
         while not rx.moving:
-            threading.Event().wait(0.005)
+            run.clock.sleep(0.005)
         run._on_sigint(2, None)
 
-    threading.Thread(target=press_ctrl_c, daemon=True).start()
+    run.clock.thread(press_ctrl_c, name="press_ctrl_c").start()
     result = run.run()
     assert asked == [1] and result.exit_status == "success" and result.steps_done == 3
 

@@ -1,8 +1,10 @@
-"""End to end on the simulators: the real drivers over TCP/pty to a separate world process.
+"""End to end on the simulators: the real drivers over inproc:// pipes, on virtual time.
 
 A small survey and a small sweep run to completion; kill -9 mid-run then resume gives every
-step exactly once; Ctrl-C pauses at a checkpoint and the run resumes; a device that does not
-answer stops the run before anything moves; devices lost mid-run end it with a stop document.
+step exactly once; Ctrl-C to the process group pauses at a checkpoint and the run resumes; a
+device that does not answer stops the run before anything moves; devices lost mid-run end it
+with a stop document. Nothing here depends on how fast the machine is: interruptions happen at
+fixed points of the run (after so many samples of a step), not after so much wall time.
 """
 
 from __future__ import annotations
@@ -12,8 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +22,9 @@ import pytest
 from daq.campaign.launch import _robots, resume_campaign, run_campaign
 from daq.campaign.robot import DeviceNotResponding
 from daq.campaign.runner import RunEngine
-from daq.campaign.simulate import WorldProcess
+from daq.campaign.simulate import SimulatedWorld
 from daq.campaign.spec import parse_campaign
-from daq.clock import RealClock
+from daq.clock import VirtualClock
 from daq.store.export import journal_table, run_chain
 from daq.store.journal import read_journal
 
@@ -64,7 +64,26 @@ sim: {seed: 6, channel: {beta_dbm: -40, eta: 2.0, shadowing: {sigma_db: 0.0}, fa
 plan: {kind: sweep, structure_m: [3.5, 3.5, 4.5, 4.5], angles_deg: [0, 90], step_m: 0.5, standoff_m: 1.0, speed_m_s: 0.5}
 """
 
-SCALE = 15.0  # fast, yet with slack for a loaded machine
+# Runs the CLI in a child process that interrupts itself at a fixed point: once `AFTER` samples
+# of step `STEP` are journaled, it does `ACTION` (SIGKILL itself, or SIGINT its process group).
+CHILD = """
+import os, signal, sys
+from daq.campaign import runner
+original = runner.RunEngine._record
+seen = {"n": 0, "fired": False}
+def record(self, samples, step, attempt, **kw):
+    n = original(self, samples, step, attempt, **kw)
+    if step.step_id == STEP and not seen["fired"]:
+        seen["n"] += n
+        if seen["n"] >= AFTER:
+            seen["fired"] = True
+            ACTION
+    return n
+runner.RunEngine._record = record
+from daq.cli import main
+sys.argv = ["daq", *sys.argv[1:]]
+main()
+"""
 
 
 def write(tmp_path: Path, name: str, text: str) -> Path:
@@ -75,7 +94,7 @@ def write(tmp_path: Path, name: str, text: str) -> Path:
 
 def test_survey_on_simulators(tmp_path: Path) -> None:
     campaign = write(tmp_path, "survey.yaml", SURVEY)
-    result = run_campaign(campaign, tmp_path / "runs", sim=True, time_scale=SCALE,
+    result = run_campaign(campaign, tmp_path / "runs", sim=True,
                           progress=False, handle_signals=False)
     assert result.exit_status == "success", result.reason
     journal = read_journal(result.run_dir)
@@ -97,7 +116,7 @@ def test_survey_on_simulators(tmp_path: Path) -> None:
 
 def test_sweep_on_simulators_keeps_antennas_facing(tmp_path: Path) -> None:
     campaign = write(tmp_path, "sweep.yaml", SWEEP)
-    result = run_campaign(campaign, tmp_path / "runs", sim=True, time_scale=SCALE,
+    result = run_campaign(campaign, tmp_path / "runs", sim=True,
                           progress=False, handle_signals=False)
     assert result.exit_status == "success", result.reason
     journal = read_journal(result.run_dir)
@@ -113,14 +132,10 @@ def test_sweep_on_simulators_keeps_antennas_facing(tmp_path: Path) -> None:
     assert at0["rssi_dbm"].median() > -55
 
 
-def _wait_for_done_steps(run_root: Path, n: int, timeout_s: float) -> Path:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for journal_file in run_root.glob("*/journal.jsonl"):
-            if journal_file.read_bytes().count(b'"type":"step_done"') >= n:
-                return journal_file.parent
-        time.sleep(0.05)
-    raise AssertionError(f"no run reached {n} done steps in {timeout_s} s")
+def _interrupting_cli(step: str, after: int, action: str, *args: str) -> subprocess.Popen[bytes]:
+    code = CHILD.replace("STEP", repr(step)).replace("AFTER", str(after)).replace("ACTION", action)
+    return subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
 
 
 def _cli(*args: str) -> subprocess.Popen[bytes]:
@@ -131,21 +146,19 @@ def _cli(*args: str) -> subprocess.Popen[bytes]:
 def test_kill_9_then_resume_gives_every_step_once(tmp_path: Path) -> None:
     campaign = write(tmp_path, "survey.yaml", SURVEY)
     runs = tmp_path / "runs"
-    proc = _cli("campaign", "run", str(campaign), "--sim", "--time-scale", str(SCALE),
-                "--out", str(runs), "--no-progress")
-    try:
-        run_dir = _wait_for_done_steps(runs, 1, 60.0)
-        time.sleep(0.2)  # into the next step
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate()
+    # killed with 10 samples of the second step journaled
+    proc = _interrupting_cli("b/leg00", 10, "os.kill(os.getpid(), signal.SIGKILL)",
+                             "campaign", "run", str(campaign), "--sim", "--out", str(runs),
+                             "--no-progress")
+    proc.communicate(timeout=300)
+    assert proc.returncode == -signal.SIGKILL
+    (run_dir,) = [p.parent for p in runs.glob("*/journal.jsonl")]
     first = read_journal(run_dir)  # readable after kill -9 (a torn last line is dropped)
     assert not first.complete
     done_first = first.done_step_ids()
-    assert 1 <= len(done_first) < 4
+    assert done_first == ["a/leg00"]
+    partial = [e for e in first.events("rssi") if e["step_id"] == "b/leg00"]
+    assert len(partial) >= 10  # the interrupted step's samples are in the journal...
     result = resume_campaign(run_dir, progress=False, handle_signals=False)
     assert result.exit_status == "success", result.reason
     assert result.steps_skipped == len(done_first)
@@ -156,29 +169,29 @@ def test_kill_9_then_resume_gives_every_step_once(tmp_path: Path) -> None:
     df = journal_table(result.run_dir)
     assert sorted(df["step_id"].unique()) == sorted(union)
     assert set(df["run_uid"]) == {first.uid, result.uid}
+    # ...but not in the table: step b comes from the resumed run only
+    assert set(df[df["step_id"] == "b/leg00"]["run_uid"]) == {result.uid}
+    assert df["t_s"].is_monotonic_increasing
 
 
 def test_ctrl_c_pauses_at_checkpoint_then_resume(tmp_path: Path) -> None:
     campaign = write(tmp_path, "survey.yaml", SURVEY)
     runs = tmp_path / "runs"
-    proc = _cli("campaign", "run", str(campaign), "--sim", "--time-scale", str(SCALE),
-                "--out", str(runs), "--no-progress")
-    try:
-        _wait_for_done_steps(runs, 1, 60.0)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 1, err.decode()
+    # Ctrl-C from a terminal: SIGINT to the whole foreground process group, mid-step b
+    proc = _interrupting_cli("b/leg00", 10, "os.killpg(os.getpgid(0), signal.SIGINT)",
+                             "campaign", "run", str(campaign), "--sim", "--out", str(runs),
+                             "--no-progress")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 3, err.decode()  # paused, resumable
     report = json.loads(out.decode().strip().splitlines()[-1])
     assert report["exit_status"] == "abort" and "daq campaign resume" in report["reason"]
+    assert report["paused"] is True
     journal = read_journal(report["run_dir"])
     assert journal.complete and journal.stop["exit_status"] == "abort"
-    assert 1 <= len(journal.done_step_ids()) < 4
+    # the step under way when Ctrl-C came finished; the run paused at the next checkpoint
+    assert journal.done_step_ids() == ["a/leg00", "b/leg00"]
     again = _cli("campaign", "resume", report["run_dir"], "--no-progress")
-    out, err = again.communicate(timeout=120)
+    out, err = again.communicate(timeout=300)
     assert again.returncode == 0, err.decode()
     resumed = json.loads(out.decode().strip().splitlines()[-1])
     assert resumed["exit_status"] == "success"
@@ -195,24 +208,23 @@ def test_device_not_answering_moves_nothing(tmp_path: Path) -> None:
 
 def test_devices_lost_mid_run_end_with_stop_document(tmp_path: Path) -> None:
     spec = parse_campaign(SURVEY, source="survey.yaml")
-    world = WorldProcess("survey.yaml", time_scale=SCALE, campaign_text=SURVEY)
-    urls = world.start()
+    clock = VirtualClock()
+    world = SimulatedWorld(spec, clock=clock)
+    urls = world.start(inproc=True)
     try:
-        clock = RealClock(SCALE)
         robots = _robots(spec, clock, urls, {})
         engine = RunEngine(spec, robots, runs_root=tmp_path, clock=clock, handle_signals=False)
 
         def pull_the_plug() -> None:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and engine.n_rssi < 20:
-                time.sleep(0.02)
-            assert world.proc is not None
-            world.proc.kill()
+            while engine.n_rssi < 20:
+                clock.sleep(0.02)
+            world.stop()  # every simulated device goes away at once
 
-        threading.Thread(target=pull_the_plug, daemon=True).start()
+        clock.thread(pull_the_plug, name="plug").start()
         result = engine.run()
     finally:
         world.stop()
+        clock.detach()
     assert result.exit_status == "fail"
     assert "not cleared within 3 s" in result.reason
     journal = read_journal(result.run_dir)
@@ -242,40 +254,38 @@ def test_real_servo_needs_a_calibration_table(tmp_path: Path) -> None:
 
 
 def test_stop_button_and_low_battery_on_the_simulator_suspend_and_resume(tmp_path: Path) -> None:
-    from daq.campaign.simulate import SimulatedWorld
-
     spec = parse_campaign(SURVEY.replace("max_suspend_s: 3.0", "max_suspend_s: 60.0"),
                           source="survey.yaml")
-    world = SimulatedWorld(spec, time_scale=SCALE)
-    urls = world.start()
+    clock = VirtualClock()
+    world = SimulatedWorld(spec, clock=clock)
+    urls = world.start(inproc=True)
     try:
-        clock = RealClock(SCALE)
         robots = _robots(spec, clock, urls, {})
         engine = RunEngine(spec, robots, runs_root=tmp_path, clock=clock, handle_signals=False)
         server = world.pioneers["rx1"]
 
         def operator() -> None:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and engine.n_rssi < 20:
-                time.sleep(0.02)
+            while engine.n_rssi < 20:
+                clock.sleep(0.02)
             with server.lock:
                 server.model.stop_button = True  # someone presses the robot's STOP button
-            time.sleep(0.3)
+            clock.sleep(0.3)
             with server.lock:
                 server.model.stop_button = False
             journal_file = engine.run_dir / "journal.jsonl"
-            while time.monotonic() < deadline and b'"resumed"' not in journal_file.read_bytes():
-                time.sleep(0.02)
+            while b'"resumed"' not in journal_file.read_bytes():
+                clock.sleep(0.02)
             with server.lock:
                 server.model.battery_v = 10.4  # then the battery sags
-            time.sleep(0.3)
+            clock.sleep(0.3)
             with server.lock:
                 server.model.battery_v = 12.8  # and is swapped for a charged one
 
-        threading.Thread(target=operator, daemon=True).start()
+        clock.thread(operator, name="operator").start()
         result = engine.run()
     finally:
         world.stop()
+        clock.detach()
     assert result.exit_status == "success", result.reason
     journal = read_journal(result.run_dir)
     reasons = [e["data"]["reason"] for e in journal.events("suspender") if e["data"]["state"] == "suspended"]
