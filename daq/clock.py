@@ -20,6 +20,7 @@ first waits on the clock without having been made by it (the main thread) joins 
 
 from __future__ import annotations
 
+import _thread
 import heapq
 import itertools
 import math
@@ -81,6 +82,10 @@ class Clock(Protocol):
     def wire_time_s(self) -> float:
         """Seconds on the time base of the links (real for real links, virtual in simulation),
         for inter-byte timeouts of codecs."""
+        ...
+
+    def from_real_s(self, real_s: float) -> float:
+        """Clock seconds that `real_s` real seconds span (the inverse of `real_s`)."""
         ...
 
     def poll_s(self, timeout_s: float | None, *, max_real_s: float) -> float | None:
@@ -210,6 +215,9 @@ class RealClock:
     def real_s(self, duration_s: float) -> float:
         return max(duration_s, 0.0) / self.time_scale
 
+    def from_real_s(self, real_s: float) -> float:
+        return real_s * self.time_scale
+
     def poll_s(self, timeout_s: float | None, *, max_real_s: float) -> float | None:
         cap = max_real_s * self.time_scale
         return cap if timeout_s is None else min(timeout_s, cap)
@@ -273,9 +281,11 @@ class _Task:
 
     __slots__ = ("name", "wake", "token", "woke", "waiting_on", "done")
 
-    def __init__(self, name: str, lock: threading.Lock) -> None:
+    def __init__(self, name: str) -> None:
         self.name = name
-        self.wake = threading.Condition(lock)  # signalled when this task is given the turn
+        # released once each time this task is given the turn; the task acquires it to wait
+        self.wake = _thread.allocate_lock()
+        self.wake.acquire()
         self.token = 0  # bumped on every wait, so a stale timer entry is recognised
         self.woke = ""  # "notify" or "timeout": how the last wait ended
         self.waiting_on: _VirtualCondition | None = None
@@ -319,6 +329,9 @@ class VirtualClock:
 
     def real_s(self, duration_s: float) -> float:
         return max(duration_s, 0.0)
+
+    def from_real_s(self, real_s: float) -> float:
+        return real_s
 
     def poll_s(self, timeout_s: float | None, *, max_real_s: float) -> float | None:
         return timeout_s
@@ -374,7 +387,7 @@ class VirtualClock:
         ident = threading.get_ident()
         task = self._tasks.get(ident)
         if task is None:
-            task = _Task(threading.current_thread().name, self._lock)
+            task = _Task(threading.current_thread().name)
             self._tasks[ident] = task
             if self._running is None:
                 self._running = task
@@ -402,7 +415,7 @@ class VirtualClock:
         self._running = nxt
         self.switches += 1
         if nxt is not None:
-            nxt.wake.notify()
+            nxt.wake.release()
 
     def _make_ready(self, task: _Task) -> None:
         task.token += 1  # its timer, if any, is void
@@ -411,22 +424,29 @@ class VirtualClock:
             self._switch()
 
     def _park(self, task: _Task) -> None:
-        """Block the calling task until it has the turn again (it has registered its wait)."""
+        """Block the calling task until it has the turn again (it has registered its wait).
+
+        Called with `self._lock` held; returns with it held."""
         if self._running is task:
             self._switch()
-        interrupted: BaseException | None = None
-        while self._running is not task:
-            try:
-                task.wake.wait()
-            except BaseException as exc:  # noqa: BLE001 (KeyboardInterrupt: wait for the turn)
-                if interrupted is None:
-                    interrupted = exc
-                    if task.waiting_on is not None:
-                        task.waiting_on._forget(task)
-                        task.waiting_on = None
-                    if task not in self._ready:
-                        task.woke = "interrupt"
-                        self._make_ready(task)
+        self._lock.release()
+        try:
+            interrupted: BaseException | None = None
+            while True:
+                try:
+                    task.wake.acquire()
+                    break
+                except BaseException as exc:  # noqa: BLE001 (KeyboardInterrupt: wait for the turn)
+                    interrupted = interrupted or exc
+                    with self._lock:
+                        if self._running is not task and task not in self._ready:
+                            if task.waiting_on is not None:
+                                task.waiting_on._forget(task)
+                                task.waiting_on = None
+                            task.woke = "interrupt"
+                            self._make_ready(task)
+        finally:
+            self._lock.acquire()
         if interrupted is not None:
             raise interrupted
 
@@ -572,7 +592,7 @@ class _VirtualThread(threading.Thread):
         super().__init__(name=name, daemon=daemon)
         self._clock = clock
         self._work = (target, args)
-        self._task = _Task(name, clock._lock)
+        self._task = _Task(name)
         self._finished = _VirtualCondition(clock, threading.Lock())
 
     def start(self) -> None:
@@ -586,8 +606,7 @@ class _VirtualThread(threading.Thread):
         clock, task = self._clock, self._task
         with clock._lock:
             clock._tasks[threading.get_ident()] = task
-            while clock._running is not task:
-                task.wake.wait()
+        task.wake.acquire()  # the turn
         try:
             target, args = self._work
             target(*args)

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import math
+
 import numpy as np
 import yaml
 
@@ -145,17 +147,30 @@ class FloorPlan:
         out += [(o.polygon, o.attenuation_db_per_m) for o in self.obstacles]
         return [(p, a) for p, a in out if a > 0]
 
+    def _compiled(self) -> list[_Polygon]:
+        """The attenuating polygons with their bounding boxes and edge normals, made once per
+        set of walls and obstacles (the simulator asks for every sample)."""
+        key = (tuple(map(id, self.walls)), tuple(map(id, self.obstacles)))
+        cached = self.__dict__.get("_compiled_cache")
+        if cached is None or cached[0] != key:
+            cached = (key, [_Polygon(p, a) for p, a in self.polygons()])
+            self.__dict__["_compiled_cache"] = cached
+        return cached[1]
+
     def attenuation_db(self, tx_xy: np.ndarray, rx_xy: np.ndarray) -> np.ndarray:
         """Line integral of attenuation (dB) along each TX–RX segment; inputs (N, 2) or (2,)."""
         a, b = np.broadcast_arrays(np.asarray(tx_xy, float), np.asarray(rx_xy, float))
         scalar = a.ndim == 1
+        if scalar and a.shape == (2,) and self.decay_grid is None:
+            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+            return sum(p.att * p.chord_one(ax, ay, bx, by) for p in self._compiled())  # type: ignore[return-value]
         a = np.atleast_2d(a)
         b = np.atleast_2d(b)
         if a.shape[-1] != 2:
             raise ValueError(f"positions must have shape (N, 2), got {a.shape}")
         total = np.zeros(len(a))
-        for poly, att in self.polygons():
-            total += att * chord_length_m(poly, a, b)
+        for compiled in self._compiled():
+            total += compiled.att * chord_length_m(compiled.poly, a, b)
         if self.decay_grid is not None:
             total += grid_line_integral(self.decay_grid, a, b)
         return total[0] if scalar else total
@@ -196,6 +211,45 @@ class FloorPlan:
         if self.decay_grid is not None:
             out += _grid_lookup(self.decay_grid, pts)
         return out.reshape(ny, nx)
+
+
+class _Polygon:
+    """One attenuating polygon prepared for many segment queries."""
+
+    __slots__ = ("poly", "att", "lo", "hi", "convex", "edges")
+
+    def __init__(self, poly: np.ndarray, att: float) -> None:
+        self.poly = poly
+        self.att = float(att)
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        self.lo = (float(lo[0]), float(lo[1]))
+        self.hi = (float(hi[0]), float(hi[1]))
+        self.convex = is_convex(poly)
+        ccw = poly[::-1] if _signed_area(poly) < 0 else poly
+        e = np.roll(ccw, -1, axis=0) - ccw
+        # (vertex x, vertex y, outward normal x, outward normal y) per edge, as Python floats
+        self.edges = [(float(p[0]), float(p[1]), float(n[1]), float(-n[0]))
+                      for p, n in zip(ccw, e)]
+
+    def chord_one(self, ax: float, ay: float, bx: float, by: float) -> float:
+        """Length (m) of the segment a→b inside the polygon (`chord_length_m` for one segment)."""
+        if (max(ax, bx) < self.lo[0] or min(ax, bx) > self.hi[0]
+                or max(ay, by) < self.lo[1] or min(ay, by) > self.hi[1]):
+            return 0.0
+        if not self.convex:
+            return float(_chord_parity(self.poly, np.array([[ax, ay]]), np.array([[bx, by]]))[0])
+        dx, dy = bx - ax, by - ay
+        t_in, t_out = 0.0, 1.0
+        for px, py, nx, ny in self.edges:  # Cyrus–Beck, as _clip_convex
+            num = (px - ax) * nx + (py - ay) * ny
+            den = dx * nx + dy * ny
+            if den < 0:
+                t_in = max(t_in, num / den)
+            elif den > 0:
+                t_out = min(t_out, num / den)
+            elif num < 0:
+                return 0.0
+        return max(t_out - t_in, 0.0) * math.hypot(dx, dy)
 
 
 # ---- pure geometry helpers -----------------------------------------------------------------

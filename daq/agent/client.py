@@ -267,7 +267,7 @@ class AgentClient:
         age_s = max(0.0, time.time() - m.time_usec / 1e6)
         rssi = centi(m.rssi_cdbm)
         return RssiSample(
-            t_s=self.clock.now() - age_s * self.clock.time_scale,
+            t_s=self.clock.now() - self.clock.from_real_s(age_s),
             rssi_dbm=math.nan if rssi is None else rssi,
             seq=None if m.seq == UINT32_NONE else m.seq,
             channel_mhz=float(m.channel_mhz) if m.channel_mhz else None,

@@ -388,7 +388,7 @@ class Agent:
                 return INT16_NONE
             return max(-32768, min(32766, int(round(value * 100))))
 
-        age_s = (self.clock.now() - s.t_s) / self.clock.time_scale
+        age_s = self.clock.real_s(self.clock.now() - s.t_s)
         with self._lock:
             step, antenna = self._step, self._antenna_deg
         heading = (heading_deg + 180.0) % 360.0 - 180.0

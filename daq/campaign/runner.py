@@ -11,7 +11,6 @@ ends, every robot is told to stop.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import math
 import signal
@@ -592,8 +591,10 @@ class RunEngine:
         history = self._history[name]
         if not history or t_s >= history[-1].t_s:
             return self._track(name)
-        times = [p.t_s for p in history]
-        i = bisect.bisect_left(times, t_s)
+        # samples come in time order, close to the newest pose: search from the end
+        i = len(history) - 1
+        while i > 0 and history[i - 1].t_s >= t_s:
+            i -= 1
         if i == 0:
             return history[0]
         a, b = history[i - 1], history[i]

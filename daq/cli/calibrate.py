@@ -87,6 +87,9 @@ def _session(url: str | None, robot_name: str, truth_kind: str, directory: str, 
         if truth_kind != "sim":
             raise click.UsageError("--url is needed (or --truth sim without --url to calibrate "
                                    "a simulator started here)")
+        if time_scale != 1.0:
+            raise click.UsageError("--time-scale goes with --url: a simulator started here runs "
+                                   "on virtual time")
         with _own_simulator(sim_errors) as (own_url, clock):
             with _robot_session(own_url, robot_name, truth_kind, directory, speed_mm_s,
                                 rot_speed_deg_s, say=say, seed=seed, nominal=nominal,

@@ -489,7 +489,8 @@ class Pioneer:
     def _reader_loop(self) -> None:
         while self._running.is_set():
             try:
-                data = self.transport.read(4096, timeout_s=0.05)
+                # wake now and then to notice a stop (real links: every 50 ms)
+                data = self.transport.read(4096, timeout_s=self.clock.poll_s(1.0, max_real_s=0.05))
             except TransportError as exc:
                 if self._running.is_set():
                     self._declare_link_lost(f"transport failed: {exc}")
@@ -510,7 +511,21 @@ class Pioneer:
                 return
             except LinkLost:
                 return
-            self._stopping.wait(self.clock.timeout_s(TICK_S, min_real_s=0.002))
+            self._stopping.wait(self.clock.poll_s(self._until_next_tick_s(),
+                                                  max_real_s=TICK_S))
+
+    def _until_next_tick_s(self) -> float:
+        """Clock seconds until the ticker has something to do: a keep-alive or setpoint due,
+        a SIP overdue (warning) or the link timeout (never less than 1 ms)."""
+        now = self.clock.now()
+        last_sip = self._last_sip_s if self._last_sip_s is not None else now
+        due = [last_sip + self.link_timeout_s, self._last_sent_s + self.keepalive_s]
+        if self._setpoint is not None:
+            due.append(self._last_setpoint_sent_s + self.keepalive_s)
+        if not self._sip_warned:
+            due.append(last_sip + 2.5 * self.sip_cycle_s)
+        future = [d - now for d in due if d > now]
+        return max(min(future), 0.001) if future else TICK_S
 
     def _tick(self) -> None:
         now = self.clock.now()

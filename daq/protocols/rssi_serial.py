@@ -26,13 +26,25 @@ class SerialFormatError(ValueError):
     """A sensor line or record that does not decode; the message says what is wrong."""
 
 
-def crc8(data: bytes) -> int:
-    """CRC-8, polynomial 0x07, init 0 (CRC-8/SMBUS)."""
-    crc = 0
-    for byte in data:
-        crc ^= byte
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
         for _ in range(8):
             crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8_TABLE = _crc8_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8, polynomial 0x07, init 0 (CRC-8/SMBUS), table-driven."""
+    crc = 0
+    table = _CRC8_TABLE
+    for byte in data:
+        crc = table[crc ^ byte]
     return crc
 
 

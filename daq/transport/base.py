@@ -30,6 +30,9 @@ class Transport(Protocol):
     def read(self, max_bytes: int = 4096, timeout_s: float | None = 0.1) -> bytes:
         """Up to `max_bytes` available bytes; b"" after `timeout_s` seconds (None: block).
 
+        Seconds are real seconds (`Clock.real_s` converts clock seconds); an in-process pipe on
+        a virtual clock counts them on that clock.
+
         Raises `TransportClosed` at EOF.
         """
         ...

@@ -46,7 +46,7 @@ class ReplayTransport:
         self.mismatches: list[tuple[int, bytes | None, bytes]] = []
         self._closed = False
         self._lock = threading.Lock()
-        self._wake = threading.Event()
+        self._wake = self._clock.event()
 
     def _elapsed_log_s(self) -> float:
         now = self._clock.now()
@@ -57,7 +57,7 @@ class ReplayTransport:
         return (now - self._t0) * self.speed
 
     def _release_due(self) -> float | None:
-        """Move due chunks to the pending buffer; real seconds until the next one (None: none left)."""
+        """Move due chunks to the pending buffer; clock seconds until the next one (None: none left)."""
         elapsed = self._elapsed_log_s()
         while self._next_rx < len(self._rx) and self._rx[self._next_rx].t_s <= elapsed:
             self._pending += self._rx[self._next_rx].data
@@ -65,7 +65,7 @@ class ReplayTransport:
         if self._next_rx >= len(self._rx):
             return None
         wait_log_s = self._rx[self._next_rx].t_s - elapsed
-        return wait_log_s / self.speed / self._clock.time_scale
+        return wait_log_s / self.speed
 
     def write(self, data: bytes) -> None:
         if self._closed:
@@ -93,7 +93,8 @@ class ReplayTransport:
             if not self._pending and wait_s is None:
                 raise TransportClosed(f"{self.url}: end of the wire log")
         if wait_s is not None and not self._pending:
-            limit = wait_s if timeout_s is None else min(wait_s, timeout_s)
+            # timeout_s is real seconds, as for every transport
+            limit = wait_s if timeout_s is None else min(wait_s, self._clock.from_real_s(timeout_s))
             self._wake.wait(max(limit, 0.0))
             with self._lock:
                 self._release_due()

@@ -1,4 +1,5 @@
-"""A simulated P3-AT served over TCP at a large time scale, and the truths its errors imply."""
+"""A simulated P3-AT served in this process on virtual time (or, for the one test of a TCP link,
+in its own process at a time scale), and the truths its errors imply."""
 
 from __future__ import annotations
 
@@ -7,9 +8,12 @@ import multiprocessing
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from daq.clock import RealClock
+import yaml
+
+from daq.clock import RealClock, VirtualClock
 from daq.sim.pioneer import (
     GYRO_LSB_DEG_S,
     NOMINAL_TRACK_MM,
@@ -18,7 +22,6 @@ from daq.sim.pioneer import (
     PioneerSimServer,
 )
 
-TIME_SCALE = 25.0
 GYRO_SCALER = 1.626
 
 
@@ -52,8 +55,17 @@ SPEC_ERRORS = PioneerErrors(
 )
 
 
-def _serve_child(errors: dict[str, Any], seed: int, time_scale: float, conn: Any) -> None:
-    model = PioneerModel(errors=PioneerErrors(**errors), seed=seed, physics_dt_s=0.025)
+def write_errors(errors: PioneerErrors, path: Path) -> Path:
+    """`errors` as an errors file (`daq sim pioneer --errors`, `daq calibrate --sim-errors`):
+    the fields that differ from a perfect robot."""
+    defaults = PioneerErrors()
+    path.write_text(yaml.safe_dump({f.name: getattr(errors, f.name) for f in dataclasses.fields(errors)
+                                    if getattr(errors, f.name) != getattr(defaults, f.name)}))
+    return path
+
+
+def _serve_child(errors: dict[str, Any], seed: int, gyro: bool, time_scale: float, conn: Any) -> None:
+    model = PioneerModel(errors=PioneerErrors(**errors), seed=seed, gyro=gyro, physics_dt_s=0.025)
     server = PioneerSimServer(model, clock=RealClock(time_scale))
     host, port = server.serve_tcp("127.0.0.1", 0)
     conn.send(f"socket://{host}:{port}")
@@ -66,11 +78,14 @@ def _serve_child(errors: dict[str, Any], seed: int, time_scale: float, conn: Any
 
 
 @contextmanager
-def served_process(errors: PioneerErrors, *, seed: int = 1, time_scale: float = TIME_SCALE) -> Iterator[str]:
-    """A simulator in its own process (its own interpreter lock) on a free TCP port; yields the URL."""
+def served_process(errors: PioneerErrors, *, seed: int = 1, gyro: bool = True,
+                   time_scale: float = 1.0) -> Iterator[str]:
+    """A simulator in its own process on real time (× `time_scale`), on a free TCP port; yields
+    its socket:// URL. Only for what needs a TCP link; everything else uses `served`."""
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
-    proc = ctx.Process(target=_serve_child, args=(dataclasses.asdict(errors), seed, time_scale, child), daemon=True)
+    proc = ctx.Process(target=_serve_child, args=(dataclasses.asdict(errors), seed, gyro, time_scale, child),
+                       daemon=True)
     proc.start()
     try:
         if not parent.poll(60.0):
@@ -88,12 +103,17 @@ def served_process(errors: PioneerErrors, *, seed: int = 1, time_scale: float = 
 
 
 @contextmanager
-def served(errors: PioneerErrors, *, seed: int = 1, time_scale: float = TIME_SCALE) -> Iterator[tuple[PioneerSimServer, str]]:
-    """A simulator in this process on a free TCP port; yields (server, socket:// URL)."""
+def served(errors: PioneerErrors, *, seed: int = 1) -> Iterator[tuple[PioneerSimServer, str, VirtualClock]]:
+    """A simulator in this process on a new VirtualClock; yields (server, inproc:// URL, clock).
+
+    Open the robot on that clock (`open_robot(url, clock)`). The calling thread takes part in the
+    simulation from its first wait on the clock until the end, when the server stops and it leaves.
+    """
+    clock = VirtualClock()
     model = PioneerModel(errors=errors, seed=seed, physics_dt_s=0.025)
-    server = PioneerSimServer(model, clock=RealClock(time_scale))
-    host, port = server.serve_tcp("127.0.0.1", 0)
+    server = PioneerSimServer(model, clock=clock)
     try:
-        yield server, f"socket://{host}:{port}"
+        yield server, server.serve_inproc(), clock
     finally:
         server.stop()
+        clock.detach()

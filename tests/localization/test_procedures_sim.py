@@ -1,5 +1,5 @@
-"""Procedures against the simulator through the real driver over TCP: refusal, controller mapping,
-operator truth, Allan/temperature, reset policy."""
+"""Procedures against the simulator through the real driver, on virtual time: refusal, controller
+mapping, operator truth, Allan/temperature, reset policy."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from simrig import SPEC_ERRORS, TIME_SCALE, Truth, served, truth_of
+from simrig import SPEC_ERRORS, Truth, served, truth_of
 
 from daq.devices.pioneer import Pioneer
 from daq.localization import procedures as proc
@@ -35,10 +35,10 @@ def calibrated(truth: Truth, ticks_mm: float = 138.0) -> OdometryCalibration:
 
 
 @contextmanager
-def session_on(errors: PioneerErrors, calibration: OdometryCalibration | None = None, *, operator: OperatorTruth | None = None,
-               time_scale: float = TIME_SCALE) -> Iterator[tuple[proc.Session, PioneerSimServer, Pioneer]]:
-    with served(errors, time_scale=time_scale) as (server, url):
-        robot = open_robot(url, time_scale)
+def session_on(errors: PioneerErrors, calibration: OdometryCalibration | None = None, *,
+               operator: OperatorTruth | None = None) -> Iterator[tuple[proc.Session, PioneerSimServer, Pioneer]]:
+    with served(errors) as (server, url, clock):
+        robot = open_robot(url, clock)
         sim_truth = SimTruth(robot, robot.clock)
         truth = operator if operator is not None else sim_truth
         session = proc.Session.start(robot, truth, calibration or OdometryCalibration(), say=lambda _m: None)
@@ -61,8 +61,7 @@ def test_umbmark_from_the_geometric_track_is_refused() -> None:
 def test_controller_values_round_trip_through_the_simulated_firmware() -> None:
     errors = dataclasses.replace(SPEC_ERRORS, gyro_noise_deg_s=0.0, wheelbase_scale=0.95)
     truth = truth_of(errors)
-    # the driver's MOVE/DHEAD waits are in clock seconds: a gentler time scale for this one
-    with session_on(errors, time_scale=10.0) as (_s, _srv, robot):
+    with session_on(errors) as (_s, _srv, robot):
         sim = SimTruth(robot, robot.clock)
 
         def firmware_errors() -> tuple[float, float]:
@@ -145,9 +144,9 @@ def test_straight_test_with_an_operator_reading_the_tape() -> None:
         return answers.pop(0)
 
     operator = OperatorTruth(ask, lambda _t: None)
-    with served(errors) as (server, url):
+    with served(errors) as (server, url, clock):
         server_box.append(server)
-        robot = open_robot(url, TIME_SCALE)
+        robot = open_robot(url, clock)
         s = proc.Session.start(robot, operator, OdometryCalibration(), say=lambda _m: None)
         try:
             result = proc.straight_test(s, 2000.0, runs_each_way=1)
@@ -161,7 +160,7 @@ def test_straight_test_with_an_operator_reading_the_tape() -> None:
 def test_allan_and_temperature_from_a_rest() -> None:
     n_noise = 0.5  # °/s per 25 ms reading ⇒ ARW = 0.5·√0.025 °/√s
     errors = PioneerErrors(gyro_noise_deg_s=n_noise, gyro_temp_coeff_deg_s_per_c=0.05, temperature_ramp_c_per_h=120.0)
-    with session_on(errors, time_scale=100.0) as (s, _srv, _robot):
+    with session_on(errors) as (s, _srv, _robot):
         result = proc.allan_run(s, duration_s=400.0, window_s=40.0)
     lsb = 0.954
     expected = math.sqrt((n_noise * math.sqrt(0.025)) ** 2 + lsb**2 / 12 / 40)
@@ -186,7 +185,7 @@ def test_drift_factor_sign_check_confirms_the_formula_on_the_simulated_firmware(
     truth = truth_of(errors)
     df = controller_values(calibrated(truth), rev_count_basis=None).drift_factor
     assert df is not None and df < 0  # D_R > D_L: the left count must shrink
-    with session_on(errors, time_scale=10.0) as (s, srv, _robot):
+    with session_on(errors) as (s, srv, _robot):
         result = proc.drift_factor_sign_check(s, df, distance_mm=3000.0)
         with srv.lock:
             applied = srv.model.drift_factor
@@ -212,7 +211,8 @@ def test_firmware_fusion_mode_follows_the_sip_pose_and_re_anchors() -> None:
             enc = tracker.pose("encoder")  # ENCODERpac still integrated on the side
         finally:
             tracker.close()
-    assert fw.x_mm == pytest.approx(1000.0, abs=5.0) and fw.y_mm - 2000.0 >= 795.0  # along +y from the anchor
+    # 800 mm along +y from the anchor
+    assert fw.x_mm == pytest.approx(1000.0, abs=5.0) and fw.y_mm == pytest.approx(2800.0, abs=10.0)
     assert enc.x_mm == pytest.approx(fw.x_mm, abs=3.0) and enc.y_mm == pytest.approx(fw.y_mm, abs=3.0)
 
 
@@ -242,9 +242,9 @@ class TapeOperator:
 
 def test_check_with_an_operator_measuring_each_straight() -> None:
     errors = dataclasses.replace(SPEC_ERRORS, ticks_mm_scale=1.04)
-    with served(errors) as (server, url):
+    with served(errors) as (server, url, clock):
         operator = TapeOperator(server)
-        robot = open_robot(url, TIME_SCALE)
+        robot = open_robot(url, clock)
         s = proc.Session.start(robot, OperatorTruth(operator.ask, lambda _t: None), calibrated(truth_of(errors)),
                                say=lambda _m: None)
         try:
@@ -261,7 +261,7 @@ def test_check_with_an_operator_measuring_each_straight() -> None:
 def test_temperature_fit_from_rests_during_a_warm_up() -> None:
     # 0.1 °/s per °C, warming 60 °C/h: six 20 s rests a minute apart span 5 °C
     errors = PioneerErrors(gyro_noise_deg_s=0.5, gyro_temp_coeff_deg_s_per_c=0.1, temperature_ramp_c_per_h=60.0)
-    with session_on(errors, time_scale=100.0) as (s, _srv, _robot):
+    with session_on(errors) as (s, _srv, _robot):
         result = proc.temperature_test(s, rests=6, rest_s=20.0, interval_s=60.0)
     assert max(result.temperatures_raw) - min(result.temperatures_raw) >= 4.0
     assert result.coeff_counts_per_unit == pytest.approx(-0.1 / 0.954, rel=0.15)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from simrig import TIME_SCALE, served_process, truth_of
+from simrig import served, truth_of
 
 from daq.localization import procedures as proc
 from daq.localization.calibration_file import OdometryCalibration
@@ -34,8 +34,8 @@ def draw(seed: int) -> PioneerErrors:
 
 def calibrate_one(errors: PioneerErrors, seed: int) -> dict[str, float]:
     truth = truth_of(errors)
-    with served_process(errors, seed=seed) as url:
-        robot = open_robot(url, TIME_SCALE)
+    with served(errors, seed=seed) as (_server, url, clock):
+        robot = open_robot(url, clock)
         sim = SimTruth(robot, robot.clock)
         s = proc.Session.start(robot, sim, OdometryCalibration(), say=lambda _m: None, seed=seed)
         try:
