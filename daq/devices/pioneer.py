@@ -490,7 +490,8 @@ class Pioneer:
         while self._running.is_set():
             try:
                 # wake now and then to notice a stop (real links: every 50 ms)
-                data = self.transport.read(4096, timeout_s=self.clock.poll_s(1.0, max_real_s=0.05))
+                wait_s = self.clock.poll_s(1.0, max_real_s=0.05) or 0.0
+                data = self.transport.read(4096, timeout_s=self.clock.real_s(wait_s))
             except TransportError as exc:
                 if self._running.is_set():
                     self._declare_link_lost(f"transport failed: {exc}")

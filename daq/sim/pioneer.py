@@ -1073,7 +1073,8 @@ class PioneerSimServer:
             return self._server.pty_path
         if self._server.inproc_url is not None:
             return self._server.inproc_url
-        raise RuntimeError("the simulator is not serving yet: call serve_tcp() or serve_pty()")
+        raise RuntimeError("the simulator is not serving yet: call serve_tcp(), serve_pty() or "
+                           "serve_inproc()")
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Block until the server stops (SIM_EXIT or stop()); True if it stopped."""

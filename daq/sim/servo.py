@@ -3,8 +3,9 @@
 `ServoLogic` mirrors `firmware/src/servo_logic.c` step for step (a parity test compares pulse
 sequences with the C library); `ServoNodeModel` mirrors `node.c` (HEARTBEAT every 50 frames,
 SERVO_OUTPUT_RAW every 5 (10 Hz), COMMAND_LONG `MAV_CMD_DO_SET_SERVO` answered by COMMAND_ACK) and
-runs one 20 ms frame per 0.02 s of the injected clock. Served over a pty or TCP by
-`daq.sim.server.ByteModelServer`, so a machine without simavr still runs the real driver.
+runs one 20 ms frame per 0.02 s of the injected clock. Served over a pty, TCP or an in-process
+`inproc://` pipe (virtual time) by `daq.sim.server.ByteModelServer`, so a machine without simavr
+still runs the real driver.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`daq demo`: the simulator as a subprocess on a pty, the real driver, odometry vs SIMSTAT truth."""
+"""`daq demo`: the simulator in-process on virtual time, the real driver, odometry vs SIMSTAT truth."""
 
 from __future__ import annotations
 
@@ -34,6 +34,6 @@ def test_demo_square_writes_trace_and_error(tmp_path: Path) -> None:
 
 
 def test_demo_ideal_robot_closes_the_square(tmp_path: Path) -> None:
-    summary = run_demo(tmp_path, "--ideal", "--side-mm", "500", "--time-scale", "10")
+    summary = run_demo(tmp_path, "--ideal", "--side-mm", "500")
     assert float(summary["odometry_error_mm"]) < 10  # type: ignore[arg-type]
     assert abs(float(summary["heading_error_deg"])) < 1.5  # type: ignore[arg-type]

@@ -1,15 +1,18 @@
-"""A Python servo-node model served on a pty, on a clock running 10× real time."""
+"""The Python servo-node model served in-process (`inproc://`) on a `VirtualClock`.
+
+The driver runs on the same clock, so these tests do not depend on the machine's speed or load.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import pytest
 
-from daq.clock import RealClock
+from daq.clock import VirtualClock
 from daq.sim.server import ByteModelServer
-from daq.sim.servo import ServoNodeModel
+from daq.sim.servo import ServoNodeModel, serve_servo_model
 
 
 class RecordingModel(ServoNodeModel):
@@ -34,25 +37,43 @@ class RecordingModel(ServoNodeModel):
 @dataclass
 class ServedModel:
     server: ByteModelServer
-    model: RecordingModel
-    path: str
-    clock: RealClock
+    url: str
+    clock: VirtualClock
 
     @property
-    def url(self) -> str:
-        return f"{self.path}?baud=57600"
+    def model(self) -> ServoNodeModel:
+        return self.server.model  # type: ignore[return-value]
+
+    def wait_until(self, predicate: Callable[[], object], timeout_s: float) -> bool:
+        """Poll `predicate` on the clock (virtual time moves while this waits)."""
+        deadline = self.clock.now() + timeout_s
+        while not predicate():
+            if self.clock.now() > deadline:
+                return False
+            self.clock.sleep(0.01)
+        return True
+
+
+def _served(server: ByteModelServer, url: str, clock: VirtualClock) -> Iterator[ServedModel]:
+    try:
+        yield ServedModel(server, url, clock)
+    finally:
+        server.stop()
+        clock.detach()
 
 
 @pytest.fixture
-def fast_clock() -> RealClock:
-    return RealClock(time_scale=10.0)
+def served_model() -> Iterator[ServedModel]:
+    """The node model as `daq sim servo --model` serves it, in-process on virtual time."""
+    clock = VirtualClock()
+    server, url = serve_servo_model(clock=clock, inproc=True)
+    yield from _served(server, url, clock)
 
 
 @pytest.fixture
-def served_model(fast_clock: RealClock) -> Iterator[ServedModel]:
-    model = RecordingModel()
-    server = ByteModelServer(model, clock=fast_clock, name="servo-model")
-    model.reset(fast_clock.now())
-    path = server.serve_pty()
-    yield ServedModel(server, model, path, fast_clock)
-    server.stop()
+def recording_model() -> Iterator[ServedModel]:
+    """As `served_model`, with a model that records what it received and when."""
+    clock = VirtualClock()
+    server = ByteModelServer(RecordingModel(), clock=clock, name="servo-model")
+    server.model.reset(clock.now())  # type: ignore[attr-defined]
+    yield from _served(server, server.serve_inproc(), clock)

@@ -21,6 +21,10 @@ from daq.sim.servo import serve_servo_model  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "calibration" / "example-robot.yaml"
 
+# pymavlink and the CLI need a real link: the model runs in real time on a pty here. Waits are
+# generous (they end as soon as the answer is there), so a loaded machine does not fail them.
+WAIT_S = 30.0
+
 
 @pytest.fixture
 def model_pty() -> Iterator[str]:
@@ -33,14 +37,14 @@ def plain_client_sets_servo(path: str) -> list[int]:
     """What any MAVLink tool does: wait for a heartbeat, COMMAND_LONG, watch SERVO_OUTPUT_RAW."""
     conn = mavutil.mavlink_connection(path, baud=57600, source_system=255, source_component=190)
     try:
-        hb = conn.wait_heartbeat(timeout=5)
+        hb = conn.wait_heartbeat(timeout=WAIT_S)
         assert hb is not None and conn.target_system == 1  # locked on: autopilot GENERIC
         conn.mav.command_long_send(1, 140, mavutil.mavlink.MAV_CMD_DO_SET_SERVO, 0, 1, 1800,
                                    0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=WAIT_S)
         assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
         seen: list[int] = []
-        deadline = time.monotonic() + 3
+        deadline = time.monotonic() + WAIT_S
         while time.monotonic() < deadline and (not seen or seen[-1] != 1800):
             msg = conn.recv_match(type="SERVO_OUTPUT_RAW", blocking=True, timeout=1)
             if msg is not None:
@@ -64,7 +68,7 @@ def test_sim_servo_model_command_prints_the_pty_first() -> None:
         assert plain_client_sets_servo(path)[-1] == 1800
     finally:
         proc.terminate()
-        assert proc.wait(timeout=10) == 0
+        assert proc.wait(timeout=WAIT_S) == 0
         if proc.stdout is not None:
             proc.stdout.close()
 

@@ -1,4 +1,5 @@
-"""daq.devices.servo against the Python node model over a real pty (clock at 10× real time)."""
+"""daq.devices.servo against the Python node model, in-process on virtual time; and against
+scripted nodes on pty pairs in real time."""
 
 from __future__ import annotations
 
@@ -22,21 +23,17 @@ from daq.devices.servo import (  # noqa: E402
 from daq.transport import open_pty_pair, open_transport  # noqa: E402
 
 
-# The clock runs 10x real time: give ACKs and moves model-time slack for a loaded machine.
-SLACK = {"ack_timeout_s": 2.0, "move_margin_s": 5.0}
-
-
 def _controller(served, **kwargs) -> ServoController:  # type: ignore[no-untyped-def]
-    return ServoController(open_transport(served.url), clock=served.clock, **SLACK, **kwargs)
+    return ServoController(open_transport(served.url), clock=served.clock, **kwargs)
 
 
-def test_nothing_sent_before_the_first_heartbeat_then_set_1800(served_model) -> None:  # type: ignore[no-untyped-def]
-    with _controller(served_model) as node:
+def test_nothing_sent_before_the_first_heartbeat_then_set_1800(recording_model) -> None:  # type: ignore[no-untyped-def]
+    with _controller(recording_model) as node:
         status = node.connect()
         assert status.system_status == common.MAV_STATE_STANDBY
         assert node.set_pulse_us(1800) == 1800
         assert node.status.output_us == 1800
-    model = served_model.model
+    model = recording_model.model
     assert model.first_heartbeat_s is not None and model.received
     assert model.received[0][0] >= model.first_heartbeat_s
 
@@ -95,9 +92,7 @@ def test_node_reset_is_detected_and_the_last_position_resent(served_model) -> No
         assert node.wait_until(lambda: bool(node.resets), 3.0)
         assert events and "back" in events[0].reason or "STANDBY" in events[0].reason
         model = served_model.model
-        deadline = time.monotonic() + 3
-        while time.monotonic() < deadline and model.logic.current_us != 1700:
-            time.sleep(0.01)
+        served_model.wait_until(lambda: model.logic.current_us == 1700, 3.0)
         assert model.logic.current_us == 1700  # re-sent, soft start from there
 
 
@@ -105,7 +100,7 @@ def test_link_lost_when_node_heartbeats_stop(served_model) -> None:  # type: ign
     with _controller(served_model) as node:
         node.connect()
         served_model.server.stop()
-        time.sleep(0.5)  # 5 s of model time
+        served_model.clock.sleep(5.0)
         with pytest.raises(LinkLost):
             node.set_pulse_us(1500)
 

@@ -86,7 +86,7 @@ class RawClient:
         self.received += got
         return got
 
-    def wait_for(self, kind: type, timeout_s: float = 2.0) -> Received:
+    def wait_for(self, kind: type, timeout_s: float = 10.0) -> Received:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             for r in self.pump(0.02):
@@ -128,7 +128,8 @@ class Served:
 
 @pytest.fixture(params=["tcp", "pty"])
 def serve(request: pytest.FixtureRequest) -> Iterator[object]:
-    """Factory: serve(model=None, time_scale=1.0) -> Served, on TCP and on a pty."""
+    """Factory: serve(model=None, time_scale=1.0) -> Served, on TCP and on a pty (real time;
+    a time scale only where the client's timing does not matter)."""
     servers: list[PioneerSimServer] = []
     served: list[Served] = []
 

@@ -1,4 +1,8 @@
-"""The simulator over a real TCP socket and a real pty, driven by a scripted raw client."""
+"""The simulator over a real TCP socket and a real pty, driven by a scripted raw client.
+
+These test the real-time server itself, so they run at real time (scale 1) wherever the client's
+timing matters: a time scale would multiply every scheduling delay of a loaded machine.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ from daq.protocols.p2os import (
     SimStatPacket,
     Sip,
     SyncReply,
+    encode_command,
     encode_sim_set_pose,
     th_raw_to_deg,
     unwrap_delta_15bit,
@@ -31,10 +36,10 @@ def handshake(c: RawClient) -> list[Received]:
     got = []
     for n in (0, 1, 2):
         c.command(n)
-        got.append(c.wait_for(SyncReply, 1.0))
+        got.append(c.wait_for(SyncReply))
     c.command(Cmd.OPEN, 1)
     c.command(Cmd.CONFIG, 1)
-    got.append(c.wait_for(ConfigPacket, 1.0))
+    got.append(c.wait_for(ConfigPacket))
     return got
 
 
@@ -43,14 +48,14 @@ def sips(rs: list[Received]) -> list[Received]:
 
 
 def test_replay_of_aria_session_gets_amrisim_shaped_answers(serve) -> None:
-    scale = 6.0
-    s: Served = serve(PioneerModel(seed=3, name="daqsim"), time_scale=scale)
+    # the 30 s session at its recorded pace: the client's scheduling delays stay real seconds
+    s: Served = serve(PioneerModel(seed=3, name="daqsim"))
     c = s.client()
     rows = load_trace()
     for t, direction, raw in rows:
         if direction != "C2R":
             continue
-        wait = t / scale - c.now()
+        wait = t - c.now()
         if wait > 0:
             c.pump(wait)
         c.send(raw)
@@ -74,12 +79,11 @@ def test_replay_of_aria_session_gets_amrisim_shaped_answers(serve) -> None:
     assert {r.length for r in our_sips} == {89}
     assert abs(len(our_sips) - 301) <= 25
     assert {r.packet.packet_type for r in our_sips} == {0x32, 0x33}
-    spacing_sim_s = statistics.median(
-        (b.t_s - a.t_s) * scale for a, b in pairwise(our_sips))
-    assert spacing_sim_s == pytest.approx(0.1, abs=0.03)
+    spacing_s = statistics.median(b.t_s - a.t_s for a, b in pairwise(our_sips))
+    assert spacing_s == pytest.approx(0.1, abs=0.03)
     assert {type(r.packet) for r in ours} == {SyncReply, ConfigPacket, Sip}
     # The motion ends near where AMRISim's did (1737 mm, -549 mm, -46.9 deg in p3at units); the
-    # client's send times jitter by scheduling delays × the time scale, hence the margins.
+    # client's send times jitter by scheduling delays, hence the margins.
     x = y = 0.0
     for a, b in pairwise(our_sips):
         x += unwrap_delta_15bit(a.packet.x_raw, b.packet.x_raw) * 0.465
@@ -109,20 +113,19 @@ def _vel(r: Received) -> float:
 
 
 def test_watchdog_stops_within_2s_cycle_and_decel_then_resumes(serve) -> None:
-    scale = 4.0
-    s: Served = serve(time_scale=scale)
+    s: Served = serve()  # real time: the watchdog window is measured by the client
     c = s.client()
     handshake(c)
     c.command(Cmd.ENABLE, 1)
     c.command(Cmd.SETA, -300)
     c.command(Cmd.VEL, 300)
-    for _ in range(8):  # keep alive for 2 sim-s
-        c.pump(0.25 / scale)
+    for _ in range(8):  # keep alive for 2 s
+        c.pump(0.25)
         c.command(Cmd.PULSE)
     t_last = c.now()
     assert _vel(sips(c.received)[-1]) == pytest.approx(300, abs=1)
-    after = sips(c.pump(4.5 / scale))
-    t_rel = [(r.t_s - t_last) * scale for r in after]
+    after = sips(c.pump(4.5))
+    t_rel = [r.t_s - t_last for r in after]
     v = [_vel(r) for r in after]
     # Still moving just before the watchdog (2.0 s), stopped by 2.0 + 0.1 + 1.0 s (+ jitter).
     assert all(vi > 250 for ti, vi in zip(t_rel, v) if ti < 1.8)
@@ -134,7 +137,7 @@ def test_watchdog_stops_within_2s_cycle_and_decel_then_resumes(serve) -> None:
     # Packets resume: the robot heads back toward the kept setpoint (300 mm/s).
     for _ in range(8):
         c.command(Cmd.PULSE)
-        c.pump(0.25 / scale)
+        c.pump(0.25)
     assert _vel(sips(c.received)[-1]) == pytest.approx(300, abs=1)
 
 
@@ -170,7 +173,7 @@ def test_client_turnover(serve) -> None:
 
 def test_encoder_gyro_and_simstat_streams(serve) -> None:
     model = PioneerModel(seed=5, errors=PioneerErrors(left_wheel_scale=1.03, wheelbase_scale=1.4))
-    s: Served = serve(model, time_scale=5.0)
+    s: Served = serve(model)  # real time: SIMSTAT is compared with the model's pose as it moves
     c = s.client()
     handshake(c)
     c.command(Cmd.ENCODER, 2)
@@ -180,8 +183,8 @@ def test_encoder_gyro_and_simstat_streams(serve) -> None:
     c.command(Cmd.VEL, 400)
     c.command(Cmd.RVEL, 20)
     got = []
-    for _ in range(12):
-        got += c.pump(0.1)
+    for _ in range(12):  # 6 s of driving, a PULSE every 0.5 s
+        got += c.pump(0.5)
         c.command(Cmd.PULSE)
     kinds = [type(r.packet) for r in got]
     # After the first streamed cycle each cycle is GYROpac, SIP, ENCODERpac, SIMSTAT.
@@ -260,16 +263,20 @@ def test_link_faults(serve) -> None:
 
 
 def test_client_that_stops_reading_does_not_stall_the_robot(serve) -> None:
-    scale = 100.0
-    s: Served = serve(time_scale=scale)
+    # the time scale only makes the model's output fast (1000 SIPs per real second)
+    s: Served = serve(time_scale=100.0)
     c = s.client()
     if c.sock is not None:
         c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    handshake(c)
+    # the whole handshake in one write: at 100× the model allows it only 0.1 real seconds
+    c.send(b"".join(encode_command(n) for n in (0, 1, 2))
+           + encode_command(Cmd.OPEN, 1) + encode_command(Cmd.CONFIG, 1))
+    c.wait_for(ConfigPacket)
     t0 = s.server.snapshot()["time_s"]
-    time.sleep(1.5)  # 150 s simulated, 1500 SIPs unread
-    t1 = s.server.snapshot()["time_s"]
-    assert t1 - t0 > 100
+    deadline = time.monotonic() + 60.0
+    while s.server.snapshot()["time_s"] - t0 < 150:  # 1500 SIPs unread, the model going on
+        assert time.monotonic() < deadline, "the server stopped while its client did not read"
+        time.sleep(0.05)
     got = sips(c.pump(0.5))
     assert len(got) > 10  # stale, then fresh: the stream goes on
     assert s.server.error is None
