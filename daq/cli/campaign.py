@@ -239,3 +239,86 @@ def extend(run_dir: str, n_pairs: int, rule: str, estimator: str | None, batch: 
     click.echo(json.dumps(extension_summary(result)))
     if result.exit_status != "success":
         sys.exit(1)
+
+
+def _route_counts(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        counts = sorted({int(v) for v in text.split(",") if v.strip()})
+    except ValueError:
+        raise click.BadParameter(f"expected route counts like 5,10,20, got {text!r}",
+                                 param_hint="--routes") from None
+    if not counts or counts[0] < 1:
+        raise click.BadParameter(f"route counts must be >= 1, got {text!r}", param_hint="--routes")
+    return counts
+
+
+@campaign.command("simulate")
+@click.argument("file", type=click.Path(dir_okay=False, exists=True))
+@click.option("--repeat", "repeats", type=click.IntRange(min=2), default=10, show_default=True,
+              help="Simulated campaigns per plan, seeds sim.seed, sim.seed+1, ...")
+@click.option("--seed", type=int, default=None, help="First seed (default: sim.seed).")
+@click.option("--routes", "routes_text", default=None, metavar="K1,K2,...",
+              help="Also predict for the plan cut to its first K routes, for each K (a study of "
+                   "how many routes the plan needs).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Write prediction.json and prediction.png here.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Worker processes of the local Dask cluster (default: one per core).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Run on this existing Dask cluster instead of a local one.")
+@click.option("--json", "as_json", is_flag=True, help="Print the prediction as JSON.")
+@click.option("--no-progress", is_flag=True, help="No progress bar over the runs.")
+def simulate(file: str, repeats: int, seed: int | None, routes_text: str | None,
+             out_dir: Path | None, workers: int | None, scheduler: str | None, as_json: bool,
+             no_progress: bool) -> None:
+    """Predict what campaign FILE will measure: N seeded simulated runs (virtual time) as Dask
+    tasks, and the spread and 95 % interval of η, β, σ, Xc and m over them.
+
+    \b
+    Examples:
+      daq campaign simulate campaigns/demo.yaml --repeat 20 --out predict/
+      daq campaign simulate campaigns/basement-survey.yaml --repeat 8 --routes 10,20,40,70
+      daq campaign simulate plan.yaml --repeat 50 --scheduler tcp://10.0.0.5:8786
+    """
+    from daq.campaign.predict import ESTIMATES, PredictError, plot_prediction, predict
+    from daq.scale import SchedulerError
+
+    _quiet_console_logging()
+    try:
+        result = predict(file, repeats=repeats, seed=seed, routes=_route_counts(routes_text),
+                         scheduler=scheduler, workers=workers,
+                         progress=None if not no_progress else False)
+    except (PredictError, SpecError, SchedulerError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "prediction.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+        plot_prediction(result, out_dir / "prediction.png")
+    if as_json:
+        click.echo(json.dumps(result, indent=2, default=float))
+        return
+    table = Table(title=f"{result['campaign']}: {repeats} simulated campaigns per plan")
+    table.add_column("routes", justify="right")
+    for key in ESTIMATES:
+        table.add_column(key, justify="right")
+    truth = result["truth"]
+    table.add_row("truth", *("" if truth.get(k) is None else f"{float(truth[k]):.3g}"
+                            for k in ESTIMATES))
+    for plan in result["plans"]:
+        cells = []
+        for key in ESTIMATES:
+            s = plan["summary"][key]
+            cells.append("—" if not s.get("n") else
+                         f"{s['mean']:.3g} [{s['interval_lo']:.3g}, {s['interval_hi']:.3g}]")
+        table.add_row(str(plan["routes"]) + (f" ({plan['failed']} failed)" if plan["failed"] else ""),
+                      *cells)
+    Console().print(table)
+    if "levelling_off" in result:
+        for key, k in result["levelling_off"].items():
+            click.echo(f"{key}: " + (f"the 95 % interval stops narrowing (< 10 % per step) after "
+                                     f"{k} routes" if k is not None else
+                                     "the interval still narrows at the largest plan"))
+    if out_dir is not None:
+        click.echo(f"wrote {out_dir / 'prediction.json'} and {out_dir / 'prediction.png'}")
