@@ -22,6 +22,7 @@ from daq.agent.server import INT16_NONE, NO_VALUE, UINT32_NONE, Signer
 from daq.agent.signing import SignatureVerifier, Verdict
 from daq.campaign.robot import RssiSample
 from daq.clock import Clock, RealClock
+from daq.geometry import wrap_deg
 
 log = logging.getLogger(__name__)
 
@@ -242,7 +243,7 @@ class AgentClient:
                 self._pose_t_s = self.clock.now()
             elif kind == "ATTITUDE":
                 if self._pose is not None:
-                    heading = (90.0 - math.degrees(m.yaw) + 180.0) % 360.0 - 180.0
+                    heading = wrap_deg(90.0 - math.degrees(m.yaw))
                     self._pose = (self._pose[0], self._pose[1], heading)
             elif kind == "SYS_STATUS":
                 self._battery_v = None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0

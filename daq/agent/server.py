@@ -28,7 +28,6 @@ from types import ModuleType
 from typing import Any, Callable
 
 from daq.agent.link import LinkError, MavLink, Peer
-from daq.campaign.robot import Robot, RssiSample
 from daq.agent.signing import (
     SignatureVerifier,
     Verdict,
@@ -36,7 +35,9 @@ from daq.agent.signing import (
     save_stream_timestamps,
     signing_timestamp,
 )
+from daq.campaign.robot import Robot, RssiSample
 from daq.clock import Clock, RealClock
+from daq.geometry import wrap_deg
 
 log = logging.getLogger(__name__)
 
@@ -391,7 +392,7 @@ class Agent:
         age_s = self.clock.real_s(self.clock.now() - s.t_s)
         with self._lock:
             step, antenna = self._step, self._antenna_deg
-        heading = (heading_deg + 180.0) % 360.0 - 180.0
+        heading = wrap_deg(heading_deg)
         return self.dialect.MAVLink_daq_rssi_sample_message(
             int((_unix_now() - age_s) * 1e6), step, UINT32_NONE if s.seq is None else s.seq & 0xFFFFFFFF,
             int(round(x_m * 1000)), int(round(y_m * 1000)), centi(heading),

@@ -27,6 +27,7 @@ from daq.campaign.spec import (
     SurveyPlan,
     SweepPlan,
 )
+from daq.geometry import wrap_deg
 
 # Time a Pioneer needs to turn in place, and to settle the antenna servo, for estimates.
 TURN_RATE_DEG_S = 30.0
@@ -96,14 +97,6 @@ class PlanSummary:
         return sum(self.distance_m.values())
 
 
-def wrap_deg(angle_deg: float) -> float:
-    """Angle normalised to (-180, 180] degrees."""
-    a = math.fmod(angle_deg, 360.0)
-    if a <= -180.0:
-        a += 360.0
-    elif a > 180.0:
-        a -= 360.0
-    return a
 
 
 def bearing_deg(a: tuple[float, float], b: tuple[float, float]) -> float:

@@ -27,6 +27,7 @@ from daq.campaign.robot import (
 )
 from daq.campaign.spec import RobotSpec
 from daq.clock import Clock
+from daq.geometry import wrap_deg
 
 log = logging.getLogger(__name__)
 
@@ -194,13 +195,6 @@ def rssi_source_spec(source: str, url: str) -> str:
     return f"{source}:{url}"
 
 
-def wrap_deg(angle_deg: float) -> float:
-    a = math.fmod(angle_deg, 360.0)
-    if a <= -180.0:
-        a += 360.0
-    elif a > 180.0:
-        a -= 360.0
-    return a
 
 
 class LocalRobot(Robot):

@@ -30,6 +30,7 @@ from daq.campaign.progress import RunProgress
 from daq.campaign.robot import Robot, RobotError, RobotPose, RssiSample
 from daq.campaign.spec import CampaignSpec
 from daq.clock import Clock
+from daq.geometry import wrap_deg
 from daq.store.catalog import Catalog
 from daq.store.documents import (
     DataKey,
@@ -599,8 +600,8 @@ class RunEngine:
             return history[0]
         a, b = history[i - 1], history[i]
         f = 0.0 if b.t_s <= a.t_s else (t_s - a.t_s) / (b.t_s - a.t_s)
-        turn = ((b.heading_deg - a.heading_deg + 180.0) % 360.0) - 180.0
-        heading = ((a.heading_deg + f * turn + 180.0) % 360.0) - 180.0
+        turn = wrap_deg(b.heading_deg - a.heading_deg)
+        heading = wrap_deg(a.heading_deg + f * turn)
         return RobotPose(a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m), heading, t_s)
 
     def _attempt(self, step: Step, attempt: int) -> int:

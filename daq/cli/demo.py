@@ -22,8 +22,9 @@ import click
 
 from daq.clock import Clock, VirtualClock
 from daq.devices.pioneer import Pioneer, PioneerError
-from daq.sim.pioneer import PioneerErrors, PioneerModel, PioneerSimServer
+from daq.geometry import wrap_deg
 from daq.protocols.p2os import SimStatPacket
+from daq.sim.pioneer import PioneerErrors, PioneerModel, PioneerSimServer
 from daq.transport import TransportError
 
 # Mild systematic errors of a real skid-steer base, so the odometry error is not zero.
@@ -41,10 +42,6 @@ def _simulator(clock: VirtualClock, seed: int, ideal: bool) -> PioneerSimServer:
     server = PioneerSimServer(PioneerModel(errors=errors, seed=seed), clock=clock)
     server.serve_inproc("demo-p3at")
     return server
-
-
-def _wrap_deg(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
 
 
 def run_square(url: str, *, side_mm: float, speed_mm_s: float, clock: Clock) -> dict[str, Any]:
@@ -91,7 +88,7 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, clock: Clock) -> 
         "final_odometry": {"x_mm": last["odo_x_mm"], "y_mm": last["odo_y_mm"], "th_deg": last["odo_th_deg"]},
         "final_truth": {"x_mm": last["true_x_mm"], "y_mm": last["true_y_mm"], "th_deg": last["true_th_deg"]},
         "odometry_error_mm": round(error_mm, 1),
-        "heading_error_deg": round(_wrap_deg(last["odo_th_deg"] - last["true_th_deg"]), 2),
+        "heading_error_deg": round(wrap_deg(last["odo_th_deg"] - last["true_th_deg"]), 2),
         "trace": trace,
     }
 

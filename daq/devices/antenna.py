@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from daq.geometry import wrap_deg
+
 MAX_ITERATIONS = 50
 
 
@@ -52,14 +54,6 @@ class Alignment:
         return self.heading_change_deg != 0.0
 
 
-def wrap_deg(angle_deg: float) -> float:
-    """Angle folded into (-180, 180] degrees."""
-    wrapped = math.fmod(angle_deg, 360.0)
-    if wrapped <= -180.0:
-        wrapped += 360.0
-    elif wrapped > 180.0:
-        wrapped -= 360.0
-    return wrapped
 
 
 def antenna_position(pose: Pose2D, mount: AntennaMount) -> tuple[float, float]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from daq.geometry import wrap_deg
 from daq.protocols.p2os import th_raw_to_deg, unwrap_delta_15bit
 
 # A per-SIP step this large (> 1.9 m at 0.465 mm/unit in 100 ms) is a reset, not motion.
@@ -26,12 +27,6 @@ def signed15(raw: int) -> int:
     """A 15-bit position read as a signed value in [-0x4000, 0x4000)."""
     raw &= 0x7FFF
     return raw - 0x8000 if raw >= 0x4000 else raw
-
-
-def _wrap_deg(angle_deg: float) -> float:
-    """Normalise to (-180, 180]."""
-    a = (angle_deg + 180.0) % 360.0 - 180.0
-    return 180.0 if a == -180.0 else a
 
 
 class PoseTracker:
@@ -101,7 +96,7 @@ class PoseTracker:
                 self._x_mm += dx * f
                 self._y_mm += dy * f
         if self._prev_th_deg is not None:
-            self._th_continuous_deg += _wrap_deg(th_deg - self._prev_th_deg)
+            self._th_continuous_deg += wrap_deg(th_deg - self._prev_th_deg)
         self._prev_xy = (x15, y15)
         self._prev_th_deg = th_deg
         self._th_deg = th_deg

@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from daq.geometry import wrap_deg
 from daq.localization.calibration_file import OdometryCalibration
 from daq.localization.gyro import (
     DEADBAND_COUNTS,
@@ -21,7 +22,7 @@ from daq.localization.gyro import (
     GYRO_SAMPLE_PERIOD_S,
     AtRestBiasEstimator,
 )
-from daq.localization.odometry import EncoderOdometry, Pose2D, advance, wrap_deg
+from daq.localization.odometry import EncoderOdometry, Pose2D, advance
 
 MODE_CLIENT = "client"
 MODE_FIRMWARE = "firmware"

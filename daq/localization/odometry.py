@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from daq.geometry import wrap_deg
 from daq.localization.umbmark import wheel_split
 
 DIFF_CONV_FACTOR_P3AT = 0.0034
@@ -46,14 +47,6 @@ class Pose2D:
         )
 
 
-def wrap_deg(angle_deg: float) -> float:
-    """Angle normalised to (−180, 180] degrees."""
-    a = math.fmod(angle_deg, 360.0)
-    if a <= -180.0:
-        a += 360.0
-    elif a > 180.0:
-        a -= 360.0
-    return a
 
 
 def int32_delta(previous: int, current: int) -> int:

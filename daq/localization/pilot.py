@@ -12,7 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from daq.localization.odometry import Pose2D, wrap_deg
+from daq.geometry import wrap_deg
+from daq.localization.odometry import Pose2D
 from daq.localization.tracker import RobotTracker, scaled_timeout_s
 
 

@@ -15,7 +15,8 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from daq.clock import Clock
-from daq.localization.odometry import Pose2D, wrap_deg
+from daq.geometry import wrap_deg
+from daq.localization.odometry import Pose2D
 from daq.protocols.p2os import SimStatPacket
 
 

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from daq.geometry import wrap_deg_array
+
 
 @dataclass(frozen=True)
 class AntennaPattern:
@@ -55,7 +57,7 @@ class AntennaPattern:
 
     def gain_db(self, off_az_deg: np.ndarray, off_el_deg: np.ndarray | float = 0.0) -> np.ndarray:
         """Gain (dBi) at the given angles off boresight (degrees, any range for azimuth)."""
-        az = (np.asarray(off_az_deg, float) + 180.0) % 360.0 - 180.0
+        az = wrap_deg_array(off_az_deg)
         el = np.asarray(off_el_deg, float)
         if self.kind == "omni":
             return np.full(np.broadcast(az, el).shape, self.gain_dbi)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daq.campaign.plans import expand, perimeter_sides, summarize, sweep_geometry, wrap_deg
+from daq.campaign.plans import expand, perimeter_sides, summarize, sweep_geometry
 from daq.campaign.spec import SpecError, load_campaign, parse_campaign
+from daq.geometry import wrap_deg
 
 SURVEY = """\
 campaign: tiny

@@ -1,0 +1,68 @@
+"""The layering of ../shared/spec/architecture.md as checks: imports only flow downward."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "daq"
+
+# Top to bottom; a module may import only from layers below its own.
+LAYERS = ("cli", "agent", "campaign", "localization", "sim", "devices", "report", "transport",
+          "analysis", "mapping", "store", "protocols", "floorplan", "scale", "geometry", "clock")
+# Pairs that must not meet even where the order would allow it: simulators and drivers meet
+# only on a byte pipe.
+APART = {("sim", "devices"), ("devices", "sim")}
+
+
+def _layer(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "daq" and len(parts) > 1 else None
+
+
+def _imports() -> list[tuple[str, str, int, str]]:
+    """(importing layer, file, line, imported module) for every daq import, also in functions."""
+    out = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        layer = path.relative_to(PACKAGE).parts[0].removesuffix(".py")
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            else:
+                continue
+            out += [(layer, str(path.relative_to(PACKAGE)), node.lineno, n) for n in names]
+    return out
+
+
+def test_every_module_belongs_to_a_layer() -> None:
+    layers = {p.name.removesuffix(".py") for p in PACKAGE.iterdir()
+              if p.name not in ("__init__.py", "__main__.py", "__pycache__")}
+    assert layers <= set(LAYERS), sorted(layers - set(LAYERS))
+
+
+def test_imports_flow_downward() -> None:
+    upward = [f"{f}:{line} imports {name}" for layer, f, line, name in _imports()
+              if layer in LAYERS and (other := _layer(name)) in LAYERS and other != layer
+              and LAYERS.index(other) < LAYERS.index(layer)]
+    assert upward == []
+
+
+@pytest.mark.parametrize("pair", sorted(APART))
+def test_simulators_and_drivers_meet_only_on_a_pipe(pair: tuple[str, str]) -> None:
+    a, b = pair
+    crossing = [f"{f}:{line} imports {name}" for layer, f, line, name in _imports()
+                if layer == a and _layer(name) == b]
+    assert crossing == []
+
+
+def test_protocols_are_pure() -> None:
+    """Codecs import nothing of ours but each other, and no I/O module."""
+    io_modules = ("socket", "serial", "select", "subprocess", "threading", "os")
+    bad = [f"{f}:{line} imports {name}" for layer, f, line, name in _imports()
+           if layer == "protocols" and ((_layer(name) not in (None, "protocols"))
+                                        or name.split(".")[0] in io_modules)]
+    assert bad == []
