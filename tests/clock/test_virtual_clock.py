@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from daq.clock import Deadline, VirtualClock
@@ -13,12 +11,11 @@ from daq.transport.inproc import listen
 from daq.transport.loop import LoopTransport
 
 
-def test_sleep_costs_no_real_time() -> None:
+def test_a_lone_sleeper_jumps_straight_to_its_deadline() -> None:
     clock = VirtualClock()
-    began = time.monotonic()
     clock.sleep(3600.0)
     assert clock.now() == pytest.approx(3600.0)
-    assert time.monotonic() - began < 1.0
+    assert clock.switches == 1  # one jump, no ticking through the hour
     clock.detach()
 
 

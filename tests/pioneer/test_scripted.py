@@ -82,7 +82,9 @@ def connected(extra: list[tuple[bytes, bytes]], **kwargs: object) -> tuple[Pione
     return robot, t, clock
 
 
-def wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0) -> None:
+def wait_until(predicate: Callable[[], bool], timeout_s: float = 30.0) -> None:
+    """Poll `predicate` (real seconds: the driver's threads wait in real time on a ManualClock;
+    the wait ends as soon as it holds, so it can be generous for a loaded machine)."""
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:

@@ -1,17 +1,20 @@
 """daq.devices.servo against the Python node model, in-process on virtual time; and against
-scripted nodes on pty pairs in real time."""
+scripted peers on an in-process byte pipe, also on virtual time (no test here depends on the
+machine's speed or load)."""
 
 from __future__ import annotations
 
 import os
 import threading
-import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common  # noqa: E402
 
+from daq.clock import VirtualClock  # noqa: E402
 from daq.devices.servo import (  # noqa: E402
     LinkLost,
     NoHeartbeat,
@@ -20,7 +23,8 @@ from daq.devices.servo import (  # noqa: E402
     ServoDenied,
     WrongDevice,
 )
-from daq.transport import open_pty_pair, open_transport  # noqa: E402
+from daq.transport import open_transport  # noqa: E402
+from daq.transport.loop import LoopTransport  # noqa: E402
 
 
 def _controller(served, **kwargs) -> ServoController:  # type: ignore[no-untyped-def]
@@ -105,87 +109,100 @@ def test_link_lost_when_node_heartbeats_stop(served_model) -> None:  # type: ign
             node.set_pulse_us(1500)
 
 
-def test_no_heartbeat_on_a_silent_port() -> None:
-    master, slave = open_pty_pair()
+@dataclass
+class Pipe:
+    """A byte pipe on a `VirtualClock`: `peer` is the device end a test scripts, `port` the end
+    a `ServoController` made by `controller()` uses."""
+
+    clock: VirtualClock
+    peer: LoopTransport
+    port: LoopTransport
+    threads: list[threading.Thread] = field(default_factory=list)
+
+    def controller(self) -> ServoController:
+        return ServoController(self.port, clock=self.clock)
+
+    def run(self, target: Callable[[], None], name: str) -> None:
+        """Start `target` as a thread on the clock (it should end once the pipe is closed)."""
+        thread = self.clock.thread(target, name=name)
+        self.threads.append(thread)
+        thread.start()
+
+
+@pytest.fixture
+def pipe() -> Iterator[Pipe]:
+    clock = VirtualClock()
+    peer, port = LoopTransport.pair("loop://servo-port", clock=clock)
+    pipe = Pipe(clock, peer, port)
     try:
-        with pytest.raises(NoHeartbeat, match="no HEARTBEAT"):
-            ServoController(open_transport(slave)).connect(timeout_s=0.3)
+        yield pipe
     finally:
-        master.close()
+        port.close()
+        peer.close()
+        for thread in pipe.threads:
+            thread.join(1.0)
+        clock.detach()
+    assert not [t.name for t in pipe.threads if t.is_alive()], "a scripted peer did not end"
 
 
-def test_no_heartbeat_on_a_port_full_of_other_bytes() -> None:
-    master, slave = open_pty_pair()
-    stop = threading.Event()
+def test_no_heartbeat_on_a_silent_port(pipe: Pipe) -> None:
+    with pytest.raises(NoHeartbeat, match="no HEARTBEAT"):
+        pipe.controller().connect(timeout_s=0.3)
 
+
+def test_no_heartbeat_on_a_port_full_of_other_bytes(pipe: Pipe) -> None:
     def chatter() -> None:
-        while not stop.is_set():
-            master.write(b"\xfa\xfb\x06\x00\x01\x02\x03\x04" * 4)  # P2OS-like, not MAVLink
-            time.sleep(0.02)
+        try:
+            while True:
+                pipe.peer.write(b"\xfa\xfb\x06\x00\x01\x02\x03\x04" * 4)  # P2OS-like, not MAVLink
+                pipe.clock.sleep(0.02)
+        except OSError:
+            return
 
-    thread = threading.Thread(target=chatter, daemon=True)
-    thread.start()
-    try:
-        with pytest.raises(NoHeartbeat, match="wrong device or baud"):
-            ServoController(open_transport(slave)).connect(timeout_s=0.3)
-    finally:
-        stop.set()
-        thread.join()
-        master.close()
+    pipe.run(chatter, "chatter")
+    with pytest.raises(NoHeartbeat, match="wrong device or baud"):
+        pipe.controller().connect(timeout_s=0.3)
 
 
-def test_wrong_device_is_named() -> None:
-    master, slave = open_pty_pair()
-    stop = threading.Event()
+def test_wrong_device_is_named(pipe: Pipe) -> None:
     autopilot = common.MAVLink(None, srcSystem=1, srcComponent=1)
 
     def heartbeats() -> None:
-        while not stop.is_set():
-            master.write(autopilot.heartbeat_encode(common.MAV_TYPE_QUADROTOR,
-                                                    common.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0,
-                                                    4).pack(autopilot))
-            time.sleep(0.05)
+        try:
+            while True:
+                pipe.peer.write(autopilot.heartbeat_encode(common.MAV_TYPE_QUADROTOR,
+                                                           common.MAV_AUTOPILOT_ARDUPILOTMEGA, 0,
+                                                           0, 4).pack(autopilot))
+                pipe.clock.sleep(0.05)
+        except OSError:
+            return
 
-    thread = threading.Thread(target=heartbeats, daemon=True)
-    thread.start()
-    try:
-        with pytest.raises(WrongDevice, match="sys 1 comp 1 type 2"):
-            ServoController(open_transport(slave)).connect(timeout_s=0.4)
-    finally:
-        stop.set()
-        thread.join()
-        master.close()
+    pipe.run(heartbeats, "autopilot")
+    with pytest.raises(WrongDevice, match="sys 1 comp 1 type 2"):
+        pipe.controller().connect(timeout_s=0.4)
 
 
-def test_node_address_with_the_wrong_identity_is_refused() -> None:
-    master, slave = open_pty_pair()
+def test_node_address_with_the_wrong_identity_is_refused(pipe: Pipe) -> None:
     imposter = common.MAVLink(None, srcSystem=1, srcComponent=140)
     stale = imposter.heartbeat_encode(0, 0, 0, 0, 4).pack(imposter)
-    node = ServoController(open_transport(slave))
-    master.write(stale)  # queued before connect(): discarded, as bytes from before a reset
+    node = pipe.controller()
+    pipe.peer.write(stale)  # queued before connect(): discarded, as bytes from before a reset
 
     def later() -> None:
-        time.sleep(0.1)
-        master.write(imposter.heartbeat_encode(common.MAV_TYPE_GCS, common.MAV_AUTOPILOT_INVALID,
-                                               0, 0, 4).pack(imposter))
+        pipe.clock.sleep(0.1)
+        pipe.peer.write(imposter.heartbeat_encode(common.MAV_TYPE_GCS,
+                                                  common.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  4).pack(imposter))
 
-    thread = threading.Thread(target=later, daemon=True)
-    thread.start()
-    try:
-        with pytest.raises(WrongDevice, match="not an antenna servo node"):
-            node.connect(timeout_s=1.0)
-    finally:
-        thread.join()
-        master.close()
+    pipe.run(later, "imposter")
+    with pytest.raises(WrongDevice, match="not an antenna servo node"):
+        node.connect(timeout_s=1.0)
+    assert pipe.clock.now() == pytest.approx(0.1, abs=1e-9)  # refused on the first HEARTBEAT
 
 
-def test_stale_heartbeat_queued_before_connect_is_ignored() -> None:
-    master, slave = open_pty_pair()
+def test_stale_heartbeat_queued_before_connect_is_ignored(pipe: Pipe) -> None:
     node_mav = common.MAVLink(None, srcSystem=1, srcComponent=140)
-    node = ServoController(open_transport(slave))
-    master.write(node_mav.heartbeat_encode(0, 0, 0, 1, 4).pack(node_mav))
-    try:
-        with pytest.raises(NoHeartbeat):
-            node.connect(timeout_s=0.3)
-    finally:
-        master.close()
+    node = pipe.controller()
+    pipe.peer.write(node_mav.heartbeat_encode(0, 0, 0, 1, 4).pack(node_mav))
+    with pytest.raises(NoHeartbeat):
+        node.connect(timeout_s=0.3)

@@ -1,10 +1,13 @@
-"""daq.devices.servo against a scripted node on a pty pair: the exact frames it sends and when."""
+"""daq.devices.servo against a scripted node: the exact frames it sends and when.
+
+The scripted node and the driver share a `VirtualClock` and talk over an in-process byte pipe
+on it, so every time below is clock time: exact, whatever the machine's speed or load.
+"""
 
 from __future__ import annotations
 
+import math
 import os
-import threading
-import time
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -12,24 +15,31 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common  # noqa: E402
 
+from daq.clock import VirtualClock  # noqa: E402
 from daq.devices.servo import ServoController, ServoError, ServoTimeout  # noqa: E402
-from daq.transport import Transport, open_pty_pair, open_transport  # noqa: E402
+from daq.transport import Transport  # noqa: E402
+from daq.transport.loop import LoopTransport  # noqa: E402
 
 Reply = Callable[[object, common.MAVLink], list[bytes]]
+
+HEARTBEAT_S = 0.2  # the scripted node's HEARTBEAT period
+OUTPUT_S = 0.05  # its SERVO_OUTPUT_RAW period while the output is on
 
 
 class ScriptedNode:
     """Heartbeats as the node does; answers each COMMAND_LONG with `reply(msg, mav)`."""
 
-    def __init__(self, master: Transport, reply: Reply, time_offset_us: int = 0) -> None:
-        self.master, self.reply = master, reply
+    def __init__(self, clock: VirtualClock, link: Transport, reply: Reply,
+                 time_offset_us: int = 0) -> None:
+        self.clock, self.link, self.reply = clock, link, reply
         self.time_offset_us = time_offset_us
-        self.started = time.monotonic()
+        self.started = clock.now()
         self.mav = common.MAVLink(None, srcSystem=1, srcComponent=140)
         self.commands: list[object] = []
-        self.stop = threading.Event()
+        self.received_s: list[float] = []  # clock time each COMMAND_LONG arrived
+        self.stop = clock.event()
         self.output_us = 0
-        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.thread = clock.thread(self.run, name="scripted-node")
 
     def heartbeat(self) -> bytes:
         return self.mav.heartbeat_encode(0, 0, 0, 1 if self.output_us else 0,
@@ -37,48 +47,54 @@ class ScriptedNode:
 
     def run(self) -> None:
         parser = common.MAVLink(None)
-        next_hb = 0.0
-        next_sor = 0.0
+        next_hb = self.clock.now()
+        next_sor = self.clock.now()
         while not self.stop.is_set():
-            now = time.monotonic()
+            now = self.clock.now()
             if now >= next_hb:
-                self.master.write(self.heartbeat())
-                next_hb = now + 0.2
-            if now >= next_sor and self.output_us:
+                self.link.write(self.heartbeat())
+                next_hb = now + HEARTBEAT_S
+            if self.output_us and now >= next_sor:
                 time_usec = (self.time_offset_us + int((now - self.started) * 1e6)) & 0xFFFFFFFF
-                self.master.write(self.mav.servo_output_raw_encode(
+                self.link.write(self.mav.servo_output_raw_encode(
                     time_usec, 0, self.output_us, 0, 0, 0, 0, 0, 0, 0).pack(self.mav))
-                next_sor = now + 0.05
+                next_sor = now + OUTPUT_S
+            due = min(next_hb, next_sor if self.output_us else math.inf)
             try:
-                data = self.master.read(4096, timeout_s=0.01)
+                data = self.link.read(4096, timeout_s=max(due - self.clock.now(), 0.0))
             except OSError:
                 return
             for msg in parser.parse_buffer(data) or []:
                 if msg.get_type() == "COMMAND_LONG":
                     self.commands.append(msg)
+                    self.received_s.append(self.clock.now())
                     for frame in self.reply(msg, self.mav):
-                        self.master.write(frame)
+                        self.link.write(frame)
 
 
 @pytest.fixture
 def scripted() -> Iterator[Callable[..., tuple[ScriptedNode, ServoController]]]:
+    clock = VirtualClock()
     made: list[tuple[ScriptedNode, ServoController, Transport]] = []
 
     def make(reply: Reply, time_offset_us: int = 0) -> tuple[ScriptedNode, ServoController]:
-        master, slave = open_pty_pair()
-        controller = ServoController(open_transport(slave), settle_s=0.0)
-        node = ScriptedNode(master, reply, time_offset_us)
+        node_end, driver_end = LoopTransport.pair("loop://scripted-node", clock=clock)
+        controller = ServoController(driver_end, clock=clock, settle_s=0.0)
+        node = ScriptedNode(clock, node_end, reply, time_offset_us)
+        made.append((node, controller, node_end))
         node.thread.start()
         controller.connect(timeout_s=2, resume=False)
-        made.append((node, controller, master))
         return node, controller
 
-    yield make
-    for node, controller, master in made:
-        controller.close()
-        node.stop.set()
-        node.thread.join()
-        master.close()
+    try:
+        yield make
+    finally:
+        for node, controller, node_end in made:
+            controller.close()
+            node.stop.set()
+            node.thread.join()
+            node_end.close()
+        clock.detach()
 
 
 def ack(msg: object, mav: common.MAVLink, result: int) -> bytes:
@@ -97,13 +113,21 @@ def test_lost_ack_is_retried_with_a_higher_confirmation(scripted) -> None:  # ty
     sent = [(m.target_system, m.target_component, m.command, m.confirmation, m.param1, m.param2)
             for m in node.commands]
     assert sent == [(1, 140, 183, 0, 1.0, 1650.0), (1, 140, 183, 1, 1.0, 1650.0)]
+    # the retry goes out when the ACK timeout runs out, not earlier or later
+    assert node.received_s[1] - node.received_s[0] == pytest.approx(controller.ack_timeout_s,
+                                                                    abs=1e-9)
 
 
 def test_no_ack_at_all_times_out_after_the_retries(scripted) -> None:  # type: ignore[no-untyped-def]
     node, controller = scripted(lambda msg, mav: [])
+    started = controller.clock.now()
     with pytest.raises(ServoTimeout, match="no COMMAND_ACK .* after 4 tries"):
         controller.set_pulse_us(1500)
     assert [m.confirmation for m in node.commands] == [0, 1, 2, 3]
+    timeout_s = controller.ack_timeout_s
+    assert [t - started for t in node.received_s] == pytest.approx(
+        [0.0, timeout_s, 2 * timeout_s, 3 * timeout_s], abs=1e-9)
+    assert controller.clock.now() - started == pytest.approx(4 * timeout_s, abs=1e-9)
 
 
 def test_unsupported_is_reported_by_name(scripted) -> None:  # type: ignore[no-untyped-def]
@@ -119,10 +143,14 @@ def test_output_that_never_arrives_times_out(scripted) -> None:  # type: ignore[
 
     node, controller = scripted(reply)
     controller.slew_us_per_frame = 1000  # shortest timeout: 1.5·Δ/(50·slew) + 1 s
-    started = time.monotonic()
+    clock = controller.clock
+    started = clock.now()
     with pytest.raises(ServoTimeout, match="did not reach 1500"):
         controller.set_pulse_us(1500)
-    assert 0.9 < time.monotonic() - started < 3
+    # The ACK comes at once with the first report of 1000 µs, so Δ = 500 µs: it waits
+    # 1.5·500/(50·1000) + 1 = 1.015 s, to the microsecond.
+    assert controller.status.output_us == 1000
+    assert clock.now() - started == pytest.approx(1.5 * 500 / (50 * 1000) + 1.0, abs=1e-6)
 
 
 def test_node_time_wrap_is_unwrapped_not_a_reset(scripted) -> None:  # type: ignore[no-untyped-def]
@@ -133,6 +161,7 @@ def test_node_time_wrap_is_unwrapped_not_a_reset(scripted) -> None:  # type: ign
     node, controller = scripted(reply, time_offset_us=2**32 - 1_000_000)  # wraps after 1 s
     controller.set_pulse_us(1500)
     first = controller.status.node_time_s
-    time.sleep(1.3)
+    assert first < 2**32 / 1e6
+    controller.clock.sleep(1.3)
     assert controller.resets == []
     assert controller.status.node_time_s > 2**32 / 1e6 > first

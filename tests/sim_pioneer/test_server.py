@@ -89,7 +89,8 @@ def test_tcp_client_that_never_reads_costs_bounded_memory() -> None:
         assert server.bytes_dropped > 0
         t0 = time.monotonic()
         server.stop()
-        assert time.monotonic() - t0 < 1.0
+        assert not server.running  # the loop ended within stop()'s join: not stuck on the socket
+        assert time.monotonic() - t0 < 10.0  # generous: a loaded machine delays threads
     finally:
         client.close()
         server.stop()

@@ -125,7 +125,11 @@ def test_fsync_policy(tmp_path: Path) -> None:
     before = writer.fsyncs
     import time
 
-    time.sleep(0.6)  # the background thread syncs data older than the interval
+    # the background thread syncs data older than the interval, with no further write; it does
+    # so within about 0.1 s, but a loaded machine may delay the thread, so wait generously
+    deadline = time.monotonic() + 30.0
+    while writer.fsyncs == before and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert writer.fsyncs > before
     writer.checkpoint()
     writer.close()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from daq.clock import ManualClock
+from daq.clock import ManualClock, VirtualClock
 from daq.transport import (
     LoopTransport,
     RecordingTransport,
@@ -90,10 +90,27 @@ def test_replay_delivers_the_device_side_in_order(tmp_path: Path) -> None:
 def test_replay_keeps_recorded_timing(tmp_path: Path) -> None:
     path = tmp_path / "log.txt"
     path.write_text(LOG)
-    t = ReplayTransport(path, speed=1.0)
+    clock = VirtualClock()  # the replay's waits are clock waits: exact, whatever the load
+    try:
+        t = ReplayTransport(path, speed=1.0, clock=clock)
+        t.write(bytes.fromhex("fafb03000000"))  # the replay clock starts here
+        assert t.read(100, timeout_s=0.01) == b""  # the echo is recorded 83 ms later
+        assert clock.now() == pytest.approx(0.01)
+        got = b""
+        while not got:
+            got = t.read(100, timeout_s=0.5)
+        assert got == bytes.fromhex("fafb03000000")
+        assert clock.now() == pytest.approx(0.083)
+    finally:
+        clock.detach()
+
+
+def test_replay_on_real_time_is_never_early(tmp_path: Path) -> None:
+    path = tmp_path / "log.txt"
+    path.write_text(LOG)
+    t = ReplayTransport(path, speed=1.0)  # RealClock: only a lower bound holds on a busy machine
     t.write(bytes.fromhex("fafb03000000"))
     start = time.monotonic()
-    assert t.read(100, timeout_s=0.01) == b""  # the echo is recorded 83 ms later
     got = b""
     while not got:
         got = t.read(100, timeout_s=0.5)
