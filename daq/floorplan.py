@@ -24,17 +24,18 @@ lengths through the grid).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import math
-
 import numpy as np
 import yaml
 
+from daq.errors import ConfigError
 
-class FloorPlanError(ValueError):
+
+class FloorPlanError(ConfigError, ValueError):
     """A floor plan that cannot be used; the message names the source and the item."""
 
 

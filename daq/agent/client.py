@@ -22,6 +22,7 @@ from daq.agent.server import INT16_NONE, NO_VALUE, UINT32_NONE, Signer
 from daq.agent.signing import SignatureVerifier, Verdict
 from daq.campaign.robot import RssiSample
 from daq.clock import Clock, RealClock
+from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 
 log = logging.getLogger(__name__)
@@ -30,7 +31,7 @@ HEARTBEAT_PERIOD_S = 0.5
 RETRANSMIT_S = 0.5
 
 
-class AgentError(RuntimeError):
+class AgentError(DeviceError, RuntimeError):
     """An agent refused a command, failed it, or stopped answering."""
 
 

@@ -7,10 +7,12 @@ import secrets
 import stat
 from pathlib import Path
 
+from daq.errors import ConfigError
+
 KEY_BYTES = 32
 
 
-class KeyFileError(PermissionError):
+class KeyFileError(ConfigError, PermissionError):
     """The key file is missing, malformed or readable by other users."""
 
 

@@ -17,12 +17,14 @@ from types import ModuleType
 from typing import Any
 from urllib.parse import urlsplit
 
+from daq.errors import DeviceError
+
 log = logging.getLogger(__name__)
 
 Peer = tuple[str, int] | int  # UDP address, or a TCP connection id
 
 
-class LinkError(OSError):
+class LinkError(DeviceError, OSError):
     """A link could not be opened or has failed."""
 
 

@@ -33,6 +33,7 @@ from daq.campaign.plans import (
 from daq.campaign.progress import RichProgress, RunProgress
 from daq.campaign.runner import RunResult
 from daq.campaign.spec import CampaignSpec, RandomPlan, RobotSpec, parse_campaign
+from daq.errors import ConfigError
 from daq.mapping.adaptive import Candidates, admissible, candidate_pairs, select
 from daq.mapping.bcs import bcs_reconstruct
 from daq.mapping.grid import Grid
@@ -49,7 +50,7 @@ FREE_SPACE_ETA = 2.0
 MATCH_TOLERANCE_M = 0.15  # a measured link this close to a candidate's ends is that candidate
 
 
-class ExtendError(ValueError):
+class ExtendError(ConfigError, ValueError):
     """The run cannot be extended; the message says why and what to do."""
 
 

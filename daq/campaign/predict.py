@@ -22,13 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from daq.errors import ConfigError
+
 ESTIMATES = ("eta", "beta_db", "sigma_db", "xc_m", "nakagami_m")
 """The estimates predicted, with their units in the names."""
 
 INTERVAL = (2.5, 97.5)  # percentiles of the central 95 % interval over repeats
 
 
-class PredictError(ValueError):
+class PredictError(ConfigError, ValueError):
     """A plan that cannot be simulated as asked (no --sim channel, a route count out of range)."""
 
 

@@ -14,11 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from daq.errors import DeviceError
+
 Interrupt = Callable[[], bool]
 """Polled during long actions; True means stop the robot now and return."""
 
 
-class RobotError(RuntimeError):
+class RobotError(DeviceError, RuntimeError):
     """A robot cannot do what was asked (device missing, link lost, refused command)."""
 
 

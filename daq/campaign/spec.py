@@ -16,6 +16,7 @@ from typing import Any
 
 import yaml
 
+from daq.errors import ConfigError
 from daq.floorplan import FloorPlan, FloorPlanError
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
@@ -28,7 +29,7 @@ AGENT_URL_SCHEMES = ("mavlink+udp://", "mavlink+tcp://")
 PERIMETER_SIDES = ("south", "east", "north", "west")
 
 
-class SpecError(ValueError):
+class SpecError(ConfigError, ValueError):
     """An invalid campaign file; the message is `file:line: field: what was expected`."""
 
 

@@ -12,12 +12,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from daq.errors import ConfigError
 from daq.geometry import wrap_deg
 
 MAX_ITERATIONS = 50
 
 
-class AlignmentError(ValueError):
+class AlignmentError(ConfigError, ValueError):
     """The geometry has no answer (peer on the antenna, or an impossible servo travel)."""
 
 

@@ -11,12 +11,13 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterable, Sequence
 
 from daq.clock import Clock, RealClock
+from daq.errors import DeviceError
 from daq.protocols.beacon import DEFAULT_LENGTH, Beacon, encode_beacon
 
 SEQ_MOD = 1 << 32
 
 
-class BeaconError(OSError):
+class BeaconError(DeviceError, OSError):
     """The beacon cannot send; the message names the address and the reason."""
 
 

@@ -23,6 +23,7 @@ from typing import Any, Self
 
 from daq.clock import Clock, RealClock
 from daq.devices.pioneer_odometry import Pose, PoseTracker
+from daq.errors import DeviceError
 from daq.protocols.p2os import (
     DIST_CONV_FACTOR_MM,
     VEL2_DIVISOR_MM_S,
@@ -78,7 +79,7 @@ class RobotIdentity:
     subclass: str
 
 
-class PioneerError(RuntimeError):
+class PioneerError(DeviceError, RuntimeError):
     """The Pioneer did not do what was asked."""
 
 

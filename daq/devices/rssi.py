@@ -19,9 +19,10 @@ from typing import Any, Iterable, Iterator, Protocol
 from urllib.parse import parse_qs
 
 from daq.clock import Clock, RealClock
+from daq.errors import DeviceError
 
 
-class RssiSourceError(OSError):
+class RssiSourceError(DeviceError, OSError):
     """An RSSI source that cannot be opened or read; the message names the source and why."""
 
 

@@ -18,7 +18,7 @@ from typing import Any, Iterator
 
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, RssiSourceError, host_times, interface_info
-from daq.protocols.beacon import BeaconError, decode_beacon, is_beacon
+from daq.protocols.beacon import BeaconFormatError, decode_beacon, is_beacon
 from daq.protocols.pcap import (
     LINKTYPE_IEEE802_11_RADIOTAP,
     PcapError,
@@ -27,7 +27,13 @@ from daq.protocols.pcap import (
     pcap_file_header,
     pcap_record,
 )
-from daq.protocols.radiotap import Dot11Error, RadiotapError, parse_dot11, parse_radiotap, udp_in_dot11
+from daq.protocols.radiotap import (
+    Dot11Error,
+    RadiotapError,
+    parse_dot11,
+    parse_radiotap,
+    udp_in_dot11,
+)
 
 ETH_P_ALL = 0x0003
 ARPHRD_IEEE80211_RADIOTAP = 803
@@ -88,7 +94,7 @@ class FrameFilter:
                 try:
                     b = decode_beacon(udp.payload)
                     tx_id, seq = b.tx_id, b.seq
-                except BeaconError:
+                except BeaconFormatError:
                     flags.append("bad_beacon")
         elif self.ta is not None:
             self.counts["filtered"] += 1

@@ -14,7 +14,6 @@ import logging
 import math
 import os
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from daq.clock import Clock, RealClock  # noqa: E402
+from daq.errors import ConfigError, DeviceError
 from daq.transport import Transport, TransportClosed, TransportError, open_transport  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ _RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSU
                  4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
 
-class ServoError(RuntimeError):
+class ServoError(DeviceError, RuntimeError):
     """The servo node did not do what was asked; the message says what and where."""
 
 
@@ -62,7 +62,7 @@ class LinkLost(ServoError):
     """The node's HEARTBEATs stopped (3 s): cable, power or a hung node."""
 
 
-class CalibrationError(ValueError):
+class CalibrationError(ConfigError, ValueError):
     """A servo calibration table is malformed, or an angle lies outside it."""
 
 

@@ -17,13 +17,14 @@ from typing import Any
 
 import yaml
 
+from daq.errors import ConfigError
 from daq.localization.gyro import GYRO_CENTRE_COUNTS, GYRO_SCALER_NOMINAL
 from daq.localization.odometry import NOMINAL_WHEELBASE_MM, WheelGeometry
 
 SECTION = "odometry"
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(ConfigError, ValueError):
     """A calibration file that cannot be read or written as asked; the message names file and key."""
 
 

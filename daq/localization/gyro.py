@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from daq.errors import DataError
+
 GYRO_SCALER_NOMINAL = 1.626
 """ARIA's GyroScaler for the P3-AT (`params/p3at.p`)."""
 DEG_S_PER_COUNT_PER_SCALER = (5.0 / 1023.0) * (300.0 / 2.5)
@@ -26,7 +28,7 @@ DEADBAND_COUNTS = 2.0
 """At rest, |c − b̂| below this reads as zero rate (ARIA)."""
 
 
-class GyroError(ValueError):
+class GyroError(DataError, ValueError):
     """Gyro data that cannot give the requested estimate."""
 
 

@@ -12,12 +12,13 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 from daq.localization.odometry import Pose2D
 from daq.localization.tracker import RobotTracker, scaled_timeout_s
 
 
-class PilotError(RuntimeError):
+class PilotError(DeviceError, RuntimeError):
     """A move that could not be completed (timeout, stall)."""
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from daq.clock import Clock
+from daq.errors import DeviceError
 from daq.localization import umbmark
 from daq.localization.calibration_file import OdometryCalibration
 from daq.localization.gyro import (
@@ -37,7 +38,7 @@ from daq.localization.tracker import RobotTracker
 from daq.localization.truth import TruthSource
 
 
-class ProcedureError(RuntimeError):
+class ProcedureError(DeviceError, RuntimeError):
     """A procedure whose measurements cannot give a trustworthy result."""
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from daq.clock import Clock
+from daq.errors import DeviceError
 from daq.localization.calibration_file import OdometryCalibration
 from daq.localization.fusion import (
     MODE_CLIENT,
@@ -34,7 +35,7 @@ GYRO_PACKET_FULL = 80
 """A GYROpac this long means the controller's buffer filled (the host fell behind): readings lost."""
 
 
-class TrackerTimeout(RuntimeError):
+class TrackerTimeout(DeviceError, RuntimeError):
     """No odometry update arrived in time."""
 
 

@@ -15,12 +15,13 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from daq.clock import Clock
+from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 from daq.localization.odometry import Pose2D
 from daq.protocols.p2os import SimStatPacket
 
 
-class TruthError(RuntimeError):
+class TruthError(DeviceError, RuntimeError):
     """Ground truth that could not be obtained or failed validation."""
 
 

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from daq.errors import DataError
 
-class UmbmarkError(ValueError):
+
+class UmbmarkError(DataError, ValueError):
     """UMBmark data or results that must not be used."""
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+from daq.errors import DataError
+
 MAGIC = b"RSB1"
 VERSION = 1
 _HEAD = struct.Struct("<4sBBHIQ")  # 20 bytes
@@ -18,7 +20,7 @@ MIN_LENGTH = _HEAD.size + _POSE.size
 DEFAULT_LENGTH = 100
 
 
-class BeaconError(ValueError):
+class BeaconFormatError(DataError, ValueError):
     """A payload that is not one of our beacons (wrong magic, version or length)."""
 
 
@@ -42,24 +44,24 @@ class Beacon:
 def encode_beacon(beacon: Beacon, length: int = DEFAULT_LENGTH) -> bytes:
     """The payload bytes of `beacon`, zero-padded to `length` (at least 31)."""
     if length < MIN_LENGTH:
-        raise BeaconError(f"beacon length {length} < minimum {MIN_LENGTH} bytes")
+        raise BeaconFormatError(f"beacon length {length} < minimum {MIN_LENGTH} bytes")
     if not 0 <= beacon.tx_id <= 255:
-        raise BeaconError(f"tx_id {beacon.tx_id} does not fit in a byte (0..255)")
+        raise BeaconFormatError(f"tx_id {beacon.tx_id} does not fit in a byte (0..255)")
     head = _HEAD.pack(MAGIC, VERSION, beacon.tx_id, 0, beacon.seq & 0xFFFFFFFF, beacon.tx_time_ns)
     pose = _POSE.pack(beacon.x_mm, beacon.y_mm, beacon.heading_cdeg, 1 if beacon.pose_valid else 0)
     return (head + pose).ljust(length, b"\0")
 
 
 def decode_beacon(payload: bytes) -> Beacon:
-    """Decode a beacon payload; raise `BeaconError` if it is not one."""
+    """Decode a beacon payload; raise `BeaconFormatError` if it is not one."""
     payload = bytes(payload)
     if len(payload) < _HEAD.size:
-        raise BeaconError(f"beacon payload truncated: {len(payload)} bytes, need {_HEAD.size}")
+        raise BeaconFormatError(f"beacon payload truncated: {len(payload)} bytes, need {_HEAD.size}")
     magic, version, tx_id, _res, seq, t_ns = _HEAD.unpack_from(payload)
     if magic != MAGIC:
-        raise BeaconError(f"not a beacon: magic {magic!r}, expected {MAGIC!r}")
+        raise BeaconFormatError(f"not a beacon: magic {magic!r}, expected {MAGIC!r}")
     if version != VERSION:
-        raise BeaconError(f"beacon version {version} unsupported (expected {VERSION})")
+        raise BeaconFormatError(f"beacon version {version} unsupported (expected {VERSION})")
     if len(payload) >= MIN_LENGTH:
         x, y, h, valid = _POSE.unpack_from(payload, _HEAD.size)
         return Beacon(tx_id, seq, t_ns, x, y, h, bool(valid))

@@ -12,6 +12,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+from daq.errors import DataError
+
 _SIGNAL = re.compile(r"^(-?\d+)\s*(?:\[\s*(-?\d+(?:\s*,\s*-?\d+)*)\s*\])?\s*dBm")
 _STATION = re.compile(r"^Station\s+([0-9a-fA-F:]{17})\s*(?:\(on\s+(\S+)\))?")
 _LINK_BLOCK = re.compile(r"^Link\s+(\d+)\s*:\s*$")
@@ -23,7 +25,7 @@ _RATE = re.compile(r"^(\d+(?:\.\d+)?)\s*MBit/s")
 PLAUSIBLE_DBM = (-120, 0)
 
 
-class IwTextError(ValueError):
+class IwTextError(DataError, ValueError):
     """Text that is not `iw` output of the expected kind."""
 
 

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+from daq.errors import DataError
+
 __all__ = [
     "ANGLE_CONV_RAD",
     "ARGINT",
@@ -120,7 +122,7 @@ GYRO_TYPE = 0x98
 SIMSTAT_TYPE = 0x62
 
 
-class P2osError(ValueError):
+class P2osError(DataError, ValueError):
     """Input that cannot be encoded (argument out of range, frame too long, ...)."""
 
 

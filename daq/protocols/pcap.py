@@ -12,6 +12,8 @@ import struct
 from dataclasses import dataclass
 from typing import Iterator
 
+from daq.errors import DataError
+
 LINKTYPE_IEEE802_11_RADIOTAP = 127
 
 _MAGICS = {
@@ -22,7 +24,7 @@ _MAGICS = {
 }
 
 
-class PcapError(ValueError):
+class PcapError(DataError, ValueError):
     """A pcap file that is not one, or is truncated; the message names the offset."""
 
 

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from daq.errors import DataError
 
-class ProcWirelessError(ValueError):
+
+class ProcWirelessError(DataError, ValueError):
     """A row of /proc/net/wireless that does not have the kernel's layout."""
 
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
+from daq.errors import DataError
+
 FLAG_FCS_AT_END = 0x10
 FLAG_DATA_PAD = 0x20
 FLAG_BAD_FCS = 0x40
@@ -56,7 +58,7 @@ BIT_VENDOR_NS = 30
 BIT_EXT = 31
 
 
-class RadiotapError(ValueError):
+class RadiotapError(DataError, ValueError):
     """A radiotap header that cannot be parsed (truncated, bad version, fields past `it_len`)."""
 
 
@@ -222,7 +224,7 @@ def _build(
 
 
 # ---- 802.11 ----------------------------------------------------------------------------
-class Dot11Error(ValueError):
+class Dot11Error(DataError, ValueError):
     """An 802.11 frame too short for the header its frame control announces."""
 
 

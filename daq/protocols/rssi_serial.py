@@ -17,12 +17,14 @@ import csv
 import re
 from dataclasses import dataclass
 
+from daq.errors import DataError
+
 MAX_LINE_BYTES = 256
 SPIN_HOLE = 127
 SPIN_SUFFIX = b"\xef\xbe"
 
 
-class SerialFormatError(ValueError):
+class SerialFormatError(DataError, ValueError):
     """A sensor line or record that does not decode; the message says what is wrong."""
 
 

@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from daq.errors import ConfigError
 from daq.floorplan import FloorPlan
 from daq.sim.channel_antenna import AntennaPattern, off_boresight_deg
 from daq.sim.channel_fading import SPEED_OF_LIGHT_M_S, SosFading, filtered_route_gain
@@ -43,11 +44,10 @@ from daq.sim.channel_shadowing import (
     route_distance_m,
 )
 
-
 MAX_FIELD_CELLS = 1024 * 1024
 
 
-class ChannelConfigError(ValueError):
+class ChannelConfigError(ConfigError, ValueError):
     """A channel configuration that cannot be used; the message names the key."""
 
 

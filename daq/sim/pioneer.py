@@ -22,6 +22,7 @@ from typing import Any, Self
 import yaml
 
 from daq.clock import Clock, RealClock
+from daq.errors import ConfigError
 from daq.protocols.p2os import (
     DIFF_CONV_FACTOR,
     DIST_CONV_FACTOR_MM,
@@ -76,7 +77,7 @@ MOVE_TOLERANCE_MM = 1.0
 HEAD_TOLERANCE_DEG = 0.5
 
 
-class PioneerErrorsError(ValueError):
+class PioneerErrorsError(ConfigError, ValueError):
     """An errors file or mapping has an unknown key or a bad value."""
 
 

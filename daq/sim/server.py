@@ -21,6 +21,7 @@ from types import TracebackType
 from typing import Any, Protocol, Self
 
 from daq.clock import Clock, RealClock
+from daq.errors import DeviceError
 from daq.transport.base import TransportError
 
 __all__ = ["ByteModel", "ByteModelServer", "ServerError"]
@@ -30,7 +31,7 @@ _MAX_WAIT_S = 0.05  # longest real-time select wait, so stop() is honoured promp
 _MAX_TX_BACKLOG = 64 * 1024  # bytes queued for a client that does not read; beyond: dropped
 
 
-class ServerError(RuntimeError):
+class ServerError(DeviceError, RuntimeError):
     """The simulator server could not start or was used wrongly."""
 
 

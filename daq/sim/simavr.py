@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from daq.errors import DeviceError
 from daq.transport.pty import PtyMasterTransport
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
@@ -27,7 +28,7 @@ DEFAULT_BUILD_DIR = FIRMWARE_DIR / "build"
 BYTE_TIME_US = 175.0  # one 8N1 byte at 57 142.9 baud (UBRR 34, U2X)
 
 
-class SimavrError(RuntimeError):
+class SimavrError(DeviceError, RuntimeError):
     """The harness is missing, failed, or printed something we cannot read."""
 
 

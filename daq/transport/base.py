@@ -7,8 +7,10 @@ import select
 import threading
 from typing import Protocol, runtime_checkable
 
+from daq.errors import DeviceError
 
-class TransportError(OSError):
+
+class TransportError(DeviceError, OSError):
     """A byte pipe failed (could not open, write or read)."""
 
 

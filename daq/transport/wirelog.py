@@ -9,11 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from daq.errors import DataError
+
 C2R = "C2R"
 R2C = "R2C"
 
 
-class WireLogError(ValueError):
+class WireLogError(DataError, ValueError):
     """A wire log line could not be parsed; the message names the file and line."""
 
 
