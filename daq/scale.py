@@ -63,8 +63,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *,
         return
     n = default_workers() if workers is None else workers
     try:
+        # loopback only; the status page on a free port (two clusters never fight over 8787)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                               silence_logs=40)
     except (OSError, TimeoutError) as exc:
         raise SchedulerError(f"the local Dask cluster ({n} workers) did not start: {exc}") from exc
     try:
@@ -99,10 +101,13 @@ def map_tasks(client: Any, fn: Callable[[T], R], items: Sequence[T], *,
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
     if show:
+        from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
+        # on stderr, so that a command's output on stdout stays clean
         bar = Progress("[progress.description]{task.description}", BarColumn(),
-                       MofNCompleteColumn(), TimeElapsedColumn(), transient=False)
+                       MofNCompleteColumn(), TimeElapsedColumn(), transient=False,
+                       console=Console(stderr=True))
         bar.start()
         task_id = bar.add_task(description, total=len(items))
     try:
