@@ -19,6 +19,8 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from daq.errors import DeviceError
+
 __all__ = ["SchedulerError", "dask_client", "default_workers", "map_tasks"]
 
 T = TypeVar("T")
@@ -27,7 +29,7 @@ R = TypeVar("R")
 TASK_RETRIES = 3  # a task whose worker died is run again, up to this many times
 
 
-class SchedulerError(RuntimeError):
+class SchedulerError(DeviceError, RuntimeError):
     """The Dask scheduler named could not be reached, or the local cluster did not start."""
 
 

@@ -30,6 +30,7 @@ from daq.campaign.progress import RunProgress
 from daq.campaign.robot import Robot, RobotError, RobotPose, RssiSample
 from daq.campaign.spec import CampaignSpec
 from daq.clock import Clock
+from daq.errors import DaqError
 from daq.geometry import wrap_deg
 from daq.store.catalog import Catalog
 from daq.store.documents import (
@@ -76,7 +77,7 @@ SUSPENDER_KEYS: dict[str, DataKey] = {
 }
 
 
-class RunAborted(Exception):
+class RunAborted(DaqError):
     """The run must end now: `exit_status` and a reason for the stop document."""
 
     def __init__(self, exit_status: str, reason: str) -> None:

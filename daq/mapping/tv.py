@@ -17,10 +17,11 @@ import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import LinearOperator
 
+from daq.errors import DataError
 from daq.mapping.operators import as_matrix_pair, bounds_arrays, difference_operator, operator_norm
 
 
-class InfeasibleError(ValueError):
+class InfeasibleError(DataError, ValueError):
     """No α within the bounds fits the data to within ε."""
 
 
