@@ -37,3 +37,26 @@ def test_manual_clock_only_moves_when_told() -> None:
     clock.sleep(2.5)
     clock.advance(0.5)
     assert clock.now() == pytest.approx(3.0)
+
+
+def test_an_uncaught_package_error_is_a_message_with_its_family_exit_code() -> None:
+    import click
+    from click.testing import CliRunner
+
+    from daq.cli import main
+    from daq.errors import ConfigError, DeviceError
+
+    @click.command("boom")
+    @click.argument("kind")
+    def boom(kind: str) -> None:
+        raise (ConfigError if kind == "config" else DeviceError)(f"{kind} went wrong")
+
+    main.add_command(boom)
+    try:
+        config = CliRunner().invoke(main, ["boom", "config"])
+        device = CliRunner().invoke(main, ["boom", "device"])
+    finally:
+        main.commands.pop("boom")
+    assert (config.exit_code, device.exit_code) == (2, 1)
+    assert "Error: config went wrong" in config.output and "Traceback" not in config.output
+    assert "Error: device went wrong" in device.output

@@ -46,6 +46,17 @@ class LazyGroup(click.Group):
             return command
         return super().get_command(ctx, cmd_name)
 
+    def invoke(self, ctx: click.Context) -> object:
+        """Run the command; a package error that no command turned into a message becomes one,
+        with the exit code of its family (`daq.errors.exit_code_of`), instead of a traceback."""
+        from daq.errors import DaqError, exit_code_of
+
+        try:
+            return super().invoke(ctx)
+        except DaqError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(exit_code_of(exc))
+
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = []
         for name in self.list_commands(ctx):
