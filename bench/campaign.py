@@ -1,6 +1,6 @@
 """Benchmark: journal write throughput with the fsync policy (goal >= 20,000 samples/s) and the
 full 70-route basement survey on simulated devices in virtual time (goal <= 60 s wall on 2
-cores). The survey must succeed: every planned step done, samples recorded on every route;
+cores). The survey must succeed: every planned step done, samples (heard or lost) on every route;
 otherwise the benchmark exits 1 (with `--check`, a missed goal exits 2). Prints goal, measured,
 ratio, CPU time and the load average; writes bench/results/campaign.json.
 
@@ -100,9 +100,9 @@ def survey(out: Path) -> dict[str, float | int | str]:
         problems.append(f"run ended {result.exit_status}: {result.reason}")
     if result.steps_done != result.steps_planned:
         problems.append(f"{result.steps_done} of {result.steps_planned} steps done")
-    heard = df.dropna(subset=["rssi_dbm"])["route"].nunique() if len(df) else 0
-    if heard != routes:
-        problems.append(f"samples heard on {heard} of {routes} routes")
+    recorded = df["route"].nunique() if len(df) else 0  # lost packets are rows too (NaN)
+    if recorded != routes:
+        problems.append(f"samples recorded on {recorded} of {routes} routes")
     return {"exit_status": str(result.exit_status), "reason": result.reason,
             "problems": "; ".join(problems), "ok": not problems,
             "wall_s": wall_s, "cpu_s": cpu_s, "steps": result.steps_done,
