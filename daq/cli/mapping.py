@@ -147,8 +147,35 @@ def reconstruct_cmd(
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--quick", is_flag=True, help="smaller grids and fewer seeds (minutes → seconds)")
-def study_cmd(name: str, out_dir: Path, seed: int, quick: bool) -> None:
-    """Run study NAME (or 'all'; 'list' names them): writes NAME.png and NAME.json into --out."""
+@click.option(
+    "--workers",
+    metavar="N",
+    type=click.IntRange(min=1),
+    default=None,
+    help="run the study's units as Dask tasks on a local cluster of N single-threaded worker "
+    "processes",
+)
+@click.option(
+    "--scheduler",
+    metavar="tcp://HOST:PORT",
+    default=None,
+    help="run the study's units as Dask tasks on the running cluster of this scheduler",
+)
+def study_cmd(
+    name: str,
+    out_dir: Path,
+    seed: int,
+    quick: bool,
+    workers: int | None,
+    scheduler: str | None,
+) -> None:
+    """Run study NAME (or 'all'; 'list' names them): writes NAME.png and NAME.json into --out.
+
+    Without --workers or --scheduler the study's units (seeds × configurations) run one after
+    another in this process, with no cluster to start. With either, they run as Dask tasks with
+    a progress bar over tasks; the rows are the same as in the serial run (only the timing
+    fields differ). The workers import `daq` themselves: they need the same version installed.
+    """
     from daq.mapping.studies import STUDIES, run_study
 
     if name == "list":
@@ -161,14 +188,32 @@ def study_cmd(name: str, out_dir: Path, seed: int, quick: bool) -> None:
             raise click.ClickException(
                 f"unknown study {n!r}: choose one of {', '.join(STUDIES)} or 'all'"
             )
-        table = run_study(n, out_dir, seed=seed, quick=quick)
-        click.echo(
-            json.dumps(
-                {
-                    "study": n,
-                    "json": str(out_dir / f"{n}.json"),
-                    "png": str(out_dir / f"{n}.png"),
-                    "findings": table.get("findings", {}),
-                }
-            )
+    if workers is not None and scheduler is not None:
+        raise click.UsageError(
+            "--workers sizes a local cluster; a cluster named by --scheduler has its own workers"
         )
+
+    def run_all(client: object = None) -> None:
+        for n in names:
+            table = run_study(n, out_dir, seed=seed, quick=quick, client=client)
+            click.echo(
+                json.dumps(
+                    {
+                        "study": n,
+                        "json": str(out_dir / f"{n}.json"),
+                        "png": str(out_dir / f"{n}.png"),
+                        "findings": table.get("findings", {}),
+                    }
+                )
+            )
+
+    if workers is None and scheduler is None:
+        run_all()
+        return
+    from daq.scale import SchedulerError, dask_client
+
+    try:
+        with dask_client(scheduler, workers) as client:
+            run_all(client)
+    except SchedulerError as exc:
+        raise click.ClickException(str(exc)) from exc
