@@ -64,11 +64,15 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *,
             client.close()
         return
     n = default_workers() if workers is None else workers
+    import dask
+
     try:
+        # no statistical profiler in the workers (it samples every 10 ms: CPU the tasks lose);
         # loopback only; the status page on a free port (two clusters never fight over 8787)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                               silence_logs=40)
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                   silence_logs=40)
     except (OSError, TimeoutError) as exc:
         raise SchedulerError(f"the local Dask cluster ({n} workers) did not start: {exc}") from exc
     try:
