@@ -772,7 +772,17 @@ class Pioneer:
             raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
         if not self.connected:
             raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
-        self._setpoint = packets
+        previous, self._setpoint = self._setpoint, packets
+        fresh = self.clock.now() - self._last_setpoint_sent_s < self.keepalive_s
+        if previous is not None and len(previous) == len(packets) and fresh:
+            # As ARIA does: a setpoint the robot already has is not sent again before the
+            # keep-alive; a changed one goes out at once.
+            changed = [p for p, q in zip(packets, previous) if p != q]
+            if changed:
+                with self._write_lock:
+                    for packet in changed:
+                        self._write_spaced(packet)
+            return
         self._send_setpoints()
 
     def move(self, distance_mm: float) -> None:
