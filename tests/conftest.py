@@ -36,3 +36,19 @@ def data_dir() -> Path:
 @pytest.fixture
 def device_urls(request: pytest.FixtureRequest) -> list[str]:
     return list(request.config.getoption("--device-url"))
+
+
+@pytest.fixture(scope="session")
+def sim_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Two runs of the demo survey (campaigns/demo.yaml) on the simulators, different seeds."""
+    from daq.campaign.launch import run_campaign
+
+    campaign = Path(__file__).resolve().parents[1] / "campaigns" / "demo.yaml"
+    out = tmp_path_factory.mktemp("sim-runs")
+    runs = []
+    for seed in (4, 5):
+        result = run_campaign(campaign, out, sim=True, seed=seed, progress=False,
+                              handle_signals=False)
+        assert result.exit_status == "success"
+        runs.append(Path(result.run_dir))
+    return runs

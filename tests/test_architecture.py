@@ -11,7 +11,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "daq"
 
 # Top to bottom; a module may import only from layers below its own.
 LAYERS = ("cli", "agent", "campaign", "localization", "sim", "devices", "report", "transport",
-          "analysis", "mapping", "store", "protocols", "floorplan", "scale", "geometry", "clock")
+          "analysis", "mapping", "store", "protocols", "floorplan", "scale", "geometry", "clock",
+          "errors")
 # Pairs that must not meet even where the order would allow it: simulators and drivers meet
 # only on a byte pipe.
 APART = {("sim", "devices"), ("devices", "sim")}
@@ -60,9 +61,29 @@ def test_simulators_and_drivers_meet_only_on_a_pipe(pair: tuple[str, str]) -> No
 
 
 def test_protocols_are_pure() -> None:
-    """Codecs import nothing of ours but each other, and no I/O module."""
+    """Codecs import nothing of ours but each other and the exception root, and no I/O module."""
     io_modules = ("socket", "serial", "select", "subprocess", "threading", "os")
     bad = [f"{f}:{line} imports {name}" for layer, f, line, name in _imports()
-           if layer == "protocols" and ((_layer(name) not in (None, "protocols"))
+           if layer == "protocols" and ((_layer(name) not in (None, "protocols", "errors"))
                                         or name.split(".")[0] in io_modules)]
     assert bad == []
+
+
+def test_every_error_class_has_a_family() -> None:
+    """Each exception class of the package derives from daq.errors.DaqError."""
+    import importlib
+    import inspect
+
+    from daq.errors import DaqError
+
+    loose = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE.parent).with_suffix("")
+        if rel.name == "__main__":
+            continue
+        module = importlib.import_module(".".join(rel.parts).removesuffix(".__init__"))
+        for name, obj in vars(module).items():
+            if (inspect.isclass(obj) and issubclass(obj, Exception) and obj.__module__ == module.__name__
+                    and not name.startswith("_") and not issubclass(obj, DaqError)):
+                loose.append(f"{module.__name__}.{name}")
+    assert loose == []

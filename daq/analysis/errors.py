@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from daq.errors import DataError
 
-class AnalysisError(ValueError):
+
+class AnalysisError(DataError, ValueError):
     """A fit could not be made; the message says which fit and why (too few samples, ...)."""

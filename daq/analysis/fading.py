@@ -271,18 +271,34 @@ def fit_fading(
     omega = float(np.mean(p))
     r = np.sqrt(p)
     mu, s = lognormal_fit(r)
-    ll_n = nakagami_loglik(r, m, omega)
-    ll_l = lognormal_loglik(r, mu, s)
-    r_gof = gof_sample(r, seed)
+    k, clipped = rician_k_moment(p)
+    return fading_from_parts(
+        section=section, n=n, n_eff=n_eff, window_lambda=window_lambda, delta=delta, m=m,
+        omega=omega, mu=mu, s=s, loglik_nakagami=nakagami_loglik(r, m, omega),
+        loglik_lognormal=lognormal_loglik(r, mu, s), r_gof=gof_sample(r, seed), k_rice=k,
+        k_clipped=clipped, m_inv=moment_m(p), n_boot=n_boot, seed=seed, start_s_m=start_s_m,
+        end_s_m=end_s_m)
+
+
+def fading_from_parts(
+    *, section: str, n: int, n_eff: float | None, window_lambda: float | None, delta: float,
+    m: float, omega: float, mu: float, s: float, loglik_nakagami: float,
+    loglik_lognormal: float, r_gof: np.ndarray, k_rice: float, k_clipped: bool, m_inv: float,
+    n_boot: int = 0, seed: int = 0, start_s_m: float | None = None,
+    end_s_m: float | None = None,
+) -> FadingFit:
+    """The fading fit from its pieces: n, Δ = ln(mean p) − mean(ln p) and m̂ from it, Ω = mean p,
+    the lognormal (μ, s) of r, both log-likelihoods, the envelope (sub)sample behind KS, NMSE
+    and MSE, Rician K (moment) and m̂_INV; the bootstrap p-values are drawn here."""
+    ll_n, ll_l = loglik_nakagami, loglik_lognormal
     r_sorted = np.sort(r_gof)
     cdf_n = nakagami_cdf(r_sorted, m, omega)
     cdf_l = special.ndtr((np.log(r_sorted) - mu) / s)
     ks_n = float(ks_distance(r_sorted, cdf_n))
     ks_l = float(ks_distance(r_sorted, cdf_l))
     n_eff_v = float(n if n_eff is None else min(n, n_eff))
-    k, clipped = rician_k_moment(p)
     warnings: list[str] = []
-    if clipped:
+    if k_clipped:
         warnings.append("Rician K clipped to 0: 2μ2² ≤ μ4 (fading worse than Rayleigh)")
     if m < 1:
         warnings.append(f"m̂ = {m:.2f} < 1: possible non-stationarity (shadowing leaking in)")
@@ -301,10 +317,10 @@ def fit_fading(
         m=m,
         m_corrected=bias_corrected_m(m, n_eff_v),
         m_ci=nakagami_m_profile_ci(m, delta, n_eff_v),
-        m_inv=moment_m(p),
+        m_inv=m_inv,
         omega=omega,
-        k_rice=k,
-        k_clipped=clipped,
+        k_rice=k_rice,
+        k_clipped=k_clipped,
         lognormal_mu=mu,
         lognormal_sigma_db=20.0 / math.log(10.0) * s,
         loglik_nakagami=ll_n,

@@ -102,6 +102,29 @@ def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
     return float(np.sum(hi[seen] - lo[seen]))
 
 
+def thinned(s: np.ndarray, codes: np.ndarray, bin_m: float) -> np.ndarray:
+    """Mask of the samples kept when thinning to ≥ bin/2 along each route: the first sample of
+    each bin/2 cell of route distance (samples in route order: by code, then s)."""
+    cell = np.floor(s / (bin_m / 2.0)).astype(np.int64)
+    return np.concatenate([[True], (cell[1:] != cell[:-1]) | (codes[1:] != codes[:-1])]) \
+        if s.size else np.zeros(0, bool)
+
+
+def choose_stretches(n_thin: int, max_samples: int, bin_m: float, h_max_m: float,
+                     rng: np.random.Generator) -> tuple[list[tuple[int, int]] | None, str]:
+    """Which of `n_thin` thinned samples (route order) enter the pair sums: None for all of
+    them, else seeded random contiguous stretches [a, b) of ≥ 4·h_max of route each."""
+    note = f"thinned to ≥ {bin_m / 2:g} m along the route"
+    if n_thin <= max_samples:
+        return None, note
+    stretch = max(100, int(math.ceil(4.0 * h_max_m / (bin_m / 2.0))))
+    n_stretches = max(1, n_thin // stretch)
+    want = max(1, max_samples // stretch)
+    chosen = np.sort(rng.choice(n_stretches, size=min(want, n_stretches), replace=False))
+    ranges = [(int(k) * stretch, min((int(k) + 1) * stretch, n_thin)) for k in chosen]
+    return ranges, f"{note}, {chosen.size} seeded random stretches of {stretch} samples"
+
+
 def _subsample(
     s: np.ndarray,
     codes: np.ndarray,
@@ -120,19 +143,12 @@ def _subsample(
         order = np.arange(s.size)  # already in route order, as the pipeline passes it
     else:
         order = np.lexsort((s, codes))
-    cell = np.floor(s[order] / (bin_m / 2.0)).astype(np.int64)
-    so = codes[order]
-    first = np.concatenate([[True], (cell[1:] != cell[:-1]) | (so[1:] != so[:-1])])
-    thin = order[first]
-    note = f"thinned to ≥ {bin_m / 2:g} m along the route"
-    if thin.size <= max_samples:
+    thin = order[thinned(s[order], codes[order], bin_m)]
+    ranges, note = choose_stretches(thin.size, max_samples, bin_m, h_max_m, rng)
+    if ranges is None:
         return np.sort(thin), note
-    stretch = max(100, int(math.ceil(4.0 * h_max_m / (bin_m / 2.0))))
-    n_stretches = max(1, thin.size // stretch)
-    want = max(1, max_samples // stretch)
-    chosen = np.sort(rng.choice(n_stretches, size=min(want, n_stretches), replace=False))
-    pick = np.concatenate([thin[k * stretch:(k + 1) * stretch] for k in chosen])
-    return np.sort(pick), f"{note}, {chosen.size} seeded random stretches of {stretch} samples"
+    pick = np.concatenate([thin[a:b] for a, b in ranges])
+    return np.sort(pick), note
 
 
 def _pair_sums(
@@ -228,13 +244,7 @@ def fit_gudmundson(
         route_length = total_route_length_m(s, codes)
     else:
         route_length = extent
-    if h_max_m is None:
-        h_max_m = min(route_length / 2.0, 3.0)
-    if not h_max_m > bin_m:
-        raise AnalysisError(
-            f"{name}: maximum lag {h_max_m:.3g} m is not above the bin width {bin_m:g} m "
-            f"(route length {route_length:.3g} m is too short)"
-        )
+    h_max_m = gudmundson_h_max(route_length, h_max_m, bin_m)
     rng = np.random.default_rng(seed)
     n_total = r.size
     subset_note = None
@@ -242,9 +252,40 @@ def fit_gudmundson(
         pick, subset_note = _subsample(s, codes, max_samples, bin_m, h_max_m, rng,
                                        route_s_m is not None)
         x, y, r, s, codes = x[pick], y[pick], r[pick], s[pick], codes[pick]
+    return fit_gudmundson_subset(
+        x, y, r, s, codes, rng=rng, n_total=n_total, route_length_m=route_length,
+        extent_m=extent, h_max_m=h_max_m, subset_note=subset_note,
+        along_route=route_s_m is not None, bin_m=bin_m, min_pairs=min_pairs, rho_min=rho_min,
+        window_m=window_m, n_boot=n_boot, block_m=block_m)
+
+
+def gudmundson_h_max(route_length_m: float, h_max_m: float | None, bin_m: float) -> float:
+    """The maximum lag: `h_max_m`, by default min(L/2, 3 m); it must exceed the bin width."""
+    if h_max_m is None:
+        h_max_m = min(route_length_m / 2.0, 3.0)
+    if not h_max_m > bin_m:
+        raise AnalysisError(
+            f"gudmundson: maximum lag {h_max_m:.3g} m is not above the bin width {bin_m:g} m "
+            f"(route length {route_length_m:.3g} m is too short)"
+        )
+    return float(h_max_m)
+
+
+def fit_gudmundson_subset(
+    x: np.ndarray, y: np.ndarray, r: np.ndarray, s: np.ndarray, codes: np.ndarray, *,
+    rng: np.random.Generator, n_total: int, route_length_m: float, extent_m: float,
+    h_max_m: float, subset_note: str | None, along_route: bool, bin_m: float = 0.1,
+    min_pairs: int = 100, rho_min: float = 0.3, window_m: float | None = None,
+    n_boot: int = 200, block_m: float | None = None,
+) -> GudmundsonFit:
+    """`fit_gudmundson` once the samples entering the pair sums are chosen (all usable ones, or
+    the thinned stretches), with `rng` in the state the choice left it, and the record's size
+    (`n_total` usable samples, route length and extent) measured on all of them."""
+    name = "gudmundson"
+    route_length, extent = route_length_m, extent_m
     r = r - r.mean()
-    covered = total_route_length_m(s, codes) if route_s_m is not None else extent
-    fine_m = max(1.0, covered / MAX_FINE_BLOCKS) if route_s_m is not None else None
+    covered = total_route_length_m(s, codes) if along_route else extent
+    fine_m = max(1.0, covered / MAX_FINE_BLOCKS) if along_route else None
     if fine_m is not None:
         key = np.column_stack([codes.astype(np.int64), np.floor(s / fine_m).astype(np.int64)])
         _, fine = np.unique(key, axis=0, return_inverse=True)

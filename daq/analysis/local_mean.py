@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import pandas as pd
 
 from daq.analysis.errors import AnalysisError
 
@@ -46,19 +47,33 @@ class LocalMean:
 
 @dataclass(frozen=True)
 class _Basis:
-    """What every window of one local-mean computation shares: sorted keys and cumulative sums."""
+    """What every window of one local-mean computation shares: samples sorted by (group, s),
+    group bounds, and cumulative sums restarted at each group (so a group's local means do not
+    depend on the other groups' samples)."""
 
-    ks: np.ndarray
+    ks: np.ndarray  # route distance, sorted within groups
     order: np.ndarray | None
     valid: np.ndarray
+    starts: np.ndarray  # first sorted index of each group
+    ends: np.ndarray
+    shift: np.ndarray  # per sorted sample: index into the cumulative arrays = i + shift
     cum_v: np.ndarray
     cum_n: np.ndarray
     cum_c: np.ndarray | None
     average: str
 
 
+def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per-group running sums with a leading 0 per group (length n + groups)."""
+    running = pd.Series(values).groupby(gs, sort=False).cumsum().to_numpy()
+    out = np.zeros(values.size + starts.size, dtype=running.dtype)
+    group_index = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, values.size]))
+    out[np.arange(values.size) + group_index + 1] = running
+    return out
+
+
 def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored: np.ndarray | None,
-           average: str, linear: np.ndarray | None, widest_window_m: float) -> _Basis:
+           average: str, linear: np.ndarray | None) -> _Basis:
     g = np.zeros(s.size, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
     c = np.zeros(s.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
     valid = np.isfinite(p) & np.isfinite(s)
@@ -67,24 +82,32 @@ def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored:
     else:
         value = p
     value = np.where(valid, value, 0.0)
-    # Sort by (group, s); a window never crosses groups because groups are offset far apart.
-    span = (np.nanmax(s) - np.nanmin(s) + 10 * widest_window_m + 1.0) if s.size else 1.0
-    key = np.where(np.isfinite(s), s, 0.0) + g.astype(float) * span
+    key = np.where(np.isfinite(s), s, 0.0)
     # Rows in route order (the pipeline's) need no sort.
-    presorted = bool(np.all(key[1:] >= key[:-1])) if key.size > 1 else True
-    order = None if presorted else np.argsort(key, kind="stable")
+    presorted = bool(np.all((g[1:] > g[:-1]) | ((g[1:] == g[:-1]) & (key[1:] >= key[:-1]))))
+    order = None if presorted else np.lexsort((key, g))
     take = (lambda a: a) if order is None else (lambda a: a[order])  # noqa: E731
-    cum_v = np.concatenate([[0.0], np.cumsum(take(value))])
-    cum_n = np.concatenate([[0], np.cumsum(take(valid))])
-    cum_c = np.concatenate([[0], np.cumsum(take(c))]) if bool(c.any()) else None
-    return _Basis(take(key), order, valid, cum_v, cum_n, cum_c, average)
+    ks, gs = take(key), take(g)
+    starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]]) if gs.size else np.zeros(0, np.int64)
+    ends = np.r_[starts[1:], gs.size].astype(np.int64)
+    shift = np.repeat(np.arange(starts.size), ends - starts)
+    cum_v = _cumulative(take(value), gs, starts)
+    cum_n = _cumulative(take(valid).astype(np.int64), gs, starts)
+    cum_c = _cumulative(take(c).astype(np.int64), gs, starts) if bool(c.any()) else None
+    return _Basis(ks, order, valid, starts, ends, shift, cum_v, cum_n, cum_c, average)
 
 
 def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) -> LocalMean:
     half = window_m / 2.0
     ks = b.ks
-    lo = np.searchsorted(ks, ks - half, side="left")
-    hi = np.searchsorted(ks, ks + half, side="right")
+    lo = np.empty(ks.size, dtype=np.int64)
+    hi = np.empty(ks.size, dtype=np.int64)
+    for a, z in zip(b.starts.tolist(), b.ends.tolist(), strict=True):
+        part = ks[a:z]
+        lo[a:z] = np.searchsorted(part, part - half, side="left") + a
+        hi[a:z] = np.searchsorted(part, part + half, side="right") + a
+    lo += b.shift
+    hi += b.shift
     count_sorted = b.cum_n[hi] - b.cum_n[lo]
     with np.errstate(divide="ignore", invalid="ignore"):
         mean = (b.cum_v[hi] - b.cum_v[lo]) / count_sorted
@@ -144,8 +167,7 @@ def local_mean(
     p = np.asarray(power_db, dtype=float)
     _check(s, p, window_lambda, average)
     window_m = window_lambda * wavelength_m
-    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear,
-                   widest_window_m=window_m)
+    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear)
     return _window(basis, window_lambda, window_m, min_samples)
 
 
@@ -168,7 +190,5 @@ def local_means(
         _check(s, p, w, average)
     if not windows_lambda:
         return {}
-    widest = max(windows_lambda) * wavelength_m
-    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear,
-                   widest_window_m=widest)
+    basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear)
     return {float(w): _window(basis, w, w * wavelength_m, min_samples) for w in windows_lambda}

@@ -110,23 +110,33 @@ def _keep_mask(distance_m: np.ndarray, power_db: np.ndarray, d_min_m: float) -> 
 
 
 def _check_spread(d: np.ndarray, n_min: int, name: str, n_excluded: int, d_min_m: float) -> None:
-    if d.size < n_min:
+    lo, hi = (float(d.min()), float(d.max())) if d.size else (math.nan, math.nan)
+    _check_spread_of(int(d.size), lo, hi, n_min, name, n_excluded, d_min_m)
+
+
+def _check_spread_of(n: int, d_lo: float, d_hi: float, n_min: int, name: str, n_excluded: int,
+                     d_min_m: float) -> None:
+    if n < n_min:
         raise AnalysisError(
-            f"{name}: only {d.size} usable samples (finite power and position, d >= {d_min_m} m; "
+            f"{name}: only {n} usable samples (finite power and position, d >= {d_min_m} m; "
             f"{n_excluded} closer samples excluded); at least {n_min} are needed"
         )
-    if d.max() <= d.min() * (1 + 1e-9):
+    if d_hi <= d_lo * (1 + 1e-9):
         raise AnalysisError(
-            f"{name}: all {d.size} samples are at a single distance ({d[0]:.3g} m); "
+            f"{name}: all {n} samples are at a single distance ({d_lo:.3g} m); "
             "the exponent η needs samples at two or more distances"
         )
 
 
 def _range_warnings(d: np.ndarray, min_decades: float) -> list[str]:
-    decades = float(np.log10(d.max() / d.min()))
+    return _range_warnings_of(float(d.min()), float(d.max()), min_decades)
+
+
+def _range_warnings_of(d_lo: float, d_hi: float, min_decades: float) -> list[str]:
+    decades = float(np.log10(d_hi / d_lo))
     if decades < min_decades:
         return [
-            f"narrow distance range: {d.min():.3g}–{d.max():.3g} m spans {decades:.2f} decades "
+            f"narrow distance range: {d_lo:.3g}–{d_hi:.3g} m spans {decades:.2f} decades "
             f"(< {min_decades}); η is poorly determined"
         ]
     return []
@@ -255,6 +265,163 @@ def _fit_devices(
     )
 
 
+@dataclass
+class LineSums:
+    """Sufficient statistics of a line fit P = β + η x, x = −10 log10(d/d0), per label (a device,
+    or a 0.1-decade distance bin): counts, means and centred second moments, which merge exactly
+    across pieces of the data (Chan, Golub & LeVeque), plus the distance range and the count of
+    samples excluded as closer than d_min."""
+
+    moments: dict[int, np.ndarray] = field(default_factory=dict)  # label -> [n, x̄, ȳ, Cxx, Cxy, Cyy]
+    d_lo: float = math.inf
+    d_hi: float = -math.inf
+    n_excluded: int = 0
+
+    @classmethod
+    def of(cls, distance_m: np.ndarray, power_db: np.ndarray, labels: np.ndarray | None, *,
+           d0_m: float = 1.0, d_min_m: float = 1.0) -> LineSums:
+        """The sums of the samples a fit would use (finite, d > 0, d ≥ d_min)."""
+        d = np.asarray(distance_m, dtype=float)
+        y = np.asarray(power_db, dtype=float)
+        ok = np.isfinite(d) & np.isfinite(y) & (d > 0)
+        keep = ok & (d >= d_min_m)
+        out = cls(n_excluded=int(np.count_nonzero(ok & (d < d_min_m))))
+        if not keep.any():
+            return out
+        d, y = d[keep], y[keep]
+        x = log_distance(d, d0_m)
+        lab = np.zeros(d.size, np.int64) if labels is None else \
+            np.asarray(labels, dtype=np.int64)[keep]
+        out.d_lo, out.d_hi = float(d.min()), float(d.max())
+        if lab[0] == lab[-1] and bool(np.all(lab == lab[0])):
+            mx, my = float(x.mean()), float(y.mean())
+            dx, dy = x - mx, y - my
+            out.moments[int(lab[0])] = np.array(
+                [float(d.size), mx, my, float(dx @ dx), float(dx @ dy), float(dy @ dy)])
+            return out
+        order = np.argsort(lab, kind="stable")
+        lab_s = lab[order]
+        bounds = np.flatnonzero(np.r_[True, lab_s[1:] != lab_s[:-1], True])
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            sel = order[a:b]
+            xs, ys = x[sel], y[sel]
+            mx, my = float(xs.mean()), float(ys.mean())
+            dx, dy = xs - mx, ys - my
+            out.moments[int(lab_s[a])] = np.array(
+                [float(b - a), mx, my, float(dx @ dx), float(dx @ dy), float(dy @ dy)])
+        return out
+
+    def merge(self, other: LineSums) -> LineSums:
+        moments = dict(self.moments)
+        for label, m in other.moments.items():
+            moments[label] = _merge_moments(moments[label], m) if label in moments else m
+        return LineSums(moments, min(self.d_lo, other.d_lo), max(self.d_hi, other.d_hi),
+                        self.n_excluded + other.n_excluded)
+
+    @property
+    def n(self) -> int:
+        return int(sum(m[0] for m in self.moments.values()))
+
+    def total(self) -> np.ndarray:
+        """The moments of all labels together."""
+        out = None
+        for label in sorted(self.moments):
+            out = self.moments[label] if out is None else _merge_moments(out, self.moments[label])
+        return np.zeros(6) if out is None else out
+
+
+def _merge_moments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    na, nb = a[0], b[0]
+    n = na + nb
+    dx, dy = b[1] - a[1], b[2] - a[2]
+    f = na * nb / n
+    return np.array([n, a[1] + dx * nb / n, a[2] + dy * nb / n, a[3] + b[3] + dx * dx * f,
+                     a[4] + b[4] + dx * dy * f, a[5] + b[5] + dy * dy * f])
+
+
+def distance_bins(distance_m: np.ndarray) -> np.ndarray:
+    """The 0.1-decade bin of each distance, as `weights="log_distance_bins"` weighs them."""
+    return np.floor(np.log10(distance_m) / LOG_DISTANCE_BIN_DECADES).astype(np.int64)
+
+
+def fit_path_loss_sums(
+    sums: LineSums,
+    *,
+    d0_m: float = 1.0,
+    d_min_m: float = 1.0,
+    min_decades: float = 0.7,
+    weights: str | None = None,
+    per_device: bool = False,
+    device_names: Sequence[str] | None = None,
+) -> PathLossFit:
+    """`fit_path_loss` from `LineSums`: labelled by device (`per_device`: one β per device that
+    has samples, common η), or by `distance_bins` (`weights="log_distance_bins"`), else one
+    label. Same estimates as the fit on the samples, up to rounding."""
+    name = "path loss"
+    n = sums.n
+    _check_spread_of(n, sums.d_lo, sums.d_hi, 3, name, sums.n_excluded, d_min_m)
+    if weights not in (None, "log_distance_bins"):
+        raise ValueError(f"weights must be None or 'log_distance_bins', got {weights!r}")
+    warnings = _range_warnings_of(sums.d_lo, sums.d_hi, min_decades)
+    warnings.append("OLS standard errors assume independent residuals (too small for shadowing)")
+    common = dict(d0_m=d0_m, n=n, n_excluded=sums.n_excluded, d_min_m=d_min_m,
+                  d_range_m=(sums.d_lo, sums.d_hi), method="ols")
+    if per_device and len(sums.moments) > 1:
+        if weights:
+            raise ValueError("weights are not supported together with per-device β")
+        labels = sorted(sums.moments)
+        m = np.array([sums.moments[k] for k in labels])
+        within_xx = float(np.sum(m[:, 3]))
+        if not within_xx > 0:
+            raise AnalysisError("path loss: every device sees a single distance; η is not "
+                                "determined")
+        eta = float(np.sum(m[:, 4])) / within_xx
+        beta_k = m[:, 2] - eta * m[:, 1]
+        n_dev = len(labels)
+        if n <= n_dev + 1:
+            raise AnalysisError(f"path loss: {n} samples for {n_dev} device intercepts and η")
+        rss = float(np.sum(m[:, 5] - 2 * eta * m[:, 4] + eta * eta * m[:, 3]))
+        sigma = math.sqrt(max(rss, 0.0) / (n - n_dev - 1))
+        names = list(device_names) if device_names is not None else \
+            [str(i) for i in range(max(labels) + 1)]
+        x_mean = float(np.sum(m[:, 0] * m[:, 1]) / n)
+        return PathLossFit(
+            beta_db=float(np.sum(beta_k * m[:, 0]) / n), eta=eta, sigma_db=sigma, weights=None,
+            se_ols={"eta": sigma / math.sqrt(within_xx),
+                    "beta_db": sigma * math.sqrt(1.0 / n + x_mean**2 / within_xx)},
+            sigma_ols_db=sigma,
+            beta_by_device_db={names[k]: float(b) for k, b in zip(labels, beta_k, strict=True)},
+            device_index={names[k]: int(k) for k in labels}, warnings=tuple(warnings), **common,
+        )
+    if weights:
+        labels = sorted(sums.moments)
+        m = np.array([sums.moments[k] for k in labels])
+        w = (1.0 / m[:, 0]) * (n / len(labels))  # per sample of each bin
+        sw = float(np.sum(w * m[:, 0]))
+        swx, swy = float(np.sum(w * m[:, 0] * m[:, 1])), float(np.sum(w * m[:, 0] * m[:, 2]))
+        swxx = float(np.sum(w * (m[:, 3] + m[:, 0] * m[:, 1] ** 2)))
+        swxy = float(np.sum(w * (m[:, 4] + m[:, 0] * m[:, 1] * m[:, 2])))
+        xtwx = np.array([[sw, swx], [swx, swxx]])
+        beta, eta = np.linalg.solve(xtwx, np.array([swy, swxy]))
+        offset = m[:, 2] - beta - eta * m[:, 1]
+        rss = float(np.sum(w * (m[:, 5] + m[:, 0] * offset**2 - 2 * eta * m[:, 4]
+                                + eta * eta * m[:, 3])))
+    else:
+        t = sums.total()
+        eta = t[4] / t[3] if t[3] > 0 else math.nan
+        beta = t[2] - eta * t[1]
+        sw, swx, swxx = float(n), n * t[1], t[3] + n * t[1] ** 2
+        xtwx = np.array([[sw, swx], [swx, swxx]])
+        rss = float(t[5] - eta * t[4])
+    sigma = math.sqrt(max(rss, 0.0) / (n - 2))
+    cov = np.linalg.inv(xtwx) * sigma**2
+    return PathLossFit(
+        beta_db=float(beta), eta=float(eta), sigma_db=sigma, weights=weights,
+        se_ols={"beta_db": float(math.sqrt(cov[0, 0])), "eta": float(math.sqrt(cov[1, 1]))},
+        sigma_ols_db=sigma, warnings=tuple(warnings), **common,
+    )
+
+
 def _tobit_negloglik(
     theta: np.ndarray, x_u: np.ndarray, p_u: np.ndarray, x_c: np.ndarray, limit_c: np.ndarray
 ) -> tuple[float, np.ndarray]:
@@ -377,21 +544,42 @@ def fit_dual_slope(
     n = d.size
     single = fit_path_loss(d, p, d0_m=1.0, d_min_m=0.0)
     rss_single = single.sigma_db**2 * (n - 2)
-    # Normal equations for every candidate break from sums over the samples beyond it (the
-    # hinge column max(0, lg − lb) is zero before the break): bin the samples between
-    # consecutive candidates once, then accumulate the bins from the far end.
     breaks = np.geomspace(lo, hi, n_grid)
+    sums = dual_slope_sums(lg, p, breaks)
+    return fit_dual_slope_sums(sums, breaks, n, rss_single, bic_margin=bic_margin)
+
+
+def dual_slope_sums(lg: np.ndarray, p: np.ndarray, breaks: np.ndarray) -> np.ndarray:
+    """Sums behind every candidate break of a dual-slope fit, additive over pieces of the data:
+    row j holds [count, Σ lg, Σ P, Σ lg², Σ lg·P] over the samples between candidate j−1 and j
+    (lg = log10 d), and row `breaks.size + 1` holds [Σ P², 0, 0, 0, 0]."""
     edges = np.log10(breaks)
     interval = np.searchsorted(edges, lg, side="left")  # number of candidates below lg
-    size = n_grid + 1
+    size = breaks.size + 1
+    out = np.zeros((size + 1, 5))
+    out[:size, 0] = np.bincount(interval, minlength=size)
+    for k, v in enumerate((lg, p, lg * lg, lg * p), start=1):
+        out[:size, k] = np.bincount(interval, v, size)
+    out[size, 0] = float(p @ p)
+    return out
 
-    def tail(v: np.ndarray | None) -> np.ndarray:
-        sums = np.bincount(interval, v, size)
-        return np.cumsum(sums[::-1])[::-1]  # [j] = Σ over interval ≥ j, i.e. lg > edges[j−1]
 
-    lg2, lgp = lg * lg, lg * p
-    t1, tx, ty, txx, txy = tail(None), tail(lg), tail(p), tail(lg2), tail(lgp)
-    sx, sy, sxx, sxy, syy = tx[0], ty[0], txx[0], txy[0], float(p @ p)
+def fit_dual_slope_sums(sums: np.ndarray, breaks: np.ndarray, n: int, rss_single: float, *,
+                        bic_margin: float = 10.0) -> DualSlopeFit:
+    """`fit_dual_slope` from `dual_slope_sums` (summed over the data) on the same `breaks`, with
+    `rss_single` the residual sum of squares of the single-slope OLS on the same samples."""
+    name = "dual-slope path loss"
+    n_grid = breaks.size
+    edges = np.log10(breaks)
+    # Normal equations for every candidate break from sums over the samples beyond it (the
+    # hinge column max(0, lg − lb) is zero before the break): the bins between consecutive
+    # candidates, accumulated from the far end.
+
+    def tail(k: int) -> np.ndarray:
+        return np.cumsum(sums[:n_grid + 1, k][::-1])[::-1]  # [j] = Σ over interval ≥ j
+
+    t1, tx, ty, txx, txy = (tail(k) for k in range(5))
+    sx, sy, sxx, sxy, syy = tx[0], ty[0], txx[0], txy[0], float(sums[n_grid + 1, 0])
     best: tuple[float, float, np.ndarray] | None = None
     for j, break_m in enumerate(breaks):
         lb = float(edges[j])
@@ -463,8 +651,18 @@ def bootstrap_break_ci(
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
         return fit
-    lg = np.log10(d)
     grid = np.geomspace(*np.percentile(d, [10, 90]), n_grid)
+    stats_b, stats_h = break_block_sums(d, p, b, n_blocks, grid)
+    return bootstrap_break_ci_sums(fit, stats_b, stats_h, grid, n_boot=n_boot, seed=seed,
+                                   level=level)
+
+
+def break_block_sums(d: np.ndarray, p: np.ndarray, blocks: np.ndarray, n_blocks: int,
+                     grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per route block: [n, Σu, ΣP, Σu², ΣuP, ΣP²] with u = −10 log10 d (blocks × 6), and per
+    (block, candidate break) the hinge sums [Σh, Σh², Σhu, ΣhP] (blocks × grid × 4)."""
+    b = blocks
+    lg = np.log10(d)
     u = -10.0 * lg
     base = [np.bincount(b, minlength=n_blocks).astype(float), np.bincount(b, u, n_blocks),
             np.bincount(b, p, n_blocks), np.bincount(b, u * u, n_blocks),
@@ -475,7 +673,17 @@ def bootstrap_break_ci(
         per_break.append([np.bincount(b, h, n_blocks), np.bincount(b, h * h, n_blocks),
                           np.bincount(b, h * u, n_blocks), np.bincount(b, h * p, n_blocks)])
     stats_b = np.stack(base, axis=1)  # (blocks, 6)
-    stats_h = np.asarray(per_break).transpose(2, 0, 1)  # (blocks, grid, 4)
+    stats_h = np.asarray(per_break).reshape(grid.size, 4, n_blocks).transpose(2, 0, 1)
+    return stats_b, stats_h
+
+
+def bootstrap_break_ci_sums(fit: DualSlopeFit, stats_b: np.ndarray, stats_h: np.ndarray,
+                            grid: np.ndarray, *, n_boot: int = 200, seed: int = 0,
+                            level: float = 0.95) -> DualSlopeFit:
+    """`bootstrap_break_ci` from `break_block_sums` (blocks in route order)."""
+    n_blocks = stats_b.shape[0]
+    if n_blocks < 5:
+        return fit
     rng = np.random.default_rng(seed)
     counts = np.zeros((n_boot, n_blocks))
     draws = rng.integers(0, n_blocks, size=(n_boot, n_blocks))
@@ -563,27 +771,66 @@ def bootstrap_path_loss(
             + (f"only {n_blocks} route blocks of {block_m:g} m: no bootstrap CI, OLS only",),
         )
     x = log_distance(d, fit.d0_m)
-    stats_per_block = np.stack(
-        [
-            np.bincount(b, minlength=n_blocks).astype(float),
-            np.bincount(b, x, n_blocks),
-            np.bincount(b, p, n_blocks),
-            np.bincount(b, x * x, n_blocks),
-            np.bincount(b, x * p, n_blocks),
-            np.bincount(b, p * p, n_blocks),
-        ],
-        axis=1,
-    )
-    rng = np.random.default_rng(seed)
-    draws = rng.integers(0, n_blocks, size=(n_boot, n_blocks))
-    counts = np.zeros((n_boot, n_blocks))
-    np.add.at(counts, (np.repeat(np.arange(n_boot), n_blocks), draws.ravel()), 1.0)
+    stats_per_block = line_block_sums(x, p, b, n_blocks)
+    block_dev = None
     if dev is not None:
         block_dev = np.zeros(n_blocks, dtype=np.int64)
         block_dev[b] = dev
-        beta, eta, sigma, ok = _resampled_devices(counts, stats_per_block, block_dev)
-    else:
-        beta, eta, sigma, ok = _resampled_single(counts @ stats_per_block)
+    return bootstrap_path_loss_sums(fit, stats_per_block, block_dev, block_m=block_m,
+                                    n_boot=n_boot, seed=seed, level=level)
+
+
+def line_block_sums(x: np.ndarray, p: np.ndarray, blocks: np.ndarray, n_blocks: int) -> np.ndarray:
+    """Per block: [n, Σx, ΣP, Σx², ΣxP, ΣP²] (blocks × 6), the bootstrap's sufficient statistics."""
+    return np.stack(
+        [
+            np.bincount(blocks, minlength=n_blocks).astype(float),
+            np.bincount(blocks, x, n_blocks),
+            np.bincount(blocks, p, n_blocks),
+            np.bincount(blocks, x * x, n_blocks),
+            np.bincount(blocks, x * p, n_blocks),
+            np.bincount(blocks, p * p, n_blocks),
+        ],
+        axis=1,
+    )
+
+
+_RESAMPLE_CELLS = 20_000_000  # resamples × blocks drawn at a time (bounded memory)
+
+
+def bootstrap_path_loss_sums(
+    fit: PathLossFit,
+    stats_per_block: np.ndarray,
+    block_dev: np.ndarray | None,
+    *,
+    block_m: float,
+    n_boot: int = 1000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> PathLossFit:
+    """`bootstrap_path_loss` from `line_block_sums` (blocks in route order, a block within one
+    device; `block_dev` the device code of each block for per-device β, else None). Resamples are
+    drawn in chunks, so memory stays bounded for any number of blocks."""
+    n_blocks = int(stats_per_block.shape[0])
+    if n_blocks < 5:
+        return replace(
+            fit,
+            warnings=fit.warnings
+            + (f"only {n_blocks} route blocks of {block_m:g} m: no bootstrap CI, OLS only",),
+        )
+    rng = np.random.default_rng(seed)
+    rows = max(1, _RESAMPLE_CELLS // n_blocks)
+    parts = []
+    for first in range(0, n_boot, rows):
+        k = min(rows, n_boot - first)
+        draws = rng.integers(0, n_blocks, size=(k, n_blocks))
+        counts = np.zeros((k, n_blocks))
+        np.add.at(counts, (np.repeat(np.arange(k), n_blocks), draws.ravel()), 1.0)
+        if block_dev is not None:
+            parts.append(_resampled_devices(counts, stats_per_block, block_dev))
+        else:
+            parts.append(_resampled_single(counts @ stats_per_block))
+    beta, eta, sigma, ok = (np.concatenate([part[i] for part in parts]) for i in range(4))
     alpha = (1.0 - level) / 2.0
     q = [100 * alpha, 100 * (1 - alpha)]
     ci = {
@@ -595,7 +842,7 @@ def bootstrap_path_loss(
         fit,
         ci=ci,  # type: ignore[arg-type]
         ci_method=f"route-block bootstrap, {n_boot} resamples, {level:.0%} percentile"
-        + (", one β per device" if dev is not None else ""),
+        + (", one β per device" if block_dev is not None else ""),
         block_m=float(block_m),
         n_blocks=n_blocks,
         warnings=tuple(w for w in fit.warnings if not w.startswith("OLS standard errors")),

@@ -177,81 +177,179 @@ def _float_column(column: pd.Series) -> np.ndarray:
     return pd.to_numeric(column, errors="coerce").to_numpy(dtype=float)
 
 
+def label_strings(column: pd.Series) -> pd.Series:
+    """A label column as text, the way groups are named: NaN becomes 'nan'."""
+    return column.astype(str).fillna("nan").astype(object)
+
+
+def _factorized_labels(column: pd.Series) -> tuple[np.ndarray, list[str]]:
+    """Codes of the distinct values and the label of each (values are labelled once)."""
+    codes, uniques = pd.factorize(column, sort=False, use_na_sentinel=False)
+    labels = label_strings(pd.Series(uniques, dtype=column.dtype if len(uniques) else object))
+    return np.asarray(codes, dtype=np.int64), [str(u) for u in labels]
+
+
 def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
     """Integer codes (sorted by label) and labels of a label column; NaN becomes 'nan'."""
-    codes, uniques = pd.factorize(column.astype(str), sort=False, use_na_sentinel=False)
-    labels = [str(u) for u in uniques]
-    rank = np.empty(len(labels), dtype=np.int64)
-    rank[np.argsort(labels, kind="stable")] = np.arange(len(labels))
-    return rank[codes], tuple(sorted(labels))
+    codes, labels = _factorized_labels(column)
+    names = tuple(sorted(set(labels)))
+    rank = pd.Index(names).get_indexer(labels).astype(np.int64)
+    return rank[codes] if codes.size else codes, names
+
+
+# Label columns that are codes in the prepared frame: code key -> column.
+LABEL_COLUMNS = (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
+                 ("_antenna", "antenna"), ("_run", "run"))
+# Columns constant along a track (the rows of one route, link and run, ordered by time).
+TRACK_COLUMNS = ("route", "tx_id", "rx_id", "run")
+
+
+@dataclass(frozen=True)
+class TableContext:
+    """What preparing any subset of a table's rows needs to know about the whole table: the
+    labels behind every code, the links and tracks present (code tuples, sorted), which optional
+    columns exist, and (when known beforehand) the carrier. Rows prepared in pieces with one
+    context carry the same codes, order and derived columns as the whole table prepared at once.
+    """
+
+    names: dict[str, tuple[str, ...]]
+    links: tuple[tuple[int, int], ...]
+    tracks: tuple[tuple[int, int, int], ...]  # (route, link, run) codes
+    columns: tuple[str, ...]
+    carrier_mhz: float | None = None
+
+    def codes(self, df: pd.DataFrame, by: Sequence[str]) -> dict[str, np.ndarray]:
+        """Integer codes of every label column of `df` (rows of the table), by this context."""
+        out: dict[str, np.ndarray] = {}
+        for key, column in LABEL_COLUMNS + tuple((f"_by_{c}", c) for c in by):
+            if column not in df.columns:
+                out[key] = np.zeros(len(df), np.int64)
+                continue
+            codes, labels = _factorized_labels(df[column])
+            index = pd.Index(self.names[key]).get_indexer(labels).astype(np.int64)
+            if (index < 0).any():
+                raise AnalysisError(f"{column} {labels[int(np.flatnonzero(index < 0)[0])]!r} is "
+                                    "not among the table's labels")
+            out[key] = index[codes] if codes.size else codes
+        n_rx = len(self.names["_link_rx"])
+        out["_link"] = _lookup(out["_link_tx"] * n_rx + out["_link_rx"],
+                               [a * n_rx + b for a, b in self.links], "link")
+        n_link, n_run = max(len(self.links), 1), len(self.names["_run"])
+        out["_track"] = _lookup((out["_route"] * n_link + out["_link"]) * n_run + out["_run"],
+                                [(a * n_link + b) * n_run + c for a, b, c in self.tracks], "track")
+        return out
+
+
+def _lookup(keys: np.ndarray, known: list[int], what: str) -> np.ndarray:
+    """Index of each key in the sorted list `known` (every key must be there)."""
+    table = np.asarray(known, dtype=np.int64)
+    index = np.searchsorted(table, keys)
+    ok = (index < table.size) & (table[np.minimum(index, max(table.size - 1, 0))] == keys) \
+        if table.size else np.zeros(keys.size, bool)
+    if not ok.all():
+        raise AnalysisError(f"rows of a {what} that is not in the table's context")
+    return index.astype(np.int64)
+
+
+def table_context(df: pd.DataFrame, config: AnalysisConfig, *,
+                  carrier_mhz: float | None = None) -> TableContext:
+    """The context of a whole table (or of a frame holding each label combination of the table
+    at least once: only distinct labels matter)."""
+    return _context_and_codes(df, config, carrier_mhz)[0]
+
+
+def _context_and_codes(df: pd.DataFrame, config: AnalysisConfig, carrier_mhz: float | None
+                       ) -> tuple[TableContext, dict[str, np.ndarray]]:
+    for column in config.by:
+        if column not in df.columns:
+            raise AnalysisError(f"--by {column!r}: no such column (have {list(df.columns)})")
+    names: dict[str, tuple[str, ...]] = {}
+    codes: dict[str, np.ndarray] = {}
+    n_in = len(df)
+    for key, column in LABEL_COLUMNS + tuple((f"_by_{c}", c) for c in config.by):
+        if column in df.columns:
+            codes[key], names[key] = _codes(df[column])
+        else:
+            codes[key], names[key] = np.zeros(n_in, np.int64), ("all",)
+    n_rx = len(names["_link_rx"])
+    link_code, link_values = pd.factorize(codes["_link_tx"] * n_rx + codes["_link_rx"], sort=True)
+    links = tuple((int(v) // n_rx, int(v) % n_rx) for v in link_values)
+    names["_link"] = tuple(
+        ", ".join(part for part, present in ((f"tx_id={names['_link_tx'][a]}", "tx_id" in df),
+                                             (f"rx_id={names['_link_rx'][b]}", "rx_id" in df))
+                  if present) or "all"
+        for a, b in links
+    )
+    codes["_link"] = link_code.astype(np.int64)
+    n_link, n_run = max(len(links), 1), len(names["_run"])
+    track_code, track_values = pd.factorize(
+        (codes["_route"] * n_link + codes["_link"]) * n_run + codes["_run"], sort=True)
+    codes["_track"] = track_code.astype(np.int64)
+    tracks = tuple((int(v) // n_run // n_link, int(v) // n_run % n_link, int(v) % n_run)
+                   for v in track_values)
+    names["_track"] = tuple(
+        f"route={names['_route'][a]}, {names['_link'][b]}"
+        + (f", run={names['_run'][c]}" if "run" in df.columns else "") for a, b, c in tracks)
+    context = TableContext(names=names, links=links, tracks=tracks,
+                           columns=tuple(str(c) for c in df.columns), carrier_mhz=carrier_mhz)
+    return context, codes
 
 
 def prepare_table(
-    df: pd.DataFrame, config: AnalysisConfig
+    df: pd.DataFrame, config: AnalysisConfig, context: TableContext | None = None,
 ) -> tuple[pd.DataFrame, dict[str, Any], list[str], dict[str, tuple[str, ...]]]:
     """Clean and annotate a measurement table for the fits.
 
     Drops duplicate rows and rows with NaN time/positions (counted), orders rows by `t_s`
-    within each route and link, and returns a lean frame with the numeric columns, `distance_m`
-    (3-D), `route_s_m`, `power_db` (NaN where lost or censored), `censored`, and integer codes
-    `_route`, `_link`, `_antenna` and `_by_<column>`, whose labels are in the returned names.
+    within each track (a route of one link in one run), and returns a lean frame with the
+    numeric columns, `distance_m` (3-D), `route_s_m`, `power_db` (NaN where lost or censored),
+    `censored`, and integer codes `_route`, `_link`, `_antenna`, `_run`, `_track` and
+    `_by_<column>`, whose labels are in the returned names.
+
+    `context` (of the whole table) prepares a subset of its rows holding whole tracks exactly
+    as the whole table prepared at once would have them.
     """
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
         raise AnalysisError(
             f"measurement table is missing column(s) {missing}; needs {list(REQUIRED)}"
         )
-    for column in config.by:
-        if column not in df.columns:
-            raise AnalysisError(f"--by {column!r}: no such column (have {list(df.columns)})")
+    if context is None:
+        context, codes = _context_and_codes(df, config, None)
+    else:
+        for column in config.by:
+            if column not in df.columns:
+                raise AnalysisError(f"--by {column!r}: no such column (have {list(df.columns)})")
+        codes = context.codes(df, config.by)
     warnings: list[str] = []
     data: dict[str, Any] = {"n_rows_in": int(len(df))}
     numeric = {c: _float_column(df[c]) for c in REQUIRED}
     for c in ("tx_z_m", "rx_z_m", "rx_heading_deg", "channel_mhz"):
-        if c in df.columns:
-            numeric[c] = _float_column(df[c])
-    names: dict[str, tuple[str, ...]] = {}
-    codes: dict[str, np.ndarray] = {}
+        if c in context.columns:
+            numeric[c] = _float_column(df[c]) if c in df.columns else np.full(len(df), np.nan)
+    names = dict(context.names)
     n_in = len(df)
-    for key, column in (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
-                        ("_antenna", "antenna")):
-        if column in df.columns:
-            codes[key], names[key] = _codes(df[column])
-        else:
-            codes[key], names[key] = np.zeros(n_in, np.int64), ("all",)
-    for column in config.by:
-        codes[f"_by_{column}"], names[f"_by_{column}"] = _codes(df[column])
-    n_rx = len(names["_link_rx"])
-    link_code, link_values = pd.factorize(codes["_link_tx"] * n_rx + codes["_link_rx"], sort=True)
-    link_u = [(int(v) // n_rx, int(v) % n_rx) for v in link_values]
-    codes["_link"] = link_code.astype(np.int64)
-    names["_link"] = tuple(
-        ", ".join(part for part, present in ((f"tx_id={names['_link_tx'][a]}", "tx_id" in df),
-                                             (f"rx_id={names['_link_rx'][b]}", "rx_id" in df))
-                  if present) or "all"
-        for a, b in link_u
-    )
     good = np.ones(n_in, dtype=bool)
     for c in ("t_s",) + POSITION_COLUMNS:
         good &= np.isfinite(numeric[c])
     n_bad = int(np.count_nonzero(~good))
     if n_bad:
         warnings.append(f"{n_bad} rows with NaN/inf time or position dropped")
-    stream = codes["_route"] * (int(codes["_link"].max(initial=0)) + 1) + codes["_link"]
+    stream = codes["_track"]
     t = numeric["t_s"]
     idx = np.flatnonzero(good)
     st, tt = stream[idx], t[idx]
     in_order = bool(np.all((st[1:] > st[:-1]) | ((st[1:] == st[:-1]) & (tt[1:] >= tt[:-1]))))
-    if in_order:  # the usual case: rows already grouped by route and link, in time order
+    if in_order:  # the usual case: rows already grouped by track, in time order
         unsorted = 0
         order = idx
     else:
-        # Steps back in time between consecutive rows of the same route and link, input order.
+        # Steps back in time between consecutive rows of the same track, input order.
         order_in = np.argsort(st, kind="stable")
         same = st[order_in][1:] == st[order_in][:-1]
         unsorted = int(np.count_nonzero(same & (np.diff(tt[order_in]) < 0)))
         order = idx[np.lexsort((tt, st))]
-    # Duplicate rows share route, link and time: only such runs need a full-row comparison.
+    # Duplicate rows share track and time: only such runs need a full-row comparison.
     n_dup = 0
     if order.size > 1:
         so, to = stream[order], t[order]
@@ -280,11 +378,15 @@ def prepare_table(
     columns: dict[str, np.ndarray] = {c: take(v) for c, v in numeric.items()}
     columns.update({k: take(v) for k, v in codes.items() if not k.startswith("_link_")})
     frame = pd.DataFrame(columns, copy=False)
-    carrier = config.carrier_mhz if config.carrier_mhz else table_carrier_mhz(frame)
+    if context.carrier_mhz is not None:
+        carrier = context.carrier_mhz
+    else:
+        carrier = config.carrier_mhz if config.carrier_mhz else table_carrier_mhz(frame)
     lam = wavelength_m(carrier)
     data["carrier_mhz"] = carrier
     data["wavelength_m"] = lam
-    if not heights_known(frame, config.tx_z_m, config.rx_z_m):
+    known = pd.DataFrame(columns=list(context.columns))
+    if not heights_known(known, config.tx_z_m, config.rx_z_m):
         warnings.append("antenna heights unknown (no tx_z_m/rx_z_m): planar distance used")
     frame["distance_m"] = link_distance_m(frame, tx_z_m=config.tx_z_m, rx_z_m=config.rx_z_m)
     frame["route_s_m"] = _route_s(frame)
@@ -313,19 +415,17 @@ def prepare_table(
 
 
 def _route_s(frame: pd.DataFrame) -> np.ndarray:
-    """Route distance per row for a frame already sorted by (route, link, t_s)."""
+    """Route distance per row for a frame sorted by (track, t_s): the receiver's path length
+    from the track's first row, summed within each track only (so a track's values do not
+    depend on the other rows of the frame)."""
     x = frame["rx_x_m"].to_numpy()
     y = frame["rx_y_m"].to_numpy()
-    stream = frame["_route"].to_numpy() * (int(frame["_link"].max()) + 1 if len(frame) else 1) \
-        + frame["_link"].to_numpy()
     if x.size == 0:
         return np.zeros(0)
+    stream = frame["_track"].to_numpy()
     same = stream[1:] == stream[:-1]
-    step = np.where(same, np.hypot(np.diff(x), np.diff(y)), 0.0)
-    cumulative = np.concatenate([[0.0], np.cumsum(step)])
-    starts = np.concatenate([[True], ~same])
-    base = np.maximum.accumulate(np.where(starts, cumulative, 0.0))
-    return cumulative - base
+    step = np.concatenate([[0.0], np.where(same, np.hypot(np.diff(x), np.diff(y)), 0.0)])
+    return pd.Series(step).groupby(stream, sort=False).cumsum().to_numpy()
 
 
 HEADING_SPREAD_WARN_DB = 3.0
@@ -345,14 +445,29 @@ def heading_gain_spread_db(
     min_samples: int = 100,
 ) -> float | None:
     """Range (dB) of the mean path-loss residual over heading bins holding ≥ `min_samples`."""
+    n, sums = heading_bin_sums(heading_deg, residual_db, bin_deg=bin_deg)
+    return heading_spread_from_bins(n, sums, min_samples=min_samples)
+
+
+HEADING_BINS = 9  # 45° bins of [0, 360], and one for a heading that rounds to 360
+
+
+def heading_bin_sums(heading_deg: np.ndarray, residual_db: np.ndarray, *,
+                     bin_deg: float = 45.0) -> tuple[np.ndarray, np.ndarray]:
+    """Count and sum of the residuals per heading bin (additive over pieces of the data)."""
     h = np.asarray(heading_deg, dtype=float)
     r = np.asarray(residual_db, dtype=float)
     ok = np.isfinite(h) & np.isfinite(r)
-    if not ok.any():
-        return None
+    size = max(HEADING_BINS, int(math.ceil(360.0 / bin_deg)) + 1)
     bins = (np.mod(h[ok], 360.0) // bin_deg).astype(np.int64)
-    n = np.bincount(bins)
-    means = np.bincount(bins, r[ok]) / np.maximum(n, 1)
+    return np.bincount(bins, minlength=size), np.bincount(bins, r[ok], size)
+
+
+def heading_spread_from_bins(n: np.ndarray, sums: np.ndarray, *,
+                             min_samples: int = 100) -> float | None:
+    if not n.any():
+        return None
+    means = sums / np.maximum(n, 1)
     full = n >= min_samples
     if np.count_nonzero(full) < 2:
         return None
@@ -387,8 +502,7 @@ def analyze_group(
     device_names = names.get("_link")
     if n_links > 1:
         warnings.append(f"pooled over {n_links} links: one β per link, common η")
-    link_codes = frame["_link"].to_numpy()
-    stream = frame["_route"].to_numpy() * (int(link_codes.max(initial=0)) + 1) + link_codes
+    stream = frame["_track"].to_numpy()
 
     def path_loss() -> PathLossFit:
         if config.censoring == "tobit" and cens.any():
@@ -585,13 +699,13 @@ def _path_loss_ci(
                    block_m=block_m, n_blocks=int(ids.size))
 
 
-def _fading(
-    frame: pd.DataFrame, lm: LocalMean, lam: float, stream: np.ndarray, config: AnalysisConfig,
-    errors: dict[str, str], warnings: list[str],
-) -> tuple[list[FadingFit], FadingFit | None]:
+def fading_inputs(
+    frame: pd.DataFrame, lm: LocalMean, stream: np.ndarray, config: AnalysisConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised power p = 10^((P − P̄_W)/10) per row, the rows usable for fading, and the
+    stationary-section label of every row (frame in track order)."""
     p_db = frame["power_db"].to_numpy()
     pn = 10.0 ** ((p_db - lm.mean_db) / 10.0)
-    s = frame["route_s_m"].to_numpy()
     ok = np.isfinite(pn) & (pn > 0)
     change = stream.astype(np.int64)
     antenna = frame["_antenna"].to_numpy()
@@ -599,30 +713,55 @@ def _fading(
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
                                    max_heading_change_deg=config.max_heading_change_deg)
+    return pn, ok, sections
+
+
+def section_fits(
+    pn: np.ndarray, ok: np.ndarray, sections: np.ndarray, s: np.ndarray, lam: float,
+    window_lambda: float, config: AnalysisConfig, label: Callable[[int], str] = str,
+) -> tuple[list[tuple[int, FadingFit | None]], dict[str, str], int]:
+    """Fading fit of every stationary section (in row order, numbered from 0) holding at least
+    `min_section_samples` usable rows: [(number, fit or None)], errors by name, and the count
+    of sections too short to fit. `label(k)` names section k."""
     half = lam / 2.0
-    fits: list[FadingFit] = []
+    out: list[tuple[int, FadingFit | None]] = []
+    errors: dict[str, str] = {}
     small = 0
-    if ok.any():
-        codes = sections[ok]
-        values = pn[ok]
-        s_ok = s[ok]
-        boundaries = np.flatnonzero(np.diff(codes)) + 1
-        for k, (a, b) in enumerate(zip(np.r_[0, boundaries], np.r_[boundaries, codes.size],
-                                       strict=True)):
-            if b - a < config.min_section_samples:
-                small += 1
-                continue
-            length = float(s_ok[b - 1] - s_ok[a])
-            fit = _attempt(
-                errors, f"fading[section {k}]",
-                lambda a=a, b=b, length=length, k=k: fit_fading(
-                    values[a:b], section=f"section {k}", n_eff=max(length / half, 1.0),
-                    window_lambda=lm.window_lambda, start_s_m=float(s_ok[a]),
-                    end_s_m=float(s_ok[b - 1]),
-                ),
-            )
-            if fit is not None:
-                fits.append(fit)
+    if not ok.any():
+        return out, errors, small
+    codes = sections[ok]
+    values = pn[ok]
+    s_ok = s[ok]
+    boundaries = np.flatnonzero(np.diff(codes)) + 1
+    for k, (a, b) in enumerate(zip(np.r_[0, boundaries], np.r_[boundaries, codes.size],
+                                   strict=True)):
+        if b - a < config.min_section_samples:
+            small += 1
+            continue
+        length = float(s_ok[b - 1] - s_ok[a])
+        fit = _attempt(
+            errors, f"fading[section {label(k)}]",
+            lambda a=a, b=b, length=length, k=k: fit_fading(
+                values[a:b], section=f"section {label(k)}", n_eff=max(length / half, 1.0),
+                window_lambda=window_lambda, start_s_m=float(s_ok[a]),
+                end_s_m=float(s_ok[b - 1]),
+            ),
+        )
+        out.append((k, fit))
+    return out, errors, small
+
+
+def _fading(
+    frame: pd.DataFrame, lm: LocalMean, lam: float, stream: np.ndarray, config: AnalysisConfig,
+    errors: dict[str, str], warnings: list[str],
+) -> tuple[list[FadingFit], FadingFit | None]:
+    pn, ok, sections = fading_inputs(frame, lm, stream, config)
+    s = frame["route_s_m"].to_numpy()
+    half = lam / 2.0
+    found, section_errors, small = section_fits(pn, ok, sections, s, lam, lm.window_lambda,
+                                                config)
+    errors.update(section_errors)
+    fits = [fit for _, fit in found if fit is not None]
     if small:
         warnings.append(f"{small} stationary sections shorter than {config.min_section_samples} "
                         "samples were not fitted")

@@ -12,7 +12,7 @@ from scipy import special, stats
 from daq.analysis.errors import AnalysisError
 from daq.analysis.fit_quality import gof_sample, ks_distance, mse_cdf, nmse_pdf
 from daq.analysis.local_mean import LocalMean
-from daq.analysis.pathloss import fit_path_loss
+from daq.analysis.pathloss import PathLossFit, fit_path_loss
 
 
 @dataclass(frozen=True)
@@ -95,42 +95,56 @@ def fit_shadowing(
     expected = line.predict_db(np.where(d > 0, d, 1.0), devices)
     residual = np.where(usable, local.mean_db - expected, np.nan)
     r = residual[usable]
-    sigma = line.sigma_db
     mu = float(np.mean(r))
     s_ml = float(np.std(r))
-    r_gof = gof_sample(r)
+    n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
+    return shadowing_from_parts(
+        local.window_lambda, local.window_m, line, n=int(r.size), mu=mu, s_ml=s_ml,
+        loglik=_normal_loglik(r, mu, s_ml), r_gof=gof_sample(r), median_n=local.median_n,
+        min_n=local.min_n, below=local.fraction_below_min, min_samples=local.min_samples,
+        n_censored_windows=n_cens, residual=residual)
+
+
+def shadowing_from_parts(
+    window_lambda: float, window_m: float, line: PathLossFit, *, n: int, mu: float, s_ml: float,
+    loglik: float, r_gof: np.ndarray, median_n: float, min_n: int, below: float,
+    min_samples: int, n_censored_windows: int, residual: np.ndarray,
+) -> ShadowingFit:
+    """The shadowing fit of one window from its pieces: the line refitted on the local means,
+    the residuals' count, mean, ML std and normal log-likelihood, the (sub)sample behind KS,
+    NMSE and MSE, and the window sample counts (N_W median, minimum, fraction below
+    `min_samples`, windows holding censored samples)."""
     r_sorted = np.sort(r_gof)
     cdf = special.ndtr((r_sorted - mu) / s_ml)
     warnings: list[str] = []
-    below = local.fraction_below_min
     if below > 0:
         warnings.append(
-            f"{below:.0%} of windows at {local.window_lambda:g}λ hold fewer than "
-            f"{local.min_samples} samples (median N_W {local.median_n:g})"
+            f"{below:.0%} of windows at {window_lambda:g}λ hold fewer than "
+            f"{min_samples} samples (median N_W {median_n:g})"
         )
-    n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
-    if n_cens:
+    if n_censored_windows:
         warnings.append(
-            f"{n_cens} windows contain censored samples: their local mean is biased high"
+            f"{n_censored_windows} windows contain censored samples: their local mean is "
+            "biased high"
         )
     return ShadowingFit(
-        window_lambda=local.window_lambda,
-        window_m=local.window_m,
-        sigma_db=sigma,
+        window_lambda=window_lambda,
+        window_m=window_m,
+        sigma_db=line.sigma_db,
         beta_db=line.beta_db,
         eta=line.eta,
-        n=int(r.size),
-        median_n_window=local.median_n,
-        min_n_window=local.min_n,
+        n=int(n),
+        median_n_window=median_n,
+        min_n_window=min_n,
         fraction_below_min_samples=below,
-        min_samples=local.min_samples,
-        n_censored_windows=n_cens,
+        min_samples=min_samples,
+        n_censored_windows=n_censored_windows,
         mean_db=mu,
         ks_normal=float(ks_distance(r_sorted, cdf)),
         nmse_pdf_normal=nmse_pdf(r_gof, lambda x: stats.norm.pdf(x, mu, s_ml)),
         gof_n=int(r_gof.size),
         mse_cdf_normal=mse_cdf(r_sorted, cdf),
-        loglik_normal=_normal_loglik(r, mu, s_ml),
+        loglik_normal=loglik,
         warnings=tuple(warnings),
         residual_db=residual,
     )

@@ -1,4 +1,5 @@
-"""`daq analyze`: channel characterisation of a run directory or a measurement table."""
+"""`daq analyze`: channel characterisation of a run directory, a measurement table, or a dataset
+(many runs, analysed out of core on a Dask cluster)."""
 
 from __future__ import annotations
 
@@ -47,6 +48,20 @@ def _provenance(path: Path) -> dict[str, Any]:
     return prov
 
 
+def _analyze_dataset(path: Path, config: AnalysisConfig, scheduler: str | None,
+                     workers: int | None, rows_per_task: int | None) -> AnalysisResult:
+    from daq.analysis.outofcore import ROWS_PER_TASK, analyze_dataset
+    from daq.scale import SchedulerError, dask_client
+    from daq.store.dataset import DatasetError
+
+    try:
+        with dask_client(scheduler, workers) as client:
+            return analyze_dataset(path.resolve(), config, client=client,
+                                   rows_per_task=rows_per_task or ROWS_PER_TASK)
+    except (SchedulerError, DatasetError) as exc:
+        raise click.ClickException(str(exc)) from exc
+
+
 def _summary(result: AnalysisResult) -> str:
     lines = []
     for name, g in [("pooled", result.pooled)] + [
@@ -77,8 +92,8 @@ def _summary(result: AnalysisResult) -> str:
               help="Write every number to this JSON file ('-' for stdout).")
 @click.option("--report", "report_out", type=click.Path(path_type=Path),
               help="Write the self-contained HTML report here.")
-@click.option("--by", "by", multiple=True, help="Also fit per value of this column (repeatable), "
-              "e.g. --by route.")
+@click.option("--by", "by", multiple=True, help="Also fit per value of these columns (comma "
+              "separated or repeated), e.g. --by campaign,route.")
 @click.option("--window-lambda", "windows", multiple=True, type=float,
               help="Local-mean windows in wavelengths (repeatable; default 0.4, 1, 10).")
 @click.option("--d-min-m", type=float, default=1.0, show_default=True,
@@ -97,23 +112,48 @@ def _summary(result: AnalysisResult) -> str:
               help="Floor-plan YAML to draw under the power map.")
 @click.option("--figure-groups", type=int, default=6, show_default=True,
               help="Draw figures for this many groups (the pooled data always).")
+@click.option("--workers", metavar="N", type=click.IntRange(min=1), default=None,
+              help="DATASET only: a local Dask cluster of N single-threaded worker processes "
+              "(default: one per core).")
+@click.option("--scheduler", metavar="tcp://HOST:PORT", default=None,
+              help="DATASET only: run on the running Dask cluster of this scheduler (its workers "
+              "must see DATASET at the same path and have daq installed).")
+@click.option("--rows-per-task", type=click.IntRange(min=1000), default=None,
+              help="DATASET only: rows per task (memory per worker grows with it; default "
+              "1,000,000).")
 def analyze(
     input_path: Path, json_out: Path | None, report_out: Path | None, by: tuple[str, ...],
     windows: tuple[float, ...], d_min_m: float, censoring: str, sensitivity_dbm: float | None,
     loss_model: str, n_boot: int, seed: int, floor_plan_path: Path | None, figure_groups: int,
+    workers: int | None, scheduler: str | None, rows_per_task: int | None,
 ) -> None:
     """Fit path loss, shadowing, Xc, fading and antennas; write a JSON file and an HTML report.
 
-    INPUT is a run directory (or its journal.jsonl) or a measurement table (.csv, .parquet).
+    INPUT is a run directory (or its journal.jsonl), a measurement table (.csv, .parquet), or a
+    DATASET directory written by `daq export RUN --dataset DIR`. A dataset is analysed out of
+    core on a Dask cluster (a local one unless --scheduler names one): the same numbers as the
+    table in memory, for data of any size.
     """
+    from daq.store.dataset import is_dataset
     from daq.store.table import TableError, read_measurement_table
 
-    try:
-        table = read_measurement_table(input_path)
-    except (TableError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from exc
-    except Exception as exc:  # a journal that cannot be read: say which file and why
-        raise click.ClickException(f"{input_path}: cannot read: {exc}") from exc
+    by = tuple(part.strip() for value in by for part in value.split(",") if part.strip())
+    dataset = is_dataset(input_path)
+    if not dataset and (workers is not None or scheduler is not None
+                        or rows_per_task is not None):
+        raise click.UsageError("--workers, --scheduler and --rows-per-task apply to a DATASET "
+                               f"input; {input_path} is not one (no campaign=*/run=* partitions)")
+    if workers is not None and scheduler is not None:
+        raise click.UsageError(
+            "--workers sizes a local cluster; a cluster named by --scheduler has its own workers")
+    table = None
+    if not dataset:
+        try:
+            table = read_measurement_table(input_path)
+        except (TableError, FileNotFoundError) as exc:
+            raise click.ClickException(str(exc)) from exc
+        except Exception as exc:  # a journal that cannot be read: say which file and why
+            raise click.ClickException(f"{input_path}: cannot read: {exc}") from exc
     try:
         config = AnalysisConfig(
             windows_lambda=tuple(windows) or AnalysisConfig.windows_lambda,
@@ -123,7 +163,10 @@ def analyze(
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
     try:
-        result = analyze_table(table, config, provenance=_provenance(input_path))
+        if table is not None:
+            result = analyze_table(table, config, provenance=_provenance(input_path))
+        else:
+            result = _analyze_dataset(input_path, config, scheduler, workers, rows_per_task)
     except AnalysisError as exc:
         raise click.ClickException(f"{input_path}: {exc}") from exc
     plan = None

@@ -113,13 +113,30 @@ def show_run(run: str, root: str, as_json: bool) -> None:
 @click.command("export")
 @click.argument("run")
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="parquet", show_default=True)
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False),
+@click.option("--out", "out", type=click.Path(dir_okay=False),
               help="File to write (.parquet or .csv).")
+@click.option("--dataset", "dataset", type=click.Path(file_okay=False),
+              help="Append to this dataset directory instead (hive-partitioned Parquet, "
+              "DIR/campaign=<name>/run=<uid>/); re-exporting a run replaces its partition.")
 @click.option("--root", default=DEFAULT_ROOT, show_default=True, type=click.Path(file_okay=False),
               help="Runs folder used to look RUN up by uid.")
-def export(run: str, fmt: str, out: str, root: str) -> None:
-    """Write the measurement table of RUN (one row per RSSI sample) to OUT."""
+def export(run: str, fmt: str, out: str | None, dataset: str | None, root: str) -> None:
+    """Write the measurement table of RUN (one row per RSSI sample) to OUT, or add it to a
+    dataset. A resumed run is exported with the runs it resumes; the journals are streamed."""
+    if (out is None) == (dataset is None):
+        raise click.UsageError("give exactly one of --out FILE and --dataset DIR")
     path = _resolve(run, root)
+    if dataset is not None:
+        from daq.store.dataset import DatasetError, export_dataset
+
+        try:
+            done = export_dataset(path, dataset)
+        except (JournalError, ValueError, DatasetError) as exc:
+            raise click.ClickException(str(exc)) from exc
+        click.echo(json.dumps({"run": str(path), "dataset": dataset, "partition": str(done.path),
+                               "campaign": done.campaign, "rows": done.rows,
+                               "replaced": list(done.replaced)}))
+        return
     try:
         rows = export_run(path, out, fmt=fmt)
     except (JournalError, ValueError) as exc:

@@ -14,6 +14,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from daq.errors import DataError
+
 DOCUMENT_TYPES = ("start", "descriptor", "event", "step_done", "stop")
 EXIT_STATUSES = ("success", "abort", "fail")
 DTYPES = ("number", "integer", "string", "boolean", "array")
@@ -27,7 +29,7 @@ _REQUIRED: dict[str, tuple[str, ...]] = {
 }
 
 
-class DocumentError(ValueError):
+class DocumentError(DataError, ValueError):
     """A document is malformed (missing key, unknown type, data without units...)."""
 
 

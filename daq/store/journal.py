@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from daq.errors import DataError
 from daq.store.documents import DocumentError, check_document
 
 JOURNAL_NAME = "journal.jsonl"
@@ -26,7 +27,7 @@ _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 FSYNC_INTERVAL_S = 2.0
 
 
-class JournalError(RuntimeError):
+class JournalError(DataError, RuntimeError):
     """The journal cannot be written or read."""
 
 
@@ -199,39 +200,80 @@ class Journal:
         return (d for d in self.of_type("event") if d["descriptor"] in wanted)
 
 
-def read_journal(path: str | Path) -> Journal:
-    """Read a journal (file or run directory), dropping and reporting one torn last line."""
+@dataclass
+class JournalScan:
+    """What a streaming read of a journal found besides its documents (filled as it goes)."""
+
+    path: Path
+    torn_tail: str | None = None
+    problems: list[str] = field(default_factory=list)
+    n_documents: int = 0
+
+
+def iter_journal(path: str | Path, *, scan: JournalScan | None = None,
+                 digest: Any = None) -> Iterator[dict[str, Any]]:
+    """The documents of a journal (file or run directory), read one line at a time.
+
+    Same tolerance as `read_journal`: one torn last line is dropped and reported in `scan`;
+    any other unreadable line raises `JournalError` naming its line number. `digest` (a
+    `hashlib` object) is updated with every byte read, so one pass also checksums the file.
+    """
     path = journal_path(path)
+    scan = scan if scan is not None else JournalScan(path)
     try:
-        raw = path.read_bytes()
+        stream = path.open("rb")
     except FileNotFoundError:
         raise JournalError(f"{path}: no journal here (is it a run directory?)") from None
     except OSError as exc:
         raise JournalError(f"{path}: cannot read the journal: {exc}") from exc
-    lines = raw.split(b"\n")
-    ended_cleanly = lines[-1] == b""
-    if ended_cleanly:
-        lines.pop()
-    documents: list[dict[str, Any]] = []
-    torn: str | None = None
-    problems: list[str] = []
-    for number, line in enumerate(lines, start=1):
-        is_last = number == len(lines)
+    with stream:
         try:
-            doc = json.loads(line)
-            check_document(doc, where=f"{path}:{number}")
-        except (ValueError, DocumentError) as exc:
-            if is_last:
-                torn = line.decode(errors="replace")
-                problems.append(f"{path}:{number}: dropped a torn last line ({len(line)} bytes)")
-                break
-            raise JournalError(f"{path}:{number}: unreadable journal line: {exc}") from exc
-        if is_last and not ended_cleanly:
-            problems.append(f"{path}:{number}: last line lacks its newline (kept; it parses)")
-        documents.append(doc)
-    if not documents:
+            line = stream.readline()
+            number = 0
+            while line:
+                following = stream.readline()
+                number += 1
+                if digest is not None:
+                    digest.update(line)
+                is_last = not following
+                ended_cleanly = line.endswith(b"\n")
+                body = line[:-1] if ended_cleanly else line
+                try:
+                    doc = json.loads(body)
+                    check_document(doc, where=f"{path}:{number}")
+                except (ValueError, DocumentError) as exc:
+                    if is_last:
+                        scan.torn_tail = body.decode(errors="replace")
+                        scan.problems.append(
+                            f"{path}:{number}: dropped a torn last line ({len(body)} bytes)")
+                        break
+                    raise JournalError(f"{path}:{number}: unreadable journal line: {exc}") from exc
+                if is_last and not ended_cleanly:
+                    scan.problems.append(
+                        f"{path}:{number}: last line lacks its newline (kept; it parses)")
+                if scan.n_documents == 0 and doc["type"] != "start":
+                    raise JournalError(f"{path}:1: a journal must begin with a start document, "
+                                       f"found {doc['type']!r}")
+                scan.n_documents += 1
+                yield doc
+                line = following
+        except OSError as exc:
+            raise JournalError(f"{path}: cannot read the journal: {exc}") from exc
+    if scan.n_documents == 0:
         raise JournalError(f"{path}: the journal holds no document")
-    if documents[0]["type"] != "start":
-        raise JournalError(f"{path}:1: a journal must begin with a start document, "
-                           f"found {documents[0]['type']!r}")
-    return Journal(path=path, documents=documents, torn_tail=torn, problems=problems)
+
+
+def read_start(path: str | Path) -> dict[str, Any]:
+    """The start document of a journal (its first line), without reading the rest."""
+    for doc in iter_journal(path):
+        return doc
+    raise JournalError(f"{journal_path(path)}: the journal holds no document")  # pragma: no cover
+
+
+def read_journal(path: str | Path) -> Journal:
+    """Read a journal (file or run directory), dropping and reporting one torn last line."""
+    path = journal_path(path)
+    scan = JournalScan(path)
+    documents = list(iter_journal(path, scan=scan))
+    return Journal(path=path, documents=documents, torn_tail=scan.torn_tail,
+                   problems=scan.problems)

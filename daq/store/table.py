@@ -5,15 +5,25 @@ Required columns (SI units in the names): `t_s` (seconds), `rx_x_m`, `rx_y_m`, `
 columns have fixed dtypes (`OPTIONAL_COLUMNS`); any other column is kept as it is.
 
 Files: `.csv`, `.parquet` (also `.pq`), or a run directory / `journal.jsonl` (the journal is
-converted to rows by `daq.store.export`).
+converted to rows by `daq.store.export`). A Parquet file written here carries the units of its
+columns in its schema metadata (`COLUMN_UNITS`, or the units the run's descriptors give).
+
+`campaign` and `run` name the campaign and the exported run (the last of a resume chain) a row
+comes from; a dataset (`daq.store.dataset`) holds them as its partition keys. Rows of one route
+in different runs are different tracks for the analysis.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from daq.errors import DataError
 
 REQUIRED_COLUMNS: tuple[str, ...] = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
 
@@ -30,7 +40,19 @@ OPTIONAL_COLUMNS: dict[str, str] = {
     "step_id": "str",
     "tx_heading_deg": "float64",
     "noise_dbm": "float64",
+    "campaign": "str",
+    "run": "str",
 }
+
+# Units of the columns this module knows ("" = dimensionless or a label).
+COLUMN_UNITS: dict[str, str] = {
+    "t_s": "s", "rx_x_m": "m", "rx_y_m": "m", "tx_x_m": "m", "tx_y_m": "m", "rssi_dbm": "dBm",
+    "route": "", "tx_id": "", "rx_id": "", "rx_heading_deg": "deg", "antenna": "",
+    "channel_mhz": "MHz", "seq": "", "tx_z_m": "m", "rx_z_m": "m", "step_id": "",
+    "tx_heading_deg": "deg", "noise_dbm": "dBm", "campaign": "", "run": "", "run_uid": "",
+}
+# Schema-metadata key of the JSON document with units (and, in datasets, provenance).
+METADATA_KEY = b"daq"
 
 # Columns that must be finite in every row (a sample without a time or position is unusable).
 _FINITE_COLUMNS = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
@@ -41,7 +63,7 @@ _CSV_SUFFIXES = {".csv"}
 _PARQUET_SUFFIXES = {".parquet", ".pq"}
 
 
-class TableError(ValueError):
+class TableError(DataError, ValueError):
     """A measurement table is malformed; the message names the source and the column/row."""
 
 
@@ -134,6 +156,69 @@ def validate_measurement_table(df: pd.DataFrame, *, source: str = "<table>") -> 
     result = pd.DataFrame(out)
     result.index = pd.RangeIndex(len(result))
     return result
+
+
+def column_units(columns: list[str] | tuple[str, ...],
+                 known: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Units of `columns`: from `known` (e.g. a descriptor's data keys) first, then
+    `COLUMN_UNITS`, else from the name's suffix (`_m`, `_s`, `_deg`, `_dbm`, `_mhz`), else ""."""
+    suffixes = {"_m": "m", "_s": "s", "_deg": "deg", "_dbm": "dBm", "_db": "dB", "_mhz": "MHz",
+                "_v": "V"}
+    out: dict[str, str] = {}
+    for column in columns:
+        if known is not None and column in known:
+            out[column] = str(known[column])
+        elif column in COLUMN_UNITS:
+            out[column] = COLUMN_UNITS[column]
+        else:
+            out[column] = next((u for s, u in suffixes.items() if column.endswith(s)), "")
+    return out
+
+
+class TableWriter:
+    """Write a measurement table to Parquet batch by batch: one row group per `write`, every
+    batch cast to one schema, units per column in the field metadata and in the schema
+    metadata under `METADATA_KEY` (with any `metadata` given, e.g. provenance)."""
+
+    def __init__(self, path: str | Path, schema: Any, *, units: Mapping[str, str],
+                 metadata: Mapping[str, Any] | None = None) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        fields = [f.with_metadata({**(f.metadata or {}), b"units": units.get(f.name, "")})
+                  for f in schema]
+        document = {"units": {f.name: units.get(f.name, "") for f in schema}, **(metadata or {})}
+        meta = dict(schema.metadata or {})
+        meta[METADATA_KEY] = json.dumps(document, sort_keys=True).encode()
+        self.schema = pa.schema(fields, metadata=meta)
+        self.path = Path(path)
+        self.rows = 0
+        self._writer = pq.ParquetWriter(self.path, self.schema)
+
+    def write(self, batch: pd.DataFrame) -> None:
+        import pyarrow as pa
+
+        table = pa.Table.from_pandas(batch, schema=self.schema, preserve_index=False)
+        self._writer.write_table(table, row_group_size=max(len(batch), 1))
+        self.rows += len(batch)
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def __enter__(self) -> TableWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def table_metadata(path: str | Path) -> dict[str, Any]:
+    """The `METADATA_KEY` document of a Parquet file (units, provenance); {} if it has none."""
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    raw = meta.get(METADATA_KEY)
+    return json.loads(raw) if raw else {}
 
 
 def _suffix(path: Path) -> str:
