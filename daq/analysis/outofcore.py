@@ -107,7 +107,7 @@ from daq.analysis.shadowing import ShadowingFit, shadowing_from_parts
 
 ROWS_PER_TASK = 1_000_000
 TASKS_PER_WORKER_ROUND = 8  # tasks per worker sent at a time (bounds the results held)
-STREAMED_GROUP_GOF_SAMPLES = 200_000  # KS/NMSE/MSE subsample of a streamed group (see above)
+STREAMED_GROUP_GOF_SAMPLES = 100_000  # KS/NMSE/MSE subsample of a streamed group (see above)
 FIGURE_ROWS = 50_000  # rows kept for the figures of the pooled result
 GROUP_FIGURE_ROWS = 10_000  # and of each group
 DUAL_CI_MAX_ROWS = 2_000_000  # as analyze_group: no break CI above this many rows
@@ -272,6 +272,9 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
     components: dict[int, list[int]] = defaultdict(list)
     for g in range(len(groups)):
         components[find(g)].append(g)
+    component_tracks: dict[int, set[int]] = defaultdict(set)
+    for t, members in track_groups.items():
+        component_tracks[find(next(iter(members)))].add(t)
     total_rows = int(rows.sum())
     if total_rows == 0:
         raise AnalysisError(f"{root}: the dataset holds no rows: no fit can be made")
@@ -294,8 +297,8 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
         placed.update(range(n_tracks))
     else:
         streamed.append(POOLED)
-        for members in components.values():
-            tracks = sorted({t for t, gs in track_groups.items() if gs & set(members)})
+        for root_group, members in components.items():
+            tracks = sorted(component_tracks[root_group])
             n = int(track_rows[tracks].sum())
             if n <= rows_per_task:
                 items.append((tracks, n, members))
@@ -317,7 +320,8 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
     tracks_of_run: dict[str, set[int]] = defaultdict(set)
     for t, run in enumerate(track_partition):
         tracks_of_run[run].add(t)
-    route_values = _route_values(keys_full, codes, context)
+    route_values = _route_values(keys_full, codes)
+    streamed_set = set(streamed)
     for tracks, n, members in bins:
         by_run: dict[str, list[int]] = defaultdict(list)
         for t in sorted(tracks):
@@ -336,9 +340,9 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
                     routes = tuple(sorted(set(values)))  # type: ignore[arg-type]
             parts.append(_Part(part.campaign, part.run, tuple(str(f) for f in part.files),
                                routes, everything))
-        present = {POOLED} if POOLED in streamed else set()
+        present = {POOLED} if POOLED in streamed_set else set()
         for t in tracks:
-            present |= track_groups.get(t, set()) & set(streamed)
+            present |= track_groups.get(t, set()) & streamed_set
         units.append(_Unit(tuple(parts), tuple(sorted(tracks)), tuple(sorted(members)), n,
                            tuple(sorted(present))))
     read = [c for c in columns if c in _needed_columns(config)]
@@ -349,8 +353,8 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
     return plan, units, provenance
 
 
-def _route_values(keys: pd.DataFrame, codes: dict[str, np.ndarray],
-                  context: TableContext) -> dict[int, Any]:
+def _route_values(keys: pd.DataFrame, codes: dict[str, np.ndarray]) -> dict[int, Any]:
+    """A `route` value (as stored) of each route code, for filters pushed to the reader."""
     if "route" not in keys.columns:
         return {}
     out: dict[int, Any] = {}
@@ -375,7 +379,9 @@ def _dataset_provenance(root: Path, partitions: Sequence[Any]) -> dict[str, Any]
                      "chain": [{k: r.get(k) for k in ("uid", "sha256", "rows", "version")}
                                for r in prov.get("chain", [])]})
     run_ids = sorted({str(r["uid"]) for part in partitions
-                      for r in part.provenance.get("chain", []) if r.get("rows")})
+                      for r in part.provenance.get("chain", [])
+                      or [{"uid": part.provenance.get("run_uid", part.run), "rows": 1}]
+                      if r.get("rows")})
     return {"input": str(root), "dataset": runs, "run_ids": run_ids,
             "campaigns": sorted({p.campaign for p in partitions})}
 
