@@ -114,7 +114,9 @@ DUAL_CI_MAX_ROWS = 2_000_000  # as analyze_group: no break CI above this many ro
 GUD_MAX_SAMPLES = 12_000  # fit_gudmundson's default subset size
 POOLED = -1  # target id of the pooled result; groups are 0..G-1
 _OPTIONAL_NUMERIC = ("tx_z_m", "rx_z_m", "rx_heading_deg", "channel_mhz")
-_SECTION = "\x00{}\x00"  # placeholder for a section number, replaced once numbering is global
+# A section label carries "\x00track:k\x00" until all tasks are back; `relabel` then writes the
+# section's number counted across tracks, as the in-memory analysis numbers them.
+_SECTION = "\x00{}\x00"
 _SECTION_TOKEN = re.compile("\x00(\\d+):(\\d+)\x00")
 
 

@@ -79,29 +79,28 @@ class _LineListener(InprocListener):
         return self._client
 
 
+def _register(name: str | None, prefix: str, make: type[InprocListener], clock: Clock) -> Any:
+    """Make and register a listener under `name` (None: `prefix-N`, unique in this process)."""
+    with _registry_lock:
+        if name is None:
+            name = f"{prefix}-{next(_names)}"
+        if name in _registry:
+            raise TransportError(f"inproc://{name} is already served in this process")
+        listener = make(name, clock)
+        _registry[name] = listener
+    return listener
+
+
 def serial_line(clock: Clock, name: str | None = None) -> tuple[str, LoopTransport, InprocListener]:
     """A device's serial line in this process: (URL a reader opens, the device's end, its
     listener to close when done)."""
-    with _registry_lock:
-        if name is None:
-            name = f"line-{next(_names)}"
-        if name in _registry:
-            raise TransportError(f"inproc://{name} is already served in this process")
-        listener = _LineListener(name, clock)
-        _registry[name] = listener
+    listener = _register(name, "line", _LineListener, clock)
     return listener.url, listener.device_end, listener
 
 
 def listen(name: str | None, clock: Clock) -> InprocListener:
     """Register an endpoint (`name` None: a new unique one) on `clock`."""
-    with _registry_lock:
-        if name is None:
-            name = f"sim-{next(_names)}"
-        if name in _registry:
-            raise TransportError(f"inproc://{name} is already served in this process")
-        listener = InprocListener(name, clock)
-        _registry[name] = listener
-    return listener
+    return _register(name, "sim", InprocListener, clock)
 
 
 def connect(name: str) -> Any:
