@@ -12,7 +12,7 @@ from typing import Any, TypeVar
 import click
 
 from daq.clock import RealClock
-from daq.devices.pioneer import Pioneer, PioneerError, Pose
+from daq.devices.pioneer import HEADING_DONE_DEG, MOVE_DONE_MM, Pioneer, PioneerError, Pose
 from daq.protocols.p2os import ConfigPacket, Sip
 from daq.transport import TransportError
 
@@ -119,28 +119,40 @@ def info(url: str, time_scale: float, record: str | None, subclasses: tuple[str,
 @link_options
 @click.option("--distance-mm", type=float, required=True, help="Distance to drive, mm (negative: back).")
 @click.option("--speed-mm-s", type=float, default=300.0, show_default=True, help="Top speed, mm/s.")
+@click.option("--tolerance-mm", type=float, default=MOVE_DONE_MM, show_default=True,
+              help="Done when the robot stops within this of the target, mm (ARIA's default).")
 def drive(url: str, time_scale: float, record: str | None, subclasses: tuple[str, ...],
-          distance_mm: float, speed_mm_s: float) -> None:
-    """Drive straight, stop, print the final pose as JSON (x_mm, y_mm, th_deg)."""
+          distance_mm: float, speed_mm_s: float, tolerance_mm: float) -> None:
+    """Drive straight, stop, print the final pose and what was left to go as JSON
+    (x_mm, y_mm, th_deg, residual_mm; + residual: short of the target)."""
     if speed_mm_s <= 0:
         raise click.BadParameter(f"must be > 0, got {speed_mm_s}", param_hint="--speed-mm-s")
+    if tolerance_mm <= 0:
+        raise click.BadParameter(f"must be > 0, got {tolerance_mm}", param_hint="--tolerance-mm")
     with robot_on(url, time_scale, record, subclasses) as robot:
-        pose = robot.drive_distance(distance_mm, speed_mm_s)
-    click.echo(json.dumps(pose_json(pose)))
+        pose = robot.drive_distance(distance_mm, speed_mm_s, tolerance_mm)
+        residual_mm = robot.last_residual_mm
+    click.echo(json.dumps({**pose_json(pose), "residual_mm": residual_mm}))
 
 
 @pioneer.command("rotate")
 @link_options
 @click.option("--deg", "delta_deg", type=float, required=True, help="Turn by this many degrees (+ CCW).")
 @click.option("--rot-speed-deg-s", type=float, default=30.0, show_default=True, help="Top turn rate, deg/s.")
+@click.option("--tolerance-deg", type=float, default=HEADING_DONE_DEG, show_default=True,
+              help="Done when the robot stops within this of the target heading, deg (ARIA's default).")
 def rotate(url: str, time_scale: float, record: str | None, subclasses: tuple[str, ...],
-           delta_deg: float, rot_speed_deg_s: float) -> None:
-    """Turn in place, stop, print the final pose as JSON (x_mm, y_mm, th_deg)."""
+           delta_deg: float, rot_speed_deg_s: float, tolerance_deg: float) -> None:
+    """Turn in place, stop, print the final pose and what was left to turn as JSON
+    (x_mm, y_mm, th_deg, residual_deg)."""
     if rot_speed_deg_s <= 0:
         raise click.BadParameter(f"must be > 0, got {rot_speed_deg_s}", param_hint="--rot-speed-deg-s")
+    if tolerance_deg <= 0:
+        raise click.BadParameter(f"must be > 0, got {tolerance_deg}", param_hint="--tolerance-deg")
     with robot_on(url, time_scale, record, subclasses) as robot:
-        pose = robot.rotate(delta_deg, rot_speed_deg_s)
-    click.echo(json.dumps(pose_json(pose)))
+        pose = robot.rotate(delta_deg, rot_speed_deg_s, tolerance_deg)
+        residual_deg = robot.last_residual_deg
+    click.echo(json.dumps({**pose_json(pose), "residual_deg": residual_deg}))
 
 
 @pioneer.command("monitor")

@@ -59,8 +59,10 @@ REPLY_TIMEOUT_S = 1.0
 CONFIG_TIMEOUT_S = 1.0
 DEFAULT_WATCHDOG_S = 2.0
 TICK_S = 0.02
-MOVE_DONE_MM = 5.0  # ARIA's isMoveDone default
-HEADING_DONE_DEG = 1.0
+# ARIA accepts a MOVE as done within ArRobot::myMoveDoneDist and a heading within
+# myHeadingDoneDiff: robot-side position control (ARCOS, MobileSim/AMRISim) may stop short.
+MOVE_DONE_MM = 40.0
+HEADING_DONE_DEG = 3.0
 MOVE_CHUNK_MM = 30000.0  # MOVE takes an int16 argument
 DHEAD_CHUNK_DEG = 150.0  # DHEAD turns the short way: keep each step under 180°
 STUCK_S = 1.5  # at rest this long short of the target: the robot is not going to move
@@ -108,7 +110,9 @@ class Pioneer:
     `subclasses` are the accepted SYNC2 subclasses (ARIA lower-cases them); `arg_form`
     sends OPEN/CONFIG/CLOSE with int 1 as ARIA does (False: bare commands). The link is
     declared lost after `link_timeout_s` without a SIP (a warning is logged after two
-    missed SIP cycles).
+    missed SIP cycles). `move_done_mm` and `heading_done_deg` are the tolerances within which
+    a blocking motion is done once the wheels are at rest (ARIA's defaults: 40 mm, 3°);
+    the residual of the last one is kept in `last_residual_mm` / `last_residual_deg`.
     """
 
     def __init__(
@@ -128,11 +132,20 @@ class Pioneer:
         command_gap_s: float = COMMAND_GAP_S,
         keepalive_s: float = KEEPALIVE_S,
         switch_to_baud: int | None = 38400,
+        move_done_mm: float = MOVE_DONE_MM,
+        heading_done_deg: float = HEADING_DONE_DEG,
     ) -> None:
         if sync_attempts < 1:
             raise ValueError(f"sync_attempts must be >= 1, got {sync_attempts}")
         if link_timeout_s <= 0:
             raise ValueError(f"link_timeout_s must be > 0, got {link_timeout_s}")
+        if not (move_done_mm > 0 and heading_done_deg > 0):
+            raise ValueError(f"move_done_mm and heading_done_deg must be > 0, got "
+                             f"{move_done_mm}, {heading_done_deg}")
+        self.move_done_mm = float(move_done_mm)
+        self.heading_done_deg = float(heading_done_deg)
+        self.last_residual_mm: float | None = None  # target minus travel of the last drive
+        self.last_residual_deg: float | None = None  # target minus turn of the last rotate
         self.transport = transport
         self.clock: Clock = clock or RealClock()
         self.subclasses = tuple(s.lower() for s in subclasses)
@@ -898,16 +911,19 @@ class Pioneer:
     # ------------------------------------------------------------------ blocking motions
 
     def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0,
-                       tolerance_mm: float = MOVE_DONE_MM) -> Pose:
+                       tolerance_mm: float | None = None) -> Pose:
         """Drive straight `distance_mm` (± mm) at up to `speed_mm_s`, blocking, then stop.
 
         As ARIA's move(): MOVE runs on the robot's own odometry (so host latency cannot
         overshoot it), SETV caps the speed for the motion, and the move is done when the
-        odometry along the start heading is within `tolerance_mm` and the wheels are at rest.
-        Returns the pose then.
+        odometry along the start heading is within `tolerance_mm` (default `move_done_mm`)
+        and the wheels are at rest. Returns the pose then; `last_residual_mm` holds what was
+        left to go (+: short of the target).
         """
         if speed_mm_s <= 0:
             raise ValueError(f"speed_mm_s must be > 0, got {speed_mm_s}")
+        tolerance_mm = self.move_done_mm if tolerance_mm is None else float(tolerance_mm)
+        self.last_residual_mm = None
         self._check_usable()
         self.wait_for(Sip, timeout_s=self.link_timeout_s)
         restore = self._max_velocity_mm_s
@@ -930,6 +946,7 @@ class Pioneer:
                 budget_s = 2.0 * (abs(chunk) / speed_mm_s + speed_mm_s / decel) + 5.0
                 self._wait_motion_done(progress, chunk, tolerance_mm, budget_s, "mm")
                 remaining -= progress()
+                self.last_residual_mm = remaining
                 if abs(remaining) <= tolerance_mm or abs(chunk) < MOVE_CHUNK_MM:
                     break
         finally:
@@ -939,14 +956,17 @@ class Pioneer:
         return self.pose
 
     def rotate(self, delta_deg: float, rot_speed_deg_s: float = 30.0,
-               tolerance_deg: float = HEADING_DONE_DEG) -> Pose:
+               tolerance_deg: float | None = None) -> Pose:
         """Turn in place by `delta_deg` (+ CCW, any size) at up to `rot_speed_deg_s`, then stop.
 
         Uses DHEAD in steps of at most 150° (DHEAD takes the short way round), SETRV for the
-        rate, and waits until the accumulated heading is within `tolerance_deg` at rest.
+        rate, and waits until the accumulated heading is within `tolerance_deg` (default
+        `heading_done_deg`) at rest; `last_residual_deg` holds what was left to turn.
         """
         if rot_speed_deg_s <= 0:
             raise ValueError(f"rot_speed_deg_s must be > 0, got {rot_speed_deg_s}")
+        tolerance_deg = self.heading_done_deg if tolerance_deg is None else float(tolerance_deg)
+        self.last_residual_deg = None
         self._check_usable()
         self.wait_for(Sip, timeout_s=self.link_timeout_s)
         restore = self._max_rot_velocity_deg_s
@@ -955,6 +975,7 @@ class Pioneer:
         try:
             while True:
                 remaining = goal - self.heading_continuous_deg
+                self.last_residual_deg = remaining
                 if abs(remaining) <= tolerance_deg:
                     break
                 chunk = max(-DHEAD_CHUNK_DEG, min(DHEAD_CHUNK_DEG, remaining))
@@ -969,6 +990,7 @@ class Pioneer:
                 budget_s = 2.0 * (abs(chunk) / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
                 self._wait_motion_done(turned, round(chunk), tolerance_deg, budget_s, "°")
                 if abs(chunk) < DHEAD_CHUNK_DEG:
+                    self.last_residual_deg = goal - self.heading_continuous_deg
                     break
         finally:
             self._stop_if_possible()

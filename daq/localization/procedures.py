@@ -519,6 +519,9 @@ def drift_factor_sign_check(session: Session, drift_factor: int, distance_mm: fl
         session.truth.mark(label)
         robot.drive_distance(distance_mm, speed_mm_s)
         session.pilot().stop()
+        if robot.last_residual_mm is not None and abs(robot.last_residual_mm) >= 1.0:
+            session.say(f"{label}: the robot stopped {robot.last_residual_mm:+.1f} mm short of "
+                        f"{distance_mm:.0f} mm (within {robot.move_done_mm:.0f} mm)")
         end = session.truth.displacement(label, Pose2D(distance_mm, 0.0, 0.0))
         session.truth.return_to_mark(label)
         return end.y_mm

@@ -90,7 +90,9 @@ class PioneerErrors:
     rates exactly). Noise terms: ``gyro_noise_deg_s`` std per 25 ms reading;
     ``encoder_noise_ticks`` std per wheel per 100 mm of wheel travel; ``slip_fraction`` std of
     the per-step multiplicative ground slip of each wheel; ``turn_skid_fraction`` std of the
-    per-step multiplicative error of the true turn rate.
+    per-step multiplicative error of the true turn rate. ``move_stop_short_mm`` and
+    ``head_stop_short_deg``: the robot's position control ends a MOVE / HEAD or DHEAD this far
+    before its target, as MobileSim/AMRISim and real ARCOS may (0: lands on the target).
     """
 
     left_wheel_scale: float = 1.0
@@ -108,11 +110,14 @@ class PioneerErrors:
     gyro_bias_walk_deg_s_per_sqrt_s: float = 0.0
     temperature_c: float = 25.0
     temperature_ramp_c_per_h: float = 0.0
+    move_stop_short_mm: float = 0.0
+    head_stop_short_deg: float = 0.0
 
     _POSITIVE = ("left_wheel_scale", "right_wheel_scale", "wheelbase_scale", "ticks_mm_scale",
                  "gyro_scale_cw", "gyro_scale_ccw")
     _NON_NEGATIVE = ("gyro_noise_deg_s", "encoder_noise_ticks", "slip_fraction",
-                     "turn_skid_fraction", "gyro_bias_walk_deg_s_per_sqrt_s")
+                     "turn_skid_fraction", "gyro_bias_walk_deg_s_per_sqrt_s",
+                     "move_stop_short_mm", "head_stop_short_deg")
 
     def __post_init__(self) -> None:
         self.validate("PioneerErrors")
@@ -717,7 +722,9 @@ class PioneerModel:
             return
         # translation
         if self._trans_mode == "move":
-            remaining = self._move_target - self._odo_path
+            to_go = self._move_target - self._odo_path
+            # position control that plans to stop short of the target
+            remaining = math.copysign(max(0.0, abs(to_go) - self.errors.move_stop_short_mm), to_go)
             if abs(remaining) <= MOVE_TOLERANCE_MM and abs(self._v_cmd) < 20.0:
                 self._trans_mode, self._v_set = "vel", 0.0
                 target = 0.0
@@ -732,7 +739,8 @@ class PioneerModel:
         self._v_cmd = _approach(self._v_cmd, target, self._trans_accel, self._trans_decel, dt)
         # rotation (°/s)
         if self._rot_mode == "head":
-            err = math.degrees(_wrap_rad(self._head_target - self._oth))
+            off = math.degrees(_wrap_rad(self._head_target - self._oth))
+            err = math.copysign(max(0.0, abs(off) - self.errors.head_stop_short_deg), off)
             if abs(err) <= HEAD_TOLERANCE_DEG and abs(self._w_cmd) < 5.0:
                 self._rot_mode, self._w_set = "vel", 0.0
                 wt = 0.0

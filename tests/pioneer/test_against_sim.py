@@ -13,7 +13,7 @@ import itertools
 import pytest
 
 from daq.clock import RealClock, VirtualClock
-from daq.devices.pioneer import LinkLost, NoRobotResponding, Pioneer
+from daq.devices.pioneer import LinkLost, NoRobotResponding, Pioneer, PioneerError
 from daq.protocols.p2os import (
     Cmd,
     EncoderPacket,
@@ -22,6 +22,7 @@ from daq.protocols.p2os import (
     Sip,
     encode_command,
 )
+from daq.sim.pioneer import PioneerErrors
 from daq.transport import open_pty_pair, open_transport
 from daq.transport.inproc import serial_line
 
@@ -57,6 +58,27 @@ def test_drive_and_rotate_land_on_target(sim: SimRobot) -> None:
         odo = sim.snapshot()["odometry_pose"]
         assert robot.pose.x_mm == pytest.approx(odo[0], abs=1) and robot.pose.y_mm == pytest.approx(odo[1], abs=1)
     sim.wait_until(lambda: not sim.snapshot()["motors_enabled"] and not sim.snapshot()["connected"])
+
+
+def test_moves_that_stop_short_finish_within_arias_tolerances() -> None:
+    """Position control that ends 18 mm / 2° before the target (as AMRISim's and ARCOS's may):
+    the motion is done within ARIA's 40 mm / 3°, and the residual is reported."""
+    sim = serve("inproc", seed=1, errors=PioneerErrors(move_stop_short_mm=18.0,
+                                                        head_stop_short_deg=2.0))
+    try:
+        robot = sim.open()
+        pose = robot.drive_distance(1000, speed_mm_s=400)
+        assert robot.last_residual_mm == pytest.approx(18.0, abs=3.0)
+        assert pose.x_mm == pytest.approx(1000 - robot.last_residual_mm, abs=1.0)
+        pose = robot.rotate(90, rot_speed_deg_s=45)
+        assert robot.last_residual_deg == pytest.approx(2.0, abs=1.0)
+        assert pose.th_deg == pytest.approx(90 - robot.last_residual_deg, abs=0.5)
+        # a tolerance tighter than what the controller does: a clear error, not a hang
+        with pytest.raises(PioneerError, match="short of the target"):
+            robot.drive_distance(500, speed_mm_s=400, tolerance_mm=5.0)
+        robot.close()
+    finally:
+        sim.stop()
 
 
 def test_long_drive_across_the_15_bit_wrap(sim: SimRobot) -> None:

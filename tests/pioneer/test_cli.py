@@ -46,10 +46,12 @@ def test_info_prints_identity_config_pose_battery(sim_realtime: SimRobot) -> Non
 def test_drive_then_rotate_print_the_final_pose(sim_realtime: SimRobot) -> None:
     sim = sim_realtime
     out = run("drive", "--url", sim.url, "--distance-mm", "600", "--speed-mm-s", "400")
-    assert set(out) == {"x_mm", "y_mm", "th_deg"}
+    assert set(out) == {"x_mm", "y_mm", "th_deg", "residual_mm"}
     assert out["x_mm"] == pytest.approx(600, abs=15)
+    assert out["x_mm"] + out["residual_mm"] == pytest.approx(600, abs=2)
     out = run("rotate", "--url", sim.url, "--deg", "-90")
     assert out["th_deg"] == pytest.approx(-90, abs=1.5)
+    assert out["th_deg"] + out["residual_deg"] == pytest.approx(-90, abs=0.5)
     sim.wait_until(lambda: sim.snapshot()["wheel_velocities_mm_s"] == (0.0, 0.0))
 
 
