@@ -93,7 +93,8 @@ def run_square(url: str, *, side_mm: float, speed_mm_s: float, clock: Clock) -> 
     }
 
 
-DEFAULT_CAMPAIGN = Path(__file__).resolve().parents[2] / "campaigns" / "demo.yaml"
+# shipped as package data (also `campaigns/demo.yaml` in a checkout)
+DEFAULT_CAMPAIGN = Path(__file__).resolve().parents[1] / "examples" / "campaigns" / "demo.yaml"
 
 
 def run_campaign_stage(campaign: Path, out: Path, *, seed: int | None,
@@ -153,7 +154,8 @@ def _analysis_stage(run_dir: Path, out: Path, floor_plan: Any) -> dict[str, Any]
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/demo", show_default=True,
               help="Folder for the run, the table, the analysis and the report.")
 @click.option("--campaign", "campaign_file", type=click.Path(dir_okay=False, path_type=Path),
-              default=DEFAULT_CAMPAIGN, show_default=True, help="Campaign to run on the simulators.")
+              default=DEFAULT_CAMPAIGN, show_default="the shipped demo campaign",
+              help="Campaign to run on the simulators.")
 @click.option("--side-mm", type=float, default=1000.0, show_default=True,
               help="Side of the odometry-check square, mm.")
 @click.option("--speed-mm-s", type=float, default=300.0, show_default=True,

@@ -23,7 +23,7 @@ from pathlib import Path
 from daq.errors import DeviceError
 from daq.transport.pty import PtyMasterTransport
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware"  # also `firmware/` in a checkout
 DEFAULT_BUILD_DIR = FIRMWARE_DIR / "build"
 BYTE_TIME_US = 175.0  # one 8N1 byte at 57 142.9 baud (UBRR 34, U2X)
 
