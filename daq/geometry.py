@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["wrap_deg", "wrap_deg_array"]
 
@@ -21,6 +23,8 @@ def wrap_deg(angle_deg: float) -> float:
 
 def wrap_deg_array(angle_deg: np.ndarray) -> np.ndarray:
     """`wrap_deg` element-wise (float array in, float array out)."""
+    import numpy as np  # here, so that the drivers and the CLI start without numpy
+
     a = np.fmod(np.asarray(angle_deg, float), 360.0)
     a = np.where(a <= -180.0, a + 360.0, a)
     return np.where(a > 180.0, a - 360.0, a)

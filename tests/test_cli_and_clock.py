@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
+import click
 import pytest
 from click.testing import CliRunner
 
 from daq.cli import COMMANDS, main
+from daq.cli.sim import SIM_COMMANDS, sim
 from daq.clock import ManualClock, RealClock
 
 
@@ -17,6 +22,27 @@ def test_version_prints() -> None:
 
 def test_every_registered_group_is_named() -> None:
     assert {"sim", "pioneer", "campaign", "analyze", "map"} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("group, lazy", [(main, COMMANDS), (sim, SIM_COMMANDS)])
+def test_help_summaries_are_the_commands_own(group: click.Group, lazy: dict) -> None:
+    """`--help` lists the registry's summaries without importing the groups: they must say what
+    each command's own docstring says."""
+    ctx = click.Context(group)
+    for name, (_, summary) in lazy.items():
+        command = group.get_command(ctx, name)
+        assert command is not None
+        assert command.get_short_help_str(limit=10_000) == summary, name
+
+
+def test_top_level_help_imports_no_command_group() -> None:
+    code = ("import sys\nfrom click.testing import CliRunner\nfrom daq.cli import main\n"
+            "r = CliRunner().invoke(main, ['--help'])\nassert r.exit_code == 0, r.output\n"
+            "print(sorted(m for m in sys.modules if m.startswith('daq.cli.')))\n"
+            "print('numpy' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    modules, numpy_loaded = out.stdout.strip().splitlines()
+    assert modules == "[]" and numpy_loaded == "False", out.stdout
 
 
 def test_real_clock_scales_time() -> None:
@@ -60,3 +86,18 @@ def test_an_uncaught_package_error_is_a_message_with_its_family_exit_code() -> N
     assert (config.exit_code, device.exit_code) == (2, 1)
     assert "Error: config went wrong" in config.output and "Traceback" not in config.output
     assert "Error: device went wrong" in device.output
+
+
+@pytest.mark.parametrize("flags, level", [([], "WARNING"), (["-v"], "INFO"), (["-vv"], "DEBUG"),
+                                          (["-q"], "ERROR")])
+def test_global_verbosity_sets_the_log_level(flags: list[str], level: str) -> None:
+    import logging
+
+    root = logging.getLogger()
+    saved = root.level
+    try:
+        result = CliRunner().invoke(main, [*flags, "sim", "--help"])
+        assert result.exit_code == 0, result.output
+        assert logging.getLevelName(root.level) == level
+    finally:
+        root.setLevel(saved)

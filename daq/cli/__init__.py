@@ -3,33 +3,60 @@
 from __future__ import annotations
 
 import importlib
+import logging
+import sys
 
 import click
 
 from daq import __version__
 
-# name -> "module:attribute"; a module is imported only when its command runs (or for --help).
-COMMANDS: dict[str, str] = {
-    "sim": "daq.cli.sim:sim",
-    "pioneer": "daq.cli.pioneer:pioneer",
-    "servo": "daq.cli.servo:servo",
-    "rssi": "daq.cli.rssi:rssi",
-    "beacon": "daq.cli.beacon:beacon",
-    "campaign": "daq.cli.campaign:campaign",
-    "runs": "daq.cli.runs:runs",
-    "export": "daq.cli.runs:export",
-    "analyze": "daq.cli.analyze:analyze",
-    "calibrate": "daq.cli.calibrate:calibrate",
-    "map": "daq.cli.mapping:map_group",
-    "agent": "daq.cli.agent:agent",
-    "demo": "daq.cli.demo:demo",
+# name -> ("module:attribute", summary); a module is imported only when its command runs, so
+# `daq --help` lists the summaries without importing any group (tests check they match).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("daq.cli.sim:sim",
+            "Serve simulated devices (Pioneer base, antenna servo, radio channel)."),
+    "pioneer": ("daq.cli.pioneer:pioneer",
+                "Pioneer 3-AT base over P2OS/ARCOS: info, drive, rotate, monitor."),
+    "servo": ("daq.cli.servo:servo", "Antenna servo node: MAVLink 2 over serial at 57 600 baud."),
+    "rssi": ("daq.cli.rssi:rssi",
+             "Read received signal strength from Linux sources, sensors or the simulator."),
+    "beacon": ("daq.cli.beacon:beacon", "Send measurement beacons."),
+    "campaign": ("daq.cli.campaign:campaign",
+                 "Plan, run and resume measurement campaigns (YAML files, see README "
+                 "'Campaign files')."),
+    "runs": ("daq.cli.runs:runs", "List and inspect recorded runs (journals under a runs folder)."),
+    "export": ("daq.cli.runs:export",
+               "Write the measurement table of RUN (one row per RSSI sample) to OUT, or add it "
+               "to a dataset."),
+    "analyze": ("daq.cli.analyze:analyze",
+                "Fit path loss, shadowing, Xc, fading and antennas; write a JSON file and an "
+                "HTML report."),
+    "calibrate": ("daq.cli.calibrate:calibrate",
+                  "Calibrate odometry and gyro of a Pioneer, or check it (error per metre of "
+                  "straight)."),
+    "map": ("daq.cli.mapping:map_group",
+            "Reconstruct obstacle maps (dB/m per cell) from RSSI between robot pairs; run "
+            "studies."),
+    "agent": ("daq.cli.agent:agent", "Robot-side agent: one robot's devices over signed MAVLink 2."),
+    "demo": ("daq.cli.demo:demo",
+             "Odometry check, then the demo campaign on simulators, its table, analysis and "
+             "report."),
 }
+
+
+def _shorten(text: str, limit: int) -> str:
+    """`text` cut at a word boundary to at most `limit` characters, with "..." when cut."""
+    if len(text) <= limit:
+        return text
+    cut = text[: max(0, limit - 3)].rsplit(" ", 1)[0].rstrip(" ,;:")
+    return cut + "..."
 
 
 class LazyGroup(click.Group):
     """A click group whose subcommands are imported on first use."""
 
-    def __init__(self, *args: object, lazy: dict[str, str] | None = None, **kwargs: object) -> None:
+    def __init__(self, *args: object, lazy: dict[str, tuple[str, str]] | None = None,
+                 **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self.lazy = dict(lazy or {})
 
@@ -38,11 +65,12 @@ class LazyGroup(click.Group):
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         if cmd_name in self.lazy:
-            module_name, attr = self.lazy[cmd_name].split(":")
+            target = self.lazy[cmd_name][0]
+            module_name, attr = target.split(":")
             module = importlib.import_module(module_name)
             command = getattr(module, attr)
             if not isinstance(command, click.Command):
-                raise TypeError(f"{self.lazy[cmd_name]} is not a click command")
+                raise TypeError(f"{target} is not a click command")
             return command
         return super().get_command(ctx, cmd_name)
 
@@ -58,21 +86,52 @@ class LazyGroup(click.Group):
             ctx.exit(exit_code_of(exc))
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        limit = formatter.width - 20
         rows = []
         for name in self.list_commands(ctx):
-            try:
-                command = self.get_command(ctx, name)
-            except ImportError as exc:  # listing help must not fail on one broken group
-                rows.append((name, f"(unavailable: {exc})"))
+            if name in self.lazy:
+                summary = self.lazy[name][1]
+                rows.append((name, _shorten(summary, limit)))
                 continue
+            command = self.get_command(ctx, name)
             if command is not None and not command.hidden:
-                rows.append((name, command.get_short_help_str(limit=formatter.width - 20)))
+                rows.append((name, command.get_short_help_str(limit=limit)))
         if rows:
             with formatter.section("Commands"):
                 formatter.write_dl(rows)
 
 
-@click.group(cls=LazyGroup, lazy=COMMANDS)
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Writes to whatever `sys.stderr` is at the time of the record (click's test runner
+    swaps it per invocation)."""
+
+    @property  # type: ignore[override]
+    def stream(self) -> object:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: object) -> None:
+        pass
+
+
+def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
+    """Log records of `daq` to stderr: warnings by default, -v info, -vv debug, -q errors only."""
+    level = logging.ERROR if quiet else max(logging.DEBUG, logging.WARNING - 10 * verbose)
+    root = logging.getLogger()
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        root.addHandler(handler)
+    root.setLevel(level)
+
+
+@click.group(cls=LazyGroup, lazy=COMMANDS, epilog=(
+    "Exit codes: 0 done; 1 a device, link or data error; 2 a usage or configuration error; "
+    "3 a campaign paused or aborted that `daq campaign resume` can finish. Run "
+    "`daq COMMAND --help` for a command's options and examples."))
 @click.version_option(__version__, prog_name="daq")
-def main() -> None:
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-v info, -vv debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors on stderr.")
+def main(verbose: int, quiet: bool) -> None:
     """Drivers, simulators and campaigns for wireless channel measurements with mobile robots."""
+    configure_logging(verbose, quiet)

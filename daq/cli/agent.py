@@ -53,8 +53,8 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     from daq.campaign.spec import SpecError
     from daq.clock import RealClock
 
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
-                        format="%(asctime)s agent %(levelname)s %(message)s")
+    if verbose:
+        logging.getLogger().setLevel(min(logging.INFO, logging.getLogger().level or logging.INFO))
     try:
         config = load_agent_config(config_file, bind=bind)
         key = load_key_file(config.key_file)

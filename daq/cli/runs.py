@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import sys
 from pathlib import Path
 
 import click
@@ -47,7 +48,14 @@ def runs() -> None:
 @click.option("--rebuild", is_flag=True, help="Recreate the catalog from the journals first.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 def list_runs(root: str, rebuild: bool, as_json: bool) -> None:
-    """List the runs under ROOT, oldest first."""
+    """List the runs under ROOT (and in folders below it, as `daq demo` writes them), oldest
+    first. Piped, one tab-separated line per run with full uids.
+
+    \b
+    Examples:
+      daq runs list
+      daq runs list --root runs/demo --json
+    """
     with Catalog(root) as catalog:
         problems = catalog.rebuild() if rebuild else catalog.refresh()
         records = catalog.runs()
@@ -55,12 +63,21 @@ def list_runs(root: str, rebuild: bool, as_json: bool) -> None:
         click.echo(json.dumps({"runs": [r.to_dict() for r in records], "problems": problems},
                               indent=2))
         return
-    table = Table("uid", "campaign", "plan", "started (UTC)", "status", "steps", "rssi samples")
-    for r in records:
-        status = r.exit_status or "[yellow]incomplete"
-        steps = f"{r.steps_done}/{r.steps_planned or '?'}"
-        table.add_row(r.uid, r.campaign, r.plan_kind or "-", _when(r.start_time_s), status, steps,
-                      str(r.n_rssi))
+    header = ("uid", "campaign", "plan", "started (UTC)", "status", "steps", "rssi samples")
+    rows = [(r.uid, r.campaign, r.plan_kind or "-", _when(r.start_time_s),
+             r.exit_status or "incomplete", f"{r.steps_done}/{r.steps_planned or '?'}",
+             str(r.n_rssi)) for r in records]
+    if not sys.stdout.isatty():  # piped: tab-separated, nothing cut
+        for row in (header, *rows):
+            click.echo("\t".join(row))
+        for problem in problems:
+            click.echo(problem, err=True)
+        return
+    table = Table(*header)
+    table.columns[0].no_wrap = True
+    for row in rows:
+        table.add_row(*row[:4], row[4] if row[4] != "incomplete" else "[yellow]incomplete",
+                      *row[5:])
     console = Console()
     console.print(table)
     for problem in problems:
@@ -112,7 +129,8 @@ def show_run(run: str, root: str, as_json: bool) -> None:
 
 @click.command("export")
 @click.argument("run")
-@click.option("--format", "fmt", type=click.Choice(FORMATS), default="parquet", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default=None,
+              help="Table format  [default: from the suffix of OUT, else parquet]")
 @click.option("--out", "out", type=click.Path(dir_okay=False),
               help="File to write (.parquet or .csv).")
 @click.option("--dataset", "dataset", type=click.Path(file_okay=False),
@@ -120,11 +138,24 @@ def show_run(run: str, root: str, as_json: bool) -> None:
               "DIR/campaign=<name>/run=<uid>/); re-exporting a run replaces its partition.")
 @click.option("--root", default=DEFAULT_ROOT, show_default=True, type=click.Path(file_okay=False),
               help="Runs folder used to look RUN up by uid.")
-def export(run: str, fmt: str, out: str | None, dataset: str | None, root: str) -> None:
+def export(run: str, fmt: str | None, out: str | None, dataset: str | None, root: str) -> None:
     """Write the measurement table of RUN (one row per RSSI sample) to OUT, or add it to a
-    dataset. A resumed run is exported with the runs it resumes; the journals are streamed."""
+    dataset. A resumed run is exported with the runs it resumes; the journals are streamed.
+
+    \b
+    Examples:
+      daq export runs/demo/runs/<uid> --out table.csv
+      daq export <uid-prefix> --root runs --out table.parquet
+      daq export <uid> --dataset archive/
+    """
     if (out is None) == (dataset is None):
         raise click.UsageError("give exactly one of --out FILE and --dataset DIR")
+    if fmt is None and out is not None:
+        suffix = Path(out).suffix.lower().lstrip(".")
+        if suffix not in FORMATS and suffix:
+            raise click.BadParameter(f"cannot tell the format of {out!r} from its suffix: use "
+                                     f".parquet or .csv, or give --format", param_hint="--out")
+        fmt = suffix or "parquet"
     path = _resolve(run, root)
     if dataset is not None:
         from daq.store.dataset import DatasetError, export_dataset
@@ -137,6 +168,7 @@ def export(run: str, fmt: str, out: str | None, dataset: str | None, root: str) 
                                "campaign": done.campaign, "rows": done.rows,
                                "replaced": list(done.replaced)}))
         return
+    assert fmt is not None and out is not None
     try:
         rows = export_run(path, out, fmt=fmt)
     except (JournalError, ValueError) as exc:

@@ -16,6 +16,7 @@ from typing import Any
 from daq.store.journal import JOURNAL_NAME, Journal, JournalError, read_journal
 
 CATALOG_NAME = "catalog.sqlite"
+SEARCH_DEPTH = 3  # folder levels below the root searched for run directories
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -133,7 +134,12 @@ class Catalog:
             )
 
     def _journals(self) -> Iterator[Path]:
-        return iter(sorted(self.root.glob(f"*/{JOURNAL_NAME}")))
+        """Journals of runs directly under the root or in folders below it, up to
+        `SEARCH_DEPTH` levels (e.g. `runs/demo/runs/<uid>/` that `daq demo` writes)."""
+        found: list[Path] = []
+        for depth in range(1, SEARCH_DEPTH + 1):
+            found += self.root.glob("/".join(["*"] * depth) + f"/{JOURNAL_NAME}")
+        return iter(sorted(found))
 
     def refresh(self) -> list[str]:
         """Index new or changed journals and forget vanished ones; returns problems found."""

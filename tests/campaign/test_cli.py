@@ -55,7 +55,8 @@ def test_runs_list_show_export(tmp_path: Path, kinematic_robot: Any) -> None:
     clock = VirtualClock()
     tx = spec.transmitter.position_m  # type: ignore[union-attr]
     robot = kinematic_robot("rx1", clock, spec.rx_robot.start_xy_m, tx_xy=lambda: tx)
-    result = RunEngine(spec, {"rx1": robot}, runs_root=tmp_path, clock=clock,
+    # nested as `daq demo` writes it: the runs folder is found below the root
+    result = RunEngine(spec, {"rx1": robot}, runs_root=tmp_path / "demo" / "runs", clock=clock,
                        handle_signals=False).run()
     assert result.exit_status == "success"
     runner = CliRunner()
@@ -63,6 +64,10 @@ def test_runs_list_show_export(tmp_path: Path, kinematic_robot: Any) -> None:
     assert listed.exit_code == 0, listed.output
     runs = json.loads(listed.output)["runs"]
     assert [r["uid"] for r in runs] == [result.uid] and runs[0]["exit_status"] == "success"
+    piped = runner.invoke(main, ["runs", "list", "--root", str(tmp_path)])
+    assert piped.exit_code == 0, piped.output
+    lines = [line.split("\t") for line in piped.output.splitlines()]
+    assert lines[0][0] == "uid" and lines[1][0] == result.uid  # full uid, not cut
     shown = runner.invoke(main, ["runs", "show", result.uid[:20], "--root", str(tmp_path), "--json"])
     assert shown.exit_code == 0, shown.output
     assert len(json.loads(shown.output)["steps"]) == 8
@@ -71,9 +76,10 @@ def test_runs_list_show_export(tmp_path: Path, kinematic_robot: Any) -> None:
     for fmt in ("parquet", "csv"):
         out = tmp_path / f"table.{fmt}"
         exported = runner.invoke(main, ["export", result.uid, "--root", str(tmp_path),
-                                        "--format", fmt, "--out", str(out)])
+                                        "--out", str(out)])  # the format from the suffix
         assert exported.exit_code == 0, exported.output
         assert json.loads(exported.output)["rows"] == result.n_rssi
+        assert json.loads(exported.output)["format"] == fmt
         df = read_measurement_table(out)
         assert len(df) == result.n_rssi and set(df["route"]) == {f"r{i}" for i in range(1, 7)}
         assert isinstance(df, pd.DataFrame)
