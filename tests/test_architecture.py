@@ -39,9 +39,16 @@ def _imports() -> list[tuple[str, str, int, str]]:
     return out
 
 
+DATA = ("examples", "firmware", "py.typed")  # package data, no Python modules
+
+
+def test_package_data_folders_hold_no_modules() -> None:
+    assert not [p for d in DATA for p in (PACKAGE / d).rglob("__init__.py")]
+
+
 def test_every_module_belongs_to_a_layer() -> None:
     layers = {p.name.removesuffix(".py") for p in PACKAGE.iterdir()
-              if p.name not in ("__init__.py", "__main__.py", "__pycache__")}
+              if p.name not in ("__init__.py", "__main__.py", "__pycache__", *DATA)}
     assert layers <= set(LAYERS), sorted(layers - set(LAYERS))
 
 
