@@ -22,6 +22,7 @@ from daq.localization.calibration_file import (
     save_odometry_calibration,
 )
 from daq.localization.pilot import PilotConfig, PilotError
+from daq.localization.session_log import SessionLog, SessionLogError, session_path
 from daq.localization.tracker import TrackerTimeout
 from daq.localization.truth import OperatorTruth, SimTruth, TruthError, TruthSource
 
@@ -44,9 +45,10 @@ def _common(f: Callable[..., Any]) -> Callable[..., Any]:
                      show_default=True, help="Folder of the calibration files."),
         click.option("--time-scale", type=float, default=1.0, show_default=True,
                      help="With --url: match a simulator started with --time-scale."),
-        click.option("--speed", "speed_mm_s", type=float, default=300.0, show_default=True,
-                     help="Straight-line speed, mm/s (use the routes' speed)."),
-        click.option("--rot-speed", "rot_speed_deg_s", type=float, default=30.0, show_default=True,
+        click.option("--speed-mm-s", "--speed", "speed_mm_s", type=float, default=300.0,
+                     show_default=True, help="Straight-line speed, mm/s (use the routes' speed)."),
+        click.option("--rot-speed-deg-s", "--rot-speed", "rot_speed_deg_s", type=float,
+                     default=30.0, show_default=True,
                      help="Turn rate, °/s (use the routes' turn rate)."),
         click.option("--json", "as_json", is_flag=True, help="Print the result as JSON."),
     ]
@@ -176,51 +178,96 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _step(s: proc.Session, step: str, speed_mm_s: float, rot_speed_deg_s: float,
+          params: dict[str, Any]) -> dict[str, Any]:
+    """Run one procedure of a session; its entries of the printed summary."""
+    part: dict[str, Any] = {}
+    if step == "gyro_bias":
+        r = proc.gyro_bias(s, params["rest_s"])
+        part["gyro_bias_counts"] = round(r.bias_counts, 4)
+        part["gyro_bias_std_error_counts"] = round(r.std_error_counts, 4)
+    elif step == "straight":
+        st = proc.straight_test(s, params["distance_mm"], params["runs"], speed_mm_s)
+        part["distance_scale"] = round(st.distance_scale, 6)
+        part["wheel_ratio_hint_from_lateral_offset"] = round(st.wheel_ratio_hint, 5)
+    elif step in ("rotation", "gyro_scale"):
+        rr = proc.rotation_test(s, params["turns"], rot_speed_deg_s, rest_s=params["turn_rest_s"],
+                                update_wheelbase=step == "rotation")
+        if step == "rotation":
+            part["wheelbase_mm"] = round(rr.wheelbase_mm, 3)
+            part["wheelbase_ccw_cw_mm"] = [round(rr.wheelbase_ccw_mm, 3), round(rr.wheelbase_cw_mm, 3)]
+        part["gyro_scale_ccw"] = round(rr.gyro_scale_ccw, 6)
+        part["gyro_scale_cw"] = round(rr.gyro_scale_cw, 6)
+    elif step == "umbmark":
+        for first in (True, False):
+            u = proc.umbmark_pass(s, params["side_mm"], params["square_runs"], first_pass=first,
+                                  speed_mm_s=speed_mm_s)
+            key = "umbmark_pass1" if first else "umbmark_pass2"
+            part[key] = {"e_max_syst_mm": round(u.result.e_max_syst_mm, 2),
+                         "wheel_ratio_step": round(u.result.wheel_ratio, 6),
+                         "wheelbase_ratio_step": round(u.result.wheelbase_ratio, 6)}
+        part["wheel_ratio"] = round(s.calibration.wheel_ratio, 6)
+        part["wheelbase_mm"] = round(s.calibration.wheelbase_mm, 3)
+    elif step == "allan":
+        a = proc.allan_run(s, params["duration_s"])
+        part["arw_deg_rt_h"] = round(a.arw_deg_rt_s * 60.0, 4)
+        part["bias_instability_deg_h"] = round(a.bias_instability_deg_s * 3600.0, 3)
+        part["rate_random_walk_deg_s_rt_s"] = a.rrw_deg_s_rt_s
+        part["temperature_coeff_counts_per_unit"] = a.temperature_coeff_counts_per_unit
+    return part
+
+
+def _open_log(path: Path, header: dict[str, Any], resume: bool) -> SessionLog:
+    try:
+        return SessionLog.resume(path, header) if resume else SessionLog.start(path, header)
+    except SessionLogError as exc:
+        raise click.ClickException(str(exc)) from exc
+
+
 def _run(steps: list[str], url: str | None, robot_name: str, truth: str, directory: str, time_scale: float,
          speed_mm_s: float, rot_speed_deg_s: float, as_json: bool, apply: bool, yes: bool,
          params: dict[str, Any]) -> None:
     say = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     sim_errors = params.pop("sim_errors", None)
+    resume = params.pop("resume", False)
+    header = {"robot": robot_name, "steps": steps, "truth": truth, "speed_mm_s": speed_mm_s,
+              "rot_speed_deg_s": rot_speed_deg_s, "params": params}
+    log = _open_log(session_path(calibration_path(robot_name, directory)), header, resume)
+    if resume:
+        say(f"resuming {log.path}: {len(log.runs)} measurements and {len(log.done)} procedures "
+            "saved")
     try:
         with _session(url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, say=say,
                       sim_errors=sim_errors) as (s, path, robot):
+            s.log = log
             summary: dict[str, Any] = {"robot": robot_name, "truth": truth}
             for step in steps:
-                if step == "gyro_bias":
-                    r = proc.gyro_bias(s, params["rest_s"])
-                    summary["gyro_bias_counts"] = round(r.bias_counts, 4)
-                    summary["gyro_bias_std_error_counts"] = round(r.std_error_counts, 4)
-                elif step == "straight":
-                    st = proc.straight_test(s, params["distance_mm"], params["runs"], speed_mm_s)
-                    summary["distance_scale"] = round(st.distance_scale, 6)
-                    summary["wheel_ratio_hint_from_lateral_offset"] = round(st.wheel_ratio_hint, 5)
-                elif step in ("rotation", "gyro_scale"):
-                    rr = proc.rotation_test(s, params["turns"], rot_speed_deg_s, rest_s=params["turn_rest_s"],
-                                            update_wheelbase=step == "rotation")
-                    if step == "rotation":
-                        summary["wheelbase_mm"] = round(rr.wheelbase_mm, 3)
-                        summary["wheelbase_ccw_cw_mm"] = [round(rr.wheelbase_ccw_mm, 3), round(rr.wheelbase_cw_mm, 3)]
-                    summary["gyro_scale_ccw"] = round(rr.gyro_scale_ccw, 6)
-                    summary["gyro_scale_cw"] = round(rr.gyro_scale_cw, 6)
-                elif step == "umbmark":
-                    for first in (True, False):
-                        u = proc.umbmark_pass(s, params["side_mm"], params["square_runs"], first_pass=first,
-                                              speed_mm_s=speed_mm_s)
-                        key = "umbmark_pass1" if first else "umbmark_pass2"
-                        summary[key] = {"e_max_syst_mm": round(u.result.e_max_syst_mm, 2),
-                                        "wheel_ratio_step": round(u.result.wheel_ratio, 6),
-                                        "wheelbase_ratio_step": round(u.result.wheelbase_ratio, 6)}
-                    summary["wheel_ratio"] = round(s.calibration.wheel_ratio, 6)
-                    summary["wheelbase_mm"] = round(s.calibration.wheelbase_mm, 3)
-                elif step == "allan":
-                    a = proc.allan_run(s, params["duration_s"])
-                    summary["arw_deg_rt_h"] = round(a.arw_deg_rt_s * 60.0, 4)
-                    summary["bias_instability_deg_h"] = round(a.bias_instability_deg_s * 3600.0, 3)
-                    summary["rate_random_walk_deg_s_rt_s"] = a.rrw_deg_s_rt_s
-                    summary["temperature_coeff_counts_per_unit"] = a.temperature_coeff_counts_per_unit
+                done = log.done.get(step)
+                if done is not None:  # finished in the session this one resumes
+                    s.adopt(OdometryCalibration.from_mapping(done["calibration"], source=str(log.path)))
+                    summary.update(done["summary"])
+                    say(f"{step}: done before, taken from {log.path.name}")
+                    continue
+                part = _step(s, step, speed_mm_s, rot_speed_deg_s, params)
+                log.procedure_done(step, s.calibration.to_mapping(), part)
+                summary.update(part)
             _finish(s, path, robot, robot_name, apply, yes, summary, as_json)
     except (proc.ProcedureError, TruthError, CalibrationFileError, PilotError, TrackerTimeout) as exc:
-        raise click.ClickException(str(exc)) from exc
+        raise click.ClickException(f"{exc}\n{_saved_hint(log)}") from exc
+    except (KeyboardInterrupt, click.Abort):
+        click.echo(_saved_hint(log), err=True)
+        raise
+    finally:
+        if not (log.runs or log.done) and log.path.exists():
+            log.path.unlink()  # nothing measured (no robot, say): nothing to resume
+    log.finish()
+
+
+def _saved_hint(log: SessionLog) -> str:
+    if not (log.runs or log.done):
+        return "nothing was measured in this session"
+    return (f"{len(log.runs)} measurements of this session are saved in {log.path}: run the same "
+            "command with --resume to go on from there")
 
 
 def _procedure_command(name: str, steps: list[str], help_text: str) -> click.Command:
@@ -238,6 +285,9 @@ def _procedure_command(name: str, steps: list[str], help_text: str) -> click.Com
     @click.option("--side-mm", type=float, default=2000.0, show_default=True, help="UMBmark square side, mm.")
     @click.option("--square-runs", type=int, default=5, show_default=True, help="UMBmark runs each way per pass.")
     @click.option("--duration-s", type=float, default=7200.0, show_default=True, help="Allan run length, s.")
+    @click.option("--resume", is_flag=True,
+                  help="Go on with the session saved in <dir>/<robot>.session.jsonl (same command "
+                       "and options): measurements taken before are not repeated.")
     def command(url: str | None, robot_name: str, truth: str, directory: str, time_scale: float, speed_mm_s: float,
                 rot_speed_deg_s: float, as_json: bool, apply: bool, yes: bool, **params: Any) -> None:
         _run(steps, url, robot_name, truth, directory, time_scale, speed_mm_s, rot_speed_deg_s, as_json, apply,

@@ -34,6 +34,7 @@ from daq.localization.gyro import (
 )
 from daq.localization.odometry import Pose2D
 from daq.localization.pilot import Pilot, PilotConfig
+from daq.localization.session_log import SessionLog
 from daq.localization.tracker import RobotTracker
 from daq.localization.truth import TruthSource
 
@@ -54,6 +55,7 @@ class Session:
     pilot_config: PilotConfig = PilotConfig()
     say: Callable[[str], None] = print
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    log: SessionLog | None = None  # measurements saved as taken, and those of a resumed session
 
     @classmethod
     def start(
@@ -80,6 +82,16 @@ class Session:
 
     def close(self) -> None:
         self.tracker.close()
+
+    def measured(self, procedure: str, key: str, measure: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        """Run `key` of `procedure`: `measure()`, saved in the session log as soon as it is taken;
+        in a resumed session, the values saved before (the robot does not repeat the run)."""
+        if self.log is None:
+            return measure()
+        run, resumed = self.log.measured(procedure, key, measure)
+        if resumed:
+            self.say(f"{procedure} {key}: measured before, taken from {self.log.path.name}")
+        return dict(run)
 
 
 def _uncert(cal: OdometryCalibration, **values: float) -> dict[str, float]:
@@ -183,17 +195,23 @@ def straight_test(session: Session, distance_mm: float = 3000.0, runs_each_way: 
     for i in range(2 * runs_each_way):
         sign = 1.0 if i % 2 == 0 else -1.0
         label = f"straight run {i + 1}"
-        pilot.stop()
-        session.truth.mark(label)
-        start = pilot.pose
-        end = pilot.straight(sign * distance_mm, heading_deg=start.th_deg, speed_mm_s=speed_mm_s)
-        odo = end.relative_to(start)
-        d_odo = arc_length_mm(sign * odo.x_mm, odo.y_mm)
-        true = session.truth.displacement(label, Pose2D(odo.x_mm, odo.y_mm, odo.th_deg))
-        d_true = arc_length_mm(sign * true.x_mm, true.y_mm)
-        runs.append({"direction": sign, "d_odo_mm": d_odo, "d_true_mm": d_true, "x_true_mm": true.x_mm,
-                     "y_true_mm": true.y_mm, "x_odo_mm": odo.x_mm, "y_odo_mm": odo.y_mm})
-        session.say(f"{label}: odometry {d_odo:.1f} mm, true {d_true:.1f} mm, lateral {true.y_mm:+.1f} mm")
+
+        def measure(sign: float = sign, label: str = label) -> dict[str, Any]:
+            pilot.stop()
+            session.truth.mark(label)
+            start = pilot.pose
+            end = pilot.straight(sign * distance_mm, heading_deg=start.th_deg, speed_mm_s=speed_mm_s)
+            odo = end.relative_to(start)
+            d_odo = arc_length_mm(sign * odo.x_mm, odo.y_mm)
+            true = session.truth.displacement(label, Pose2D(odo.x_mm, odo.y_mm, odo.th_deg))
+            d_true = arc_length_mm(sign * true.x_mm, true.y_mm)
+            return {"direction": sign, "d_odo_mm": d_odo, "d_true_mm": d_true, "x_true_mm": true.x_mm,
+                    "y_true_mm": true.y_mm, "x_odo_mm": odo.x_mm, "y_odo_mm": odo.y_mm}
+
+        run = session.measured("straight", f"run {i + 1}", measure)
+        runs.append(run)
+        session.say(f"{label}: odometry {run['d_odo_mm']:.1f} mm, true {run['d_true_mm']:.1f} mm, "
+                    f"lateral {run['y_true_mm']:+.1f} mm")
     ratios = np.array([r["d_true_mm"] / r["d_odo_mm"] for r in runs])
     step = float(ratios.mean())
     sem = float(ratios.std(ddof=1) / math.sqrt(ratios.size)) if ratios.size > 1 else math.nan
@@ -267,10 +285,20 @@ def rotation_test(
     """N full turns each way: b₁ = b·θ_odo/θ_true (spec §6) and k̂ = k·θ_true/θ_gyro (spec §8.2)."""
     if turns < 1:
         raise ProcedureError("the rotation test needs at least one full turn each way (5 recommended)")
-    bias = gyro_bias_quick(session, rest_s)
+    procedure = "rotation" if update_wheelbase else "gyro_scale"
+    bias: float | None = None
     runs = []
     for d in (1.0, -1.0):
-        run, bias = _turn_run(session, d, turns, rot_speed_deg_s, rest_s, bias)
+
+        def measure(d: float = d) -> dict[str, Any]:
+            nonlocal bias
+            if bias is None:
+                bias = gyro_bias_quick(session, rest_s)
+            run, _ = _turn_run(session, d, turns, rot_speed_deg_s, rest_s, bias)
+            return run
+
+        run = session.measured(procedure, "ccw" if d > 0 else "cw", measure)
+        bias = float(run["bias_after_counts"])
         runs.append(run)
     b = session.calibration.wheelbase_mm
     b_dir = [b * r["theta_odo_deg"] / r["theta_true_deg"] for r in runs]
@@ -327,12 +355,18 @@ def umbmark_pass(session: Session, side_mm: float = 2000.0, runs_each_way: int =
     runs: list[umbmark.SquareRun] = []
     for i in range(runs_each_way):
         for direction in ("cw", "ccw"):
-            session.truth.return_to_mark(label)
-            session.tracker.reset_pose(Pose2D(), "umbmark start")
-            _square(session, direction, side_mm, speed_mm_s)
-            odo = session.tracker.pose("encoder")
-            true = session.truth.displacement(label, Pose2D(odo.x_mm, odo.y_mm, odo.th_deg))
-            run = umbmark.SquareRun(direction, true.x_mm - odo.x_mm, true.y_mm - odo.y_mm)
+
+            def measure(direction: str = direction) -> dict[str, Any]:
+                session.truth.return_to_mark(label)
+                session.tracker.reset_pose(Pose2D(), "umbmark start")
+                _square(session, direction, side_mm, speed_mm_s)
+                odo = session.tracker.pose("encoder")
+                true = session.truth.displacement(label, Pose2D(odo.x_mm, odo.y_mm, odo.th_deg))
+                return dataclasses.asdict(
+                    umbmark.SquareRun(direction, true.x_mm - odo.x_mm, true.y_mm - odo.y_mm))
+
+            key = f"pass {1 if first_pass else 2} {direction} {i + 1}"
+            run = umbmark.SquareRun(**session.measured("umbmark", key, measure))
             runs.append(run)
             session.say(f"umbmark {direction} run {i + 1}: error x {run.error_x_mm:+.1f} mm, y {run.error_y_mm:+.1f} mm")
     cal0 = session.calibration

@@ -203,7 +203,8 @@ class OperatorTruth:
 
     Every answer needs a unit and must be plausible against what odometry says (within
     `max_rel_error` of the expected value plus `max_abs_error_mm`); a bad answer is explained and
-    asked again, up to `attempts` times.
+    asked again (until a valid one comes, or up to `attempts` times when given): a measurement
+    on the floor is never thrown away for a typo.
     """
 
     name = "operator"
@@ -213,7 +214,7 @@ class OperatorTruth:
         ask: Callable[[str], str] = input,
         say: Callable[[str], None] = print,
         *,
-        attempts: int = 3,
+        attempts: int | None = None,
         max_rel_error: float = 0.25,
         max_abs_error_mm: float = 300.0,
     ) -> None:
@@ -249,7 +250,9 @@ class OperatorTruth:
 
     def _ask_value(self, prompt: str, parse: Callable[[str], float], check: Callable[[float], None]) -> float:
         last: Exception | None = None
-        for _ in range(self.attempts):
+        tries = 0
+        while self.attempts is None or tries < self.attempts:
+            tries += 1
             answer = self.ask(prompt)
             try:
                 value = parse(answer)

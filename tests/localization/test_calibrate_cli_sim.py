@@ -125,3 +125,45 @@ def test_a_robot_without_gyro_is_told_to_enable_it(tmp_path: Path) -> None:
                                            "--dir", str(tmp_path), "--time-scale", "2", "--rest-s", "4"])
     assert result.exit_code != 0
     assert "GYROpac" in result.output and "HasGyro" in result.output
+
+
+def test_a_stopped_session_keeps_its_measurements_and_resumes(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    from daq.localization import truth as truth_module
+    from daq.sim.pioneer import PioneerErrors
+
+    errors_file = write_errors(PioneerErrors(left_wheel_scale=1.02, right_wheel_scale=1.02),
+                               tmp_path / "errors.yaml")
+    args = ["calibrate", "straight", "--sim-errors", str(errors_file), "--robot", "rx4", "--truth",
+            "sim", "--dir", str(tmp_path), "--runs", "2", "--distance-mm", "1000"]
+    measure = truth_module.SimTruth.displacement
+    calls = []
+
+    def lost_after_two(self: Any, label: str, expected: Any) -> Any:
+        calls.append(label)
+        if len(calls) == 3:
+            raise truth_module.TruthError("no SIMSTAT truth (link lost)")
+        return measure(self, label, expected)
+
+    monkeypatch.setattr(truth_module.SimTruth, "displacement", lost_after_two)
+    first = CliRunner().invoke(main, args)
+    assert first.exit_code == 1 and "2 measurements of this session are saved" in first.output
+    log = tmp_path / "rx4.session.jsonl"
+    assert not (tmp_path / "rx4.yaml").exists()
+
+    again = CliRunner().invoke(main, args)  # not resumed: refused, nothing lost
+    assert again.exit_code == 1 and "continue it with --resume" in again.output
+    monkeypatch.setattr(truth_module.SimTruth, "displacement", measure)
+    changed = CliRunner().invoke(main, [*args[:-2], "--distance-mm", "1200", "--resume"])
+    assert changed.exit_code == 1 and "differs in params" in changed.output
+
+    resumed = CliRunner().invoke(main, [*args, "--resume"])
+    assert resumed.exit_code == 0, resumed.output
+    assert resumed.output.count("measured before") == 2
+    records = [json.loads(line) for line in (tmp_path / "rx4.session.done.jsonl").read_text().splitlines()]
+    assert [r["key"] for r in records if r["type"] == "run"] == ["run 1", "run 2", "run 3", "run 4"]
+    assert not log.exists()
+    odo = yaml.safe_load((tmp_path / "rx4.yaml").read_text())["odometry"]
+    assert [r["d_true_mm"] for r in odo["raw"]["straight"]["runs"][:2]] == \
+        [r["run"]["d_true_mm"] for r in records if r["type"] == "run"][:2]
+    assert abs(odo["distance_scale"] - 1.02) < 2e-3

@@ -61,9 +61,18 @@ def test_displacement_re_asks_until_plausible() -> None:
     assert "no unit" in rejections[0] and "impossible" in rejections[1]
 
 
-def test_gives_up_after_three_bad_answers() -> None:
-    s = Script(["", "3 ft", "3 yards", "three metres"])
+def test_bad_answers_are_asked_again_until_a_valid_one() -> None:
+    s = Script(["", "3 ft", "3 yards", "three metres", "3000 m", "3.01 m", "0 mm"])
     truth = OperatorTruth(s.ask, s.say)
+    truth.mark("a")
+    pose = truth.displacement("a", Pose2D(3000.0, 0.0, 0.0))
+    assert pose.x_mm == pytest.approx(3010.0) and pose.y_mm == 0.0
+    assert sum("not accepted" in t for t in s.said) == 4
+
+
+def test_a_cap_on_attempts_gives_up_when_asked_for() -> None:
+    s = Script(["", "3 ft", "3 yards", "three metres"])
+    truth = OperatorTruth(s.ask, s.say, attempts=3)
     truth.mark("a")
     with pytest.raises(TruthError, match="no valid answer after 3 attempts"):
         truth.displacement("a", Pose2D(3000.0, 0.0, 0.0))
