@@ -101,3 +101,53 @@ def test_global_verbosity_sets_the_log_level(flags: list[str], level: str) -> No
         assert logging.getLevelName(root.level) == level
     finally:
         root.setLevel(saved)
+
+
+def _leaf_commands(group: click.Group, path: list[str]) -> list[tuple[str, click.Command]]:
+    out = []
+    ctx = click.Context(group)
+    for name in group.list_commands(ctx):
+        command = group.get_command(ctx, name)
+        assert command is not None
+        if isinstance(command, click.Group):
+            out += _leaf_commands(command, [*path, name])
+        else:
+            out.append((" ".join([*path, name]), command))
+    return out
+
+
+def _parse(args: list[str]) -> None:
+    """Parse `daq ARGS` down to the leaf command without running it (options, types, required);
+    a path that does not exist on this machine is the only error let through."""
+    command: click.Command = main
+    ctx = command.make_context("daq", list(args))
+    while isinstance(command, click.Group):
+        rest = [*getattr(ctx, "_protected_args", []), *ctx.args]  # the subcommand, then its args
+        _, sub, rest = command.resolve_command(ctx, rest)
+        assert sub is not None
+        command = sub
+        try:
+            ctx = command.make_context(sub.name, rest, parent=ctx)
+        except click.BadParameter as exc:
+            if "does not exist" in exc.format_message():
+                return
+            raise
+
+
+def test_every_command_shows_examples_that_parse() -> None:
+    import shlex
+
+    from daq.cli.examples import EXAMPLES
+
+    leaves = dict(_leaf_commands(main, []))
+    assert sorted(set(leaves) - set(EXAMPLES)) == []  # every command has examples
+    assert sorted(set(EXAMPLES) - set(leaves)) == []  # and none for a command that is gone
+    for path, command in leaves.items():
+        assert "Examples:" in (command.epilog or ""), path
+        for line in EXAMPLES[path]:
+            args = shlex.split(line)
+            assert args[0] == "daq" and " ".join(args[1:]).startswith(path), line
+            try:
+                _parse(args[1:])
+            except click.ClickException as exc:
+                raise AssertionError(f"{line}: {exc.format_message()}") from exc

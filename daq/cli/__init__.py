@@ -56,9 +56,10 @@ class LazyGroup(click.Group):
     """A click group whose subcommands are imported on first use."""
 
     def __init__(self, *args: object, lazy: dict[str, tuple[str, str]] | None = None,
-                 **kwargs: object) -> None:
+                 prefix: str = "", **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self.lazy = dict(lazy or {})
+        self.prefix = prefix  # command path of this group below `daq` ("" for `daq` itself)
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(set(super().list_commands(ctx)) | set(self.lazy))
@@ -71,7 +72,9 @@ class LazyGroup(click.Group):
             command = getattr(module, attr)
             if not isinstance(command, click.Command):
                 raise TypeError(f"{target} is not a click command")
-            return command
+            from daq.cli.examples import attach_examples
+
+            return attach_examples(command, f"{self.prefix} {cmd_name}".strip())
         return super().get_command(ctx, cmd_name)
 
     def invoke(self, ctx: click.Context) -> object:

@@ -275,12 +275,6 @@ def simulate(file: str, repeats: int, seed: int | None, routes_text: str | None,
              no_progress: bool) -> None:
     """Predict what campaign FILE will measure: N seeded simulated runs (virtual time) as Dask
     tasks, and the spread and 95 % interval of η, β, σ, Xc and m over them.
-
-    \b
-    Examples:
-      daq campaign simulate campaigns/demo.yaml --repeat 20 --out predict/
-      daq campaign simulate campaigns/basement-survey.yaml --repeat 8 --routes 10,20,40,70
-      daq campaign simulate plan.yaml --repeat 50 --scheduler tcp://10.0.0.5:8786
     """
     from daq.campaign.predict import ESTIMATES, PredictError, plot_prediction, predict
     from daq.scale import SchedulerError

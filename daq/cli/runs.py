@@ -49,13 +49,7 @@ def runs() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 def list_runs(root: str, rebuild: bool, as_json: bool) -> None:
     """List the runs under ROOT (and in folders below it, as `daq demo` writes them), oldest
-    first. Piped, one tab-separated line per run with full uids.
-
-    \b
-    Examples:
-      daq runs list
-      daq runs list --root runs/demo --json
-    """
+    first. Piped, one tab-separated line per run with full uids."""
     with Catalog(root) as catalog:
         problems = catalog.rebuild() if rebuild else catalog.refresh()
         records = catalog.runs()
@@ -141,12 +135,6 @@ def show_run(run: str, root: str, as_json: bool) -> None:
 def export(run: str, fmt: str | None, out: str | None, dataset: str | None, root: str) -> None:
     """Write the measurement table of RUN (one row per RSSI sample) to OUT, or add it to a
     dataset. A resumed run is exported with the runs it resumes; the journals are streamed.
-
-    \b
-    Examples:
-      daq export runs/demo/runs/<uid> --out table.csv
-      daq export <uid-prefix> --root runs --out table.parquet
-      daq export <uid> --dataset archive/
     """
     if (out is None) == (dataset is None):
         raise click.UsageError("give exactly one of --out FILE and --dataset DIR")

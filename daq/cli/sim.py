@@ -16,6 +16,6 @@ SIM_COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-@click.group(cls=LazyGroup, lazy=SIM_COMMANDS)
+@click.group(cls=LazyGroup, lazy=SIM_COMMANDS, prefix="sim")
 def sim() -> None:
     """Serve simulated devices (Pioneer base, antenna servo, radio channel)."""

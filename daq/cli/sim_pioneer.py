@@ -9,16 +9,11 @@ from types import FrameType
 
 import click
 
+from daq.cli.options import parse_hostport
+
 from daq.clock import RealClock
 from daq.sim.pioneer import PioneerErrors, PioneerErrorsError, PioneerModel, PioneerSimServer
 from daq.sim.server import ServerError
-
-
-def _parse_hostport(value: str) -> tuple[str, int]:
-    host, sep, port = value.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise click.BadParameter(f"expected HOST:PORT such as 127.0.0.1:8101, got {value!r}")
-    return host, int(port)
 
 
 @click.command("pioneer")
@@ -66,7 +61,7 @@ def sim_pioneer(tcp: str | None, use_pty: bool, time_scale: float, seed: int,
     try:
         try:
             if tcp:
-                host, port = _parse_hostport(tcp)
+                host, port = parse_hostport(tcp)
                 bound = server.serve_tcp(host, port)
                 click.echo(f"socket://{bound[0]}:{bound[1]}")
             else:

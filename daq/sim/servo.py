@@ -205,15 +205,15 @@ class ServoNodeModel:
 
 
 def serve_servo_model(*, clock: Clock | None = None, config: ServoConfig | None = None,
-                      tcp_port: int | None = None,
+                      tcp_port: int | None = None, tcp_host: str = "127.0.0.1",
                       inproc: bool = False) -> tuple[ByteModelServer, str]:
-    """Start the model on a pty (TCP when `tcp_port` is given, `inproc://` in this process on
-    the clock when `inproc`); returns (server, address)."""
+    """Start the model on a pty (TCP on `tcp_host` when `tcp_port` is given, `inproc://` in this
+    process on the clock when `inproc`); returns (server, address)."""
     server = ByteModelServer(ServoNodeModel(config), clock=clock, name="servo-model")
     server.model.reset(server.clock.now())  # type: ignore[attr-defined]
     if inproc:
         return server, server.serve_inproc()
     if tcp_port is not None:
-        host, port = server.serve_tcp(port=tcp_port)
+        host, port = server.serve_tcp(tcp_host, tcp_port)
         return server, f"socket://{host}:{port}"
     return server, server.serve_pty()
