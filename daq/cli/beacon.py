@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-import sys
 
 import click
+
+from daq.cli.options import fail
 
 from daq.devices.beacon import BeaconError, BeaconSender
 
@@ -42,7 +43,6 @@ def send(to: str, rate_hz: float, tx_id: int, count: int | None, length: int) ->
         finally:
             sender.close()
     except BeaconError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        raise fail(exc) from exc
     click.echo(json.dumps({"to": f"{host}:{port}", "tx_id": tx_id, "sent": sender.sent, "first_seq": first,
                            "last_seq": (sender.seq - 1) & 0xFFFFFFFF}))

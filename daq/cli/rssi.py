@@ -5,9 +5,10 @@ from __future__ import annotations
 import csv
 import io
 import json
-import sys
 
 import click
+
+from daq.cli.options import fail
 
 from daq.devices.rssi import CSV_COLUMNS, RssiSample, RssiSourceError, open_reader, parse_spec
 
@@ -66,8 +67,7 @@ def read(spec: str, count: int | None, fmt: str) -> None:
         finally:
             reader.close()
     except RssiSourceError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        raise fail(exc) from exc
     except KeyboardInterrupt:
         pass
     finally:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import click
+
+from daq.cli.options import CommandError, fail
 import pandas as pd
 import yaml
 
@@ -55,11 +56,9 @@ def sim_channel(plan_path: str, route_path: str, out_path: str, config_path: str
         table = validate_measurement_table(table, source=out_path)
         write_measurement_table(table, out_path)
     except (FloorPlanError, ChannelConfigError, TableError) as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        raise fail(exc) from exc
     except OSError as exc:
-        click.echo(f"error: {out_path}: {exc.strerror or exc}", err=True)
-        sys.exit(2)
+        raise CommandError(f"{out_path}: {exc.strerror or exc}") from exc
     lost = int(table["rssi_dbm"].isna().sum())
     click.echo(json.dumps({"out": out_path, "rows": len(table), "lost": lost,
                            "below_sensitivity": int(table["below_sensitivity"].sum()), "seed": world.seed}))

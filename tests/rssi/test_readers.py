@@ -250,9 +250,9 @@ def test_stop_stats_values() -> None:
 ])
 def test_cli_live_sources_fail_with_one_line(spec: str, needle: str) -> None:
     res = CliRunner().invoke(main, ["rssi", "read", "--source", spec, "--count", "1"])
-    assert res.exit_code == 2, res.output
+    assert res.exit_code == 1, res.output  # a device error (daq.errors.DeviceError)
     lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and needle in lines[0]
     assert "Traceback" not in res.output
 
 
