@@ -55,9 +55,9 @@ def main() -> None:
     panels = [figures.power_vs_distance(g), figures.autocovariance(g), figures.shadowing(g),
               figures.power_map(g, plan)]
     fig = Figure(figsize=(12, 8.5))
-    for k, png in enumerate(panels):
+    for k, panel in enumerate(panels):
         ax = fig.add_subplot(2, 2, k + 1)
-        ax.imshow(imread(io.BytesIO(png), format="png"))
+        ax.imshow(imread(io.BytesIO(figures.to_png(panel)), format="png"))
         ax.axis("off")
     fig.subplots_adjust(left=0, right=1, top=1, bottom=0, wspace=0.02, hspace=0.02)
     fig.savefig(OUT, dpi=90)

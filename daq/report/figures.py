@@ -1,4 +1,6 @@
-"""The report's figures (matplotlib Agg, no pyplot state), each returned as PNG bytes.
+"""The report's figures (matplotlib, no pyplot state), each returned as a matplotlib `Figure`
+(to show or restyle in a notebook; `to_png` / `to_svg` give the bytes the report embeds and
+writes beside itself). Text is at least 9 pt at 100 % size.
 
 1 power vs distance with local means and the path-loss line; 2 fading pdf/cdf with Nakagami and
 lognormal fits; 3 shadowing pdf/cdf per window against the Gaussian in dB; 4 autocovariance vs
@@ -7,9 +9,13 @@ Euclidean separation with pair counts and both Xc fits; 5 antenna comparison; 6 
 
 from __future__ import annotations
 
+import functools
 import io
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import matplotlib
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -18,16 +24,44 @@ from scipy import stats
 from daq.analysis.fading import nakagami_cdf, nakagami_pdf
 from daq.analysis.pipeline import GroupResult
 
-DPI = 80
+DPI = 110  # an 8-inch figure is 880 px wide
+MIN_FONT_PT = 9.0
+STYLE = {"font.size": 10.0, "axes.titlesize": 11.0, "axes.labelsize": 10.0,
+         "xtick.labelsize": 9.0, "ytick.labelsize": 9.0, "legend.fontsize": 9.0,
+         "figure.titlesize": 11.0, "svg.fonttype": "none"}  # SVG text stays editable text
 
 
-def _png(fig: Figure) -> bytes:
+def to_png(fig: Figure, dpi: float = DPI) -> bytes:
+    """The figure as PNG bytes at `dpi` dots per inch."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     return buf.getvalue()
 
 
-def power_vs_distance(group: GroupResult, max_points: int = 20_000) -> bytes:
+def to_svg(fig: Figure) -> bytes:
+    """The figure as SVG (text kept as text, so it can be restyled)."""
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", bbox_inches="tight")
+    return buf.getvalue()
+
+
+F = TypeVar("F", bound=Callable[..., Figure])
+
+
+def styled(fn: F) -> F:
+    """Draw `fn`'s figure with the report's font sizes."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Figure:
+        with matplotlib.rc_context(STYLE):
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
+@styled
+def power_vs_distance(group: GroupResult, max_points: int = 20_000) -> Figure:
     """Received power (dBm) vs log distance per route: samples, local means, path-loss line."""
     frame = group.frame
     fig = Figure(figsize=(8, 6.5))
@@ -70,14 +104,15 @@ def power_vs_distance(group: GroupResult, max_points: int = 20_000) -> bytes:
         bottom.axhline(0.0, color="k", lw=1)
     top.set_xscale("log")
     top.set_ylabel("received power (dBm)")
-    top.legend(fontsize=7, markerscale=4, loc="upper right")
+    top.legend(fontsize=9, markerscale=4, loc="upper right")
     top.set_title("Received power vs distance")
     bottom.set_xlabel("3-D distance (m)")
     bottom.set_ylabel("residual (dB)")
-    return _png(fig)
+    return fig
 
 
-def fading(group: GroupResult, max_sections: int = 2) -> bytes:
+@styled
+def fading(group: GroupResult, max_sections: int = 2) -> Figure:
     """pdf and cdf of the normalised envelope r with the Nakagami and lognormal fits."""
     fits = [f for f in [group.fading_all] if f is not None] + list(group.fading[:max_sections])
     if not fits:
@@ -102,21 +137,22 @@ def fading(group: GroupResult, max_sections: int = 2) -> bytes:
         row[0].plot(grid, stats.lognorm.pdf(grid, s_ln, 0, scale), "C3--",
                     label=f"lognormal σ={fit.lognormal_sigma_db:.1f} dB")
         row[0].set_ylabel("pdf")
-        row[0].set_title(f"{fit.section}: n={fit.n}, n_eff={fit.n_eff:.0f}", fontsize=9)
-        row[0].legend(fontsize=7)
+        row[0].set_title(f"{fit.section}: n={fit.n}, n_eff={fit.n_eff:.0f}")
+        row[0].legend(fontsize=9)
         rs = np.sort(r)
         row[1].plot(rs, (np.arange(rs.size) + 0.5) / rs.size, "k", lw=1, label="empirical")
         row[1].plot(grid, nakagami_cdf(grid, fit.m, fit.omega), "C0", label="Nakagami")
         row[1].plot(grid, stats.lognorm.cdf(grid, s_ln, 0, scale), "C3--", label="lognormal")
         row[1].set_ylabel("cdf")
         row[1].set_title(f"KS {fit.ks_nakagami:.3f} vs {fit.ks_lognormal:.3f}; "
-                         f"ΔLL {fit.loglik_nakagami - fit.loglik_lognormal:.0f}", fontsize=9)
+                         f"ΔLL {fit.loglik_nakagami - fit.loglik_lognormal:.0f}")
     for ax in axes[-1]:
         ax.set_xlabel("normalised envelope r")
-    return _png(fig)
+    return fig
 
 
-def shadowing(group: GroupResult) -> bytes:
+@styled
+def shadowing(group: GroupResult) -> Figure:
     """Shadowing residual pdf and cdf per window against the fitted Gaussian in dB."""
     if not group.shadowing:
         raise ValueError("no shadowing fit to draw")
@@ -133,13 +169,14 @@ def shadowing(group: GroupResult) -> bytes:
         cdf_ax.plot(grid, stats.norm.cdf(grid, sh.mean_db, r.std()), color=f"C{k}", ls="--")
     pdf_ax.set_xlabel("shadowing residual (dB)")
     pdf_ax.set_ylabel("pdf")
-    pdf_ax.legend(fontsize=7)
+    pdf_ax.legend(fontsize=9)
     cdf_ax.set_xlabel("shadowing residual (dB)")
     cdf_ax.set_ylabel("cdf (dashed: Gaussian)")
-    return _png(fig)
+    return fig
 
 
-def autocovariance(group: GroupResult) -> bytes:
+@styled
+def autocovariance(group: GroupResult) -> Figure:
     """ρ(h) vs Euclidean separation with pair counts, exponential LS and log-fit curves."""
     g = group.gudmundson
     if g is None:
@@ -162,12 +199,13 @@ def autocovariance(group: GroupResult) -> bytes:
     ax.axhline(g.rho_min, color="0.5", ls=":", lw=1)
     ax.set_xlabel("Euclidean separation h (m)")
     ax.set_ylabel("normalised autocovariance ρ")
-    ax.set_title(f"bins {g.bin_m:g} m to {g.h_max_m:.3g} m, ≥ {g.min_pairs} pairs", fontsize=9)
-    ax.legend(fontsize=8)
-    return _png(fig)
+    ax.set_title(f"bins {g.bin_m:g} m to {g.h_max_m:.3g} m, ≥ {g.min_pairs} pairs")
+    ax.legend(fontsize=9)
+    return fig
 
 
-def antennas(group: GroupResult) -> bytes:
+@styled
+def antennas(group: GroupResult) -> Figure:
     """Std around path loss per antenna configuration with CIs, and overlaid residual pdfs."""
     if not group.antennas:
         raise ValueError("no antenna fit to draw")
@@ -185,14 +223,15 @@ def antennas(group: GroupResult) -> bytes:
         pdf_ax.hist(a.residual_db, bins=40, density=True, histtype="step", color=f"C{k}",
                     label=f"{a.antenna}: σ={a.sigma_db:.2f} dB")
     pdf_ax.set_xlabel("residual about path loss (dB)")
-    pdf_ax.legend(fontsize=7)
-    return _png(fig)
+    pdf_ax.legend(fontsize=9)
+    return fig
 
 
-def power_map(group: GroupResult, floor_plan: Any | None = None, max_points: int = 50_000) -> bytes:
+@styled
+def power_map(group: GroupResult, floor_plan: Any | None = None, max_points: int = 50_000) -> Figure:
     """Colour map of received power over the plan, with TX positions and robot tracks."""
     frame = group.frame
-    fig = Figure(figsize=(7, 6))
+    fig = Figure(figsize=(8, 6.8))
     ax = fig.subplots()
     if floor_plan is not None:
         for wall in getattr(floor_plan, "walls", []):
@@ -215,11 +254,12 @@ def power_map(group: GroupResult, floor_plan: Any | None = None, max_points: int
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(fontsize=8, loc="upper right")
-    return _png(fig)
+    ax.legend(fontsize=9, loc="upper right")
+    return fig
 
 
-def power_along_routes(group: GroupResult, max_routes: int = 6, max_points: int = 5_000) -> bytes:
+@styled
+def power_along_routes(group: GroupResult, max_routes: int = 6, max_points: int = 5_000) -> Figure:
     """Received power (dBm) along each route (distance travelled, m): samples, the local means
     and the path-loss line at the same positions; the first `max_routes` routes."""
     frame = group.frame
@@ -247,9 +287,9 @@ def power_along_routes(group: GroupResult, max_routes: int = 6, max_points: int 
         ax.set_ylabel("dBm")
         ax.set_title(f"route {route}", fontsize=9, loc="left")
     axes[-1].set_xlabel("distance along the route (m)")
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[0].legend(fontsize=9, ncol=3, loc="upper right")
     fig.tight_layout()
-    return _png(fig)
+    return fig
 
 
 FIGURES = {

@@ -6,14 +6,17 @@ import base64
 import html
 import json
 import math
+import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from matplotlib.figure import Figure
+
 from daq.analysis.fit_quality import MSE_CDF_DEFINITION, NMSE_DEFINITION
 from daq.analysis.pipeline import AnalysisResult, GroupResult
-from daq.report.figures import FIGURES
+from daq.report.figures import FIGURES, to_png, to_svg
 
 STYLE = """
 body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -183,23 +186,37 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     return "\n".join(out)
 
 
-def render_figures(g: GroupResult, floor_plan: Any | None = None) -> dict[str, str]:
-    """Base64 PNG per figure key; a figure that cannot be drawn is recorded under '!key'."""
+def render_figures(g: GroupResult, floor_plan: Any | None = None, *,
+                   save_dir: Path | None = None, name: str = "pooled") -> dict[str, str]:
+    """Base64 PNG per figure key; a figure that cannot be drawn is recorded under '!key'. With
+    `save_dir`, each figure is also written there as NAME_KEY.png and NAME_KEY.svg."""
     out: dict[str, str] = {}
     for key, (_, fn) in FIGURES.items():
         try:
-            call: Callable[..., bytes] = fn
-            png = call(g, floor_plan) if key == "power_map" else call(g)
+            call: Callable[..., Figure] = fn
+            fig = call(g, floor_plan) if key == "power_map" else call(g)
         except (ValueError, KeyError, IndexError, TypeError) as exc:
             out[f"!{key}"] = str(exc) or type(exc).__name__
             continue
+        png = to_png(fig)
+        if save_dir is not None:
+            stem = f"{_file_part(name)}_{key}"
+            save_dir.mkdir(parents=True, exist_ok=True)
+            (save_dir / f"{stem}.png").write_bytes(png)
+            (save_dir / f"{stem}.svg").write_bytes(to_svg(fig))
         out[key] = base64.b64encode(png).decode("ascii")
     return out
 
 
+def _file_part(label: str) -> str:
+    """A group label ("tx_id=a, rx_id=b") as a file-name part ("tx_id-a_rx_id-b")."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", label.replace("=", "-")).strip("_") or "group"
+
+
 def render_html(result: AnalysisResult, *, floor_plan: Any | None = None,
-                figure_groups: int = 6) -> str:
-    """The whole report as one HTML string (figures embedded as base64 PNG)."""
+                figure_groups: int = 6, figure_dir: Path | None = None) -> str:
+    """The whole report as one HTML string (figures embedded as base64 PNG; also written to
+    `figure_dir` as PNG and SVG when given)."""
     prov = result.provenance
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Channel report"
              f"</title><style>{STYLE}</style></head><body>",
@@ -224,10 +241,12 @@ def render_html(result: AnalysisResult, *, floor_plan: Any | None = None,
         ))
     lam = float(result.data.get("wavelength_m", 0.125))
     parts.append(_group_section("Pooled over all data", result.pooled,
-                                render_figures(result.pooled, floor_plan), lam))
+                                render_figures(result.pooled, floor_plan, save_dir=figure_dir,
+                                               name="pooled"), lam))
     for k, g in enumerate(result.groups):
         name = ", ".join(f"{a}={b}" for a, b in g.label.items())
-        figs = render_figures(g, floor_plan) if k < figure_groups else {}
+        figs = (render_figures(g, floor_plan, save_dir=figure_dir, name=name)
+                if k < figure_groups else {})
         parts.append(_group_section(name, g, figs, lam))
         if k >= figure_groups:
             parts.append("<p class=note>Figures are drawn for the first "
@@ -241,13 +260,21 @@ def write_report(result: AnalysisResult, html_path: str | Path | None = None,
                  figure_groups: int = 6) -> None:
     """Write the HTML report and/or the JSON file with every number (atomic rename).
 
-    Figures are drawn for the pooled data and the first `figure_groups` groups.
+    Figures are drawn for the pooled data and the first `figure_groups` groups; beside the
+    HTML file they are also written as PNG and SVG in `<report>_figures/`.
     """
     if json_path is not None:
         _atomic_write(Path(json_path), json.dumps(result.to_dict(), indent=1, allow_nan=False))
     if html_path is not None:
-        _atomic_write(Path(html_path), render_html(result, floor_plan=floor_plan,
-                                                   figure_groups=figure_groups))
+        html = Path(html_path)
+        _atomic_write(html, render_html(result, floor_plan=floor_plan, figure_groups=figure_groups,
+                                        figure_dir=figure_dir(html)))
+
+
+def figure_dir(html_path: str | Path) -> Path:
+    """Where `write_report` puts the figures of the report at `html_path` as PNG and SVG."""
+    p = Path(html_path)
+    return p.with_name(f"{p.stem}_figures")
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -65,6 +65,31 @@ def test_write_report_writes_json_and_html(tmp_path: Path, survey_table: pd.Data
     assert len(_images(html)) == 2 * len(FIGURES)  # pooled and the first group
     assert "Figures are drawn for the first 1 groups only" in html
     assert not list((tmp_path / "out").glob(".*.tmp"))
+    # each embedded figure also beside the report, as PNG and as SVG with its text as text
+    saved = sorted(p.name for p in (tmp_path / "out" / "r_figures").iterdir())
+    drawn = [k for k in FIGURES if f"pooled_{k}.png" in saved]
+    assert len(drawn) >= 5 and len(saved) % 2 == 0
+    for key in drawn:
+        assert (tmp_path / "out" / "r_figures" / f"pooled_{key}.png").read_bytes().startswith(PNG_MAGIC)
+        svg = (tmp_path / "out" / "r_figures" / f"pooled_{key}.svg").read_text()
+        assert svg.lstrip().startswith("<?xml") and "<text" in svg
+    assert f"route-r0_{drawn[0]}.svg" in saved
+
+
+def test_figures_are_matplotlib_figures_legible_at_full_size(survey_table: pd.DataFrame) -> None:
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
+
+    from daq.report.figures import MIN_FONT_PT, to_png
+
+    result = analyze_table(survey_table, FAST)
+    for key, (_, fn) in FIGURES.items():
+        fig = fn(result.pooled)
+        assert isinstance(fig, Figure), key
+        sizes = [t.get_fontsize() for t in fig.findobj(Text) if t.get_text().strip()]
+        assert sizes and min(sizes) >= MIN_FONT_PT, (key, min(sizes))
+        width_px = fig.get_figwidth() * 110
+        assert width_px >= 800 and to_png(fig).startswith(PNG_MAGIC), key
 
 
 def test_kolakowski_report_renders_every_figure_type(kolakowski: pd.DataFrame) -> None:
