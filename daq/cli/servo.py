@@ -14,7 +14,7 @@ _URL = click.option("--url", required=True,
 _CAL = click.option("--calibration", "calibration_path", default=None,
                     help="calibration/<robot>.yaml with a servo: section, or 'nominal' for the "
                          "0.080 °/µs table; degrees without it use the nominal table and warn.")
-_TIMEOUT = click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
+_TIMEOUT = click.option("--timeout-s", "--timeout", "timeout_s", type=float, default=5.0, show_default=True,
                         help="Seconds to wait for the node's first HEARTBEAT.")
 
 
