@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Debian packages the firmware build and its simulator tests need.
 APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev
 
-.PHONY: all venv demo test test-all bench firmware firmware-deps clean
+.PHONY: all venv demo test test-all bench bench-check firmware firmware-deps clean
 
 all: test
 
@@ -34,9 +34,18 @@ test: $(STAMP) firmware
 test-all: $(STAMP) firmware
 	$(PY) -m pytest -q -m ''
 
+BENCHES := $(filter-out bench/benchlib.py,$(wildcard bench/*.py))
+
+# every benchmark checks its result: a wrong result fails `make bench` (exit 1)
 bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[test,bench]'
-	@set -e; for b in bench/*.py; do echo "== $$b"; $(PY) $$b; done
+	@set -e; for b in $(BENCHES); do echo "== $$b"; $(PY) $$b; done
+
+# the same, and a missed goal fails too (exit 2); every benchmark runs, then the failures are named
+bench-check: $(STAMP)
+	$(PY) -m pip install -q -e '.[test,bench]'
+	@failed=""; for b in $(BENCHES); do echo "== $$b"; $(PY) $$b --check || failed="$$failed $$b"; done; \
+	if [ -n "$$failed" ]; then echo "bench-check failed:$$failed"; exit 1; fi
 
 clean:
 	rm -rf $(VENV) firmware/build .pytest_cache

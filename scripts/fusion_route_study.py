@@ -8,7 +8,7 @@ and without a pose reset at every leg start. The filter starts 0.05 °/s off and
 bias at the 2 s stop before every leg, as it does on the robot; straights have no wheel error, so
 "encoders with reset" is exact by construction (the spec's table adds wheel noise). Reports the median over seeds of the worst error per
 metre of straight and of the final heading error. Prints a table, writes
-bench/results/fusion_route.json.
+out/fusion_route.json (an accuracy study, not a benchmark: it has no speed goal).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from daq.localization.fusion import FusionConfig, FusionFilter
 from daq.localization.gyro import DEG_S_PER_COUNT_PER_SCALER, GYRO_SCALER_NOMINAL
 from daq.localization.odometry import Pose2D, advance
 
-RESULTS = Path(__file__).parent / "results" / "fusion_route.json"
+RESULTS = Path(__file__).resolve().parents[1] / "out" / "fusion_route.json"
 TICKS_MM = 138.0
 WHEELBASE_MM = 588.0
 LEGS, LEG_MM, SPEED_MM_S, TURN_DEG_S = 8, 5000.0, 300.0, 30.0
