@@ -1,24 +1,25 @@
-"""Benchmark: journal write throughput with the fsync policy (goal >= 20,000 samples/s) and the
-full 70-route basement survey on simulated devices in virtual time (goal <= 60 s wall on 2
-cores). The survey must succeed: every planned step done, samples (heard or lost) on every route;
-otherwise the benchmark exits 1 (with `--check`, a missed goal exits 2). Prints goal, measured,
-ratio, CPU time and the load average; writes bench/results/campaign.json.
+"""Benchmark: journal write throughput with the fsync policy (goal >= 40,000 samples per CPU
+second), beside a plain JSON-lines writer with the same flush and fsync policy (the peer a user
+would write instead), and the full 70-route basement survey on simulated devices in virtual time
+(goal <= 60 s wall on 2 cores). Checks: the journal reads back complete with every document;
+the survey succeeds (every planned step done, samples, heard or lost, on every route). Exit 1 on
+a failed check, 2 with --check on a missed goal; writes bench/results/campaign.json.
 
-Usage: python bench/campaign.py [--skip-survey] [--samples 200000] [--check]
+Usage: python bench/campaign.py [--skip-survey] [--samples 200000] [--check] [--quick]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from benchlib import Bench, arguments
 
 from daq.campaign.runner import RSSI_KEYS
 from daq.store.documents import (
@@ -32,15 +33,45 @@ from daq.store.export import journal_table
 from daq.store.journal import JournalWriter, read_journal
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results" / "campaign.json"
 SAMPLES_PER_STEP = 500  # one fsync checkpoint + step_done per this many samples
+
+
+def _sample(i: int, step: int) -> dict[str, object]:
+    return {"rssi_dbm": -60.0 - (i % 30), "rx_x_m": 1.0 + i * 0.01, "rx_y_m": 2.5,
+            "rx_heading_deg": 0.0, "rx_z_m": 0.27, "tx_x_m": 2.0, "tx_y_m": 10.0,
+            "tx_z_m": 1.5, "tx_id": "location1", "rx_id": "rx1",
+            "antenna": "omni/omni", "route": f"r{step:03d}", "channel_mhz": 2437.0,
+            "seq": i, "noise_dbm": -95.0}
+
+
+def plain_jsonl_throughput(n_samples: int, directory: Path) -> dict[str, float]:
+    """The peer: `json.dumps` of a dict per sample, written and flushed, fsync at each step and
+    every 2 s (the same durability), no documents, no checks."""
+    path = directory / f"plain-{time.monotonic_ns()}.jsonl"
+    t0, c0 = time.perf_counter(), time.process_time()
+    with open(path, "ab") as f:
+        last_sync = time.monotonic()
+        step = 0
+        for i in range(n_samples):
+            f.write((json.dumps({"time": 1.7e9 + i * 0.05, "step_id": f"r{step:03d}/leg00",
+                                 **_sample(i, step)}, separators=(",", ":")) + "\n").encode())
+            f.flush()
+            if (i + 1) % SAMPLES_PER_STEP == 0 or time.monotonic() - last_sync >= 2.0:
+                os.fsync(f.fileno())
+                last_sync = time.monotonic()
+                step += (i + 1) % SAMPLES_PER_STEP == 0
+        os.fsync(f.fileno())
+    wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    path.unlink()
+    return {"samples": n_samples, "wall_s": wall_s, "cpu_s": cpu_s,
+            "samples_per_s": n_samples / wall_s, "samples_per_cpu_s": n_samples / cpu_s}
 
 
 def journal_throughput(n_samples: int, directory: Path) -> dict[str, float]:
     """Write `n_samples` RSSI events as the runner does (one document per sample, flushed;
-    fsync at each step checkpoint and every 2 s); samples per second of wall time."""
+    fsync at each step checkpoint and every 2 s); samples per second of wall and CPU time."""
     path = directory / f"journal-{time.monotonic_ns()}.jsonl"
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with JournalWriter(path) as journal:
         journal.write(start_document(uid="bench", time_s=0.0, campaign="bench"))
         desc = descriptor_document(run_start="bench", name="rssi", data_keys=RSSI_KEYS, time_s=0.0)
@@ -50,11 +81,7 @@ def journal_throughput(n_samples: int, directory: Path) -> dict[str, float]:
             t = 1.7e9 + i * 0.05
             journal.write(event_document(
                 descriptor=desc, seq_num=i + 1, time_s=t, step_id=f"r{step:03d}/leg00",
-                data={"rssi_dbm": -60.0 - (i % 30), "rx_x_m": 1.0 + i * 0.01, "rx_y_m": 2.5,
-                      "rx_heading_deg": 0.0, "rx_z_m": 0.27, "tx_x_m": 2.0, "tx_y_m": 10.0,
-                      "tx_z_m": 1.5, "tx_id": "location1", "rx_id": "rx1",
-                      "antenna": "omni/omni", "route": f"r{step:03d}", "channel_mhz": 2437.0,
-                      "seq": i, "noise_dbm": -95.0}))
+                data=_sample(i, step)))
             if (i + 1) % SAMPLES_PER_STEP == 0:
                 journal.checkpoint()
                 journal.write(step_done_document(run_start="bench", step_id=f"r{step:03d}/leg00",
@@ -62,19 +89,21 @@ def journal_throughput(n_samples: int, directory: Path) -> dict[str, float]:
                 step += 1
         journal.write(stop_document(run_start="bench", time_s=0.0, exit_status="success"))
         fsyncs = journal.fsyncs
-    wall_s = time.perf_counter() - t0
+    wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     size_mb = path.stat().st_size / 1e6
     t1 = time.perf_counter()
     journal = read_journal(path)
     read_s = time.perf_counter() - t1
-    assert journal.complete and len(journal.documents) == n_samples + 3 + step
+    complete = journal.complete and len(journal.documents) == n_samples + 3 + step
     path.unlink()
-    return {"samples": n_samples, "wall_s": wall_s, "samples_per_s": n_samples / wall_s,
-            "fsyncs": fsyncs, "journal_mb": size_mb, "read_docs_per_s": len(journal.documents) / read_s}
+    return {"samples": n_samples, "wall_s": wall_s, "cpu_s": cpu_s,
+            "samples_per_s": n_samples / wall_s, "samples_per_cpu_s": n_samples / cpu_s,
+            "fsyncs": fsyncs, "journal_mb": size_mb, "complete": complete,
+            "read_docs_per_s": len(journal.documents) / read_s}
 
 
 SURVEY_GOAL_S = 60.0
-JOURNAL_GOAL = 20_000
+JOURNAL_GOAL = 40_000  # samples per CPU second
 
 
 def survey(out: Path) -> dict[str, float | int | str]:
@@ -117,49 +146,41 @@ def survey(out: Path) -> dict[str, float | int | str]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--check", action="store_true", help="exit 2 when a goal is missed")
-    parser.add_argument("--samples", type=int, default=200_000)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--skip-survey", action="store_true")
-    args = parser.parse_args()
-    results: dict[str, object] = {"machine": platform.platform(), "cpus": os.cpu_count(),
-                                  "python": sys.version.split()[0],
-                                  "load_average_before": os.getloadavg()}
-    failed = slow = False
-    print(f"load average {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores")
-    print(f"{'':<30}{'goal':>12}{'measured':>12}{'ratio':>8}")
+    args = arguments(__doc__, samples={"type": int, "default": 200_000},
+                     repeats={"type": int, "default": 5},
+                     skip_survey={"action": "store_true"}).parse_args()
+    bench = Bench("campaign", args)
+    samples = 50_000 if args.quick else args.samples
+    repeats = 3 if args.quick else args.repeats
     with tempfile.TemporaryDirectory(dir=ROOT / "bench" / "results") as tmp:
-        runs = [journal_throughput(args.samples, Path(tmp)) for _ in range(args.repeats)]
-        rate = statistics.median(r["samples_per_s"] for r in runs)
-        results["journal"] = {"runs": runs, "median_samples_per_s": rate,
-                              "goal_samples_per_s": JOURNAL_GOAL, "ratio": rate / JOURNAL_GOAL}
-        slow |= rate < JOURNAL_GOAL
-        print(f"{'journal write samples/s':<30}{'>= ' + format(JOURNAL_GOAL, ','):>12}"
-              f"{rate:>12,.0f}{rate / JOURNAL_GOAL:>8.2f}")
-        if not args.skip_survey:
+        runs, peers = [], []
+        for _ in range(repeats):  # alternated, so that both see the same machine
+            runs.append(journal_throughput(samples, Path(tmp)))
+            peers.append(plain_jsonl_throughput(samples, Path(tmp)))
+        bench.check("journal reads back complete", all(r["complete"] for r in runs))
+        rate = statistics.median(r["samples_per_cpu_s"] for r in runs)
+        peer = statistics.median(r["samples_per_cpu_s"] for r in peers)
+        bench.goal("journal write", rate, JOURNAL_GOAL, "samples/CPU-s", higher_is_better=True)
+        print(f"  journal {rate:,.0f} samples per CPU second "
+              f"({statistics.median(r['samples_per_s'] for r in runs):,.0f}/s wall); plain "
+              f"JSON lines, same flush and fsync: {peer:,.0f} per CPU second "
+              f"(journal/plain {rate / peer:.2f})")
+        bench.results["journal"] = {"runs": runs, "plain_jsonl": peers,
+                                    "median_samples_per_cpu_s": rate,
+                                    "plain_median_samples_per_cpu_s": peer}
+        if not args.skip_survey and not args.quick:
             s = survey(Path(tmp) / "runs")
             wall = float(s["wall_s"])
-            results["survey"] = {**s, "goal_wall_s": SURVEY_GOAL_S, "ratio": wall / SURVEY_GOAL_S}
-            print(f"{'70-route survey wall s':<30}{'<= ' + format(SURVEY_GOAL_S, 'g'):>12}"
-                  f"{wall:>12.1f}{wall / SURVEY_GOAL_S:>8.2f}   (CPU {float(s['cpu_s']):.1f} s)")
-            print(f"  {s['exit_status']}: {s['steps']}/{s['steps_planned']} steps, "
-                  f"{s['rssi_samples']} samples, "
+            bench.results["survey"] = s
+            bench.check("survey succeeded", bool(s["ok"]), str(s["problems"]))
+            bench.goal("70-route survey", wall, SURVEY_GOAL_S, "s wall", higher_is_better=False)
+            print(f"  survey {s['exit_status']}: {s['steps']}/{s['steps_planned']} steps, "
+                  f"{s['rssi_samples']} samples, CPU {float(s['cpu_s']):.1f} s, "
                   f"spacing median {float(s['median_spacing_m']) * 100:.2f} cm, "
                   f"p90 {float(s['p90_spacing_m']) * 100:.2f} cm, "
                   f"lost {float(s['lost_fraction']) * 100:.1f} % "
                   f"(lambda/4 = {float(s['wavelength_quarter_m']) * 100:.2f} cm)")
-            if not s["ok"]:
-                failed = True
-                print(f"  FAILED: {s['problems']}")
-            slow |= wall > SURVEY_GOAL_S
-    results["load_average_after"] = os.getloadavg()
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
-    if failed:
-        return 1
-    return 2 if (slow and args.check) else 0
+    return bench.finish()
 
 
 if __name__ == "__main__":

@@ -121,18 +121,27 @@ def event_document(
     a key absent from it was read at `time`.
     """
     keys = descriptor["data_keys"]
-    unknown = [k for k in data if k not in keys]
-    if unknown:
+    if not keys.keys() >= data.keys():
+        unknown = [k for k in data if k not in keys]
         raise DocumentError(
             f"event for stream {descriptor['name']!r} has undescribed key(s) {unknown}; "
             f"described: {sorted(keys)}"
         )
+    values: dict[str, Any] = {}
+    for k, v in data.items():  # the common plain values inline: one event per sample
+        kind = type(v)
+        if kind is float:
+            values[k] = v if v - v == 0.0 else None  # NaN and ±inf -> None
+        elif kind is str or kind is int or v is None:
+            values[k] = v
+        else:
+            values[k] = _json_value(v)
     return {
         "type": "event",
         "descriptor": descriptor["uid"],
         "seq_num": int(seq_num),
         "time": float(time_s),
-        "data": {k: _json_value(v) for k, v in data.items()},
+        "data": values,
         "timestamps": dict(timestamps) if timestamps is not None else {},
         "step_id": step_id,
     }

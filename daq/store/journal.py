@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import io
 import json
+import math
 import os
 import threading
 import time
@@ -19,11 +20,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import orjson
+
 from daq.errors import DataError
 from daq.store.documents import DocumentError, check_document
 
 JOURNAL_NAME = "journal.jsonl"
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+_OPTIONS = orjson.OPT_APPEND_NEWLINE
 FSYNC_INTERVAL_S = 2.0
 
 
@@ -47,6 +50,29 @@ def _fsync(stream: IO[bytes]) -> None:
     except (io.UnsupportedOperation, AttributeError):  # an in-memory stream: nothing to sync
         return
     os.fsync(descriptor)
+
+
+def encode_line(doc: Mapping[str, Any]) -> bytes:
+    """One document as a compact JSON line (UTF-8, newline-terminated). NaN or infinity is an
+    error: documents hold null for a missing value (`documents._json_value`), never NaN."""
+    try:
+        line = orjson.dumps(doc, option=_OPTIONS)
+    except TypeError as exc:  # orjson.JSONEncodeError: a value JSON cannot hold
+        raise JournalError(f"document not writable as JSON: {exc}") from exc
+    if b"null" in line and _has_nan(doc):  # orjson writes NaN as null: look only then
+        raise JournalError("document holds NaN or infinity: write null for a missing value")
+    return line
+
+
+def _has_nan(value: Any) -> bool:
+    """True when a float in `value` (nested dicts and lists) is NaN or infinite."""
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, Mapping):
+        return any(_has_nan(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return any(_has_nan(v) for v in value)
+    return False
 
 
 class JournalWriter:
@@ -86,7 +112,7 @@ class JournalWriter:
 
     def write(self, doc: Mapping[str, Any]) -> None:
         """Append one document and flush it; fsync if unsynced data is older than the interval."""
-        line = (_ENCODER.encode(doc) + "\n").encode()
+        line = encode_line(doc)
         with self._lock:
             if self._closed:
                 raise JournalError(f"journal {self.path} is closed")
