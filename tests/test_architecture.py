@@ -67,6 +67,13 @@ def test_simulators_and_drivers_meet_only_on_a_pipe(pair: tuple[str, str]) -> No
     assert crossing == []
 
 
+def test_localization_and_campaign_see_typed_events_not_packets() -> None:
+    """Above the drivers, robots are known by their typed events (`daq.devices.events`)."""
+    bad = [f"{f}:{line} imports {name}" for layer, f, line, name in _imports()
+           if layer in ("localization", "campaign") and _layer(name) == "protocols"]
+    assert bad == []
+
+
 def test_protocols_are_pure() -> None:
     """Codecs import nothing of ours but each other and the exception root, and no I/O module."""
     io_modules = ("socket", "serial", "select", "subprocess", "threading", "os")
@@ -81,6 +88,8 @@ def test_every_error_class_has_a_family() -> None:
     import importlib
     import inspect
 
+    import click
+
     from daq.errors import DaqError
 
     loose = []
@@ -91,6 +100,7 @@ def test_every_error_class_has_a_family() -> None:
         module = importlib.import_module(".".join(rel.parts).removesuffix(".__init__"))
         for name, obj in vars(module).items():
             if (inspect.isclass(obj) and issubclass(obj, Exception) and obj.__module__ == module.__name__
-                    and not name.startswith("_") and not issubclass(obj, DaqError)):
+                    and not name.startswith("_") and not issubclass(obj, DaqError)
+                    and not issubclass(obj, click.ClickException)):  # the CLI's way to print one
                 loose.append(f"{module.__name__}.{name}")
     assert loose == []

@@ -286,12 +286,12 @@ class LocalRobot(Robot):
 
         calibration = (load_or_default(self.spec.calibration) if self.spec.calibration
                        else OdometryCalibration())
-        from daq.protocols.p2os import EncoderPacket, Sip
+        from daq.devices.events import EncoderTicks, Odometry
 
         tracker = RobotTracker(self.base, calibration, clock=self.clock)
-        # subscribed after the tracker, so these run once it has taken the packet
+        # subscribed after the tracker, so these run once it has taken the event
         self._unsubscribe = [self.base.subscribe(kind, self._on_odometry)
-                             for kind in (EncoderPacket, Sip)]
+                             for kind in (EncoderTicks, Odometry)]
         tracker.wait_update()
         return tracker
 

@@ -22,6 +22,8 @@ from types import TracebackType
 from typing import Any, Self
 
 from daq.clock import Clock, RealClock
+from daq.devices.events import EncoderTicks, GyroReadings, LinkState, Odometry, TruePose
+from daq.devices.packet_hub import Callback, HubTimeout, PacketHub
 from daq.devices.pioneer_odometry import Pose, PoseTracker
 from daq.errors import DeviceError
 from daq.protocols.p2os import (
@@ -29,8 +31,11 @@ from daq.protocols.p2os import (
     VEL2_DIVISOR_MM_S,
     Cmd,
     ConfigPacket,
+    EncoderPacket,
+    GyroPacket,
     ServerPacket,
     ServerPacketDecoder,
+    SimStatPacket,
     Sip,
     SyncReply,
     encode_command,
@@ -72,6 +77,11 @@ HOSTBAUD_CODES = {9600: 0, 19200: 1, 38400: 2, 57600: 3, 115200: 4}
 BAUD_SWITCH_WAIT_S = 0.9  # ARIA waits this long for a SIP at the new rate before reverting
 
 
+def _battery_v(sip: Sip) -> float:
+    """Battery voltage (V) of a SIP: BATTERYX10 when present, else the 0.1 V byte."""
+    return sip.battery_x10_v if sip.battery_x10_v is not None else sip.battery_v
+
+
 @dataclass(frozen=True)
 class RobotIdentity:
     """What the robot said in its SYNC2 reply."""
@@ -101,7 +111,6 @@ class PioneerTimeout(PioneerError):
     """An expected packet or motion did not arrive in time."""
 
 
-Callback = Callable[[Any, float], None]
 
 
 class Pioneer:
@@ -177,11 +186,7 @@ class Pioneer:
         self._pending: deque[tuple[ServerPacket, float]] = deque()
         self._tracker = PoseTracker(self.dist_conv_factor)
         self._write_lock = self.clock.lock()  # held across the command-gap sleep
-        self._cond = self.clock.condition()
-        self._seq: dict[type, int] = {}
-        self._latest: dict[type, tuple[ServerPacket, float]] = {}
-        self._subscribers: dict[type, list[Callback]] = {}
-        self._sub_lock = threading.Lock()
+        self._hub = PacketHub(self.clock)
         self._threads: list[threading.Thread] = []
         self._running = self.clock.event()
         self._stopping = self.clock.event()
@@ -569,81 +574,69 @@ class Pioneer:
         self._stopping.set()
         log.error("link lost: %s", reason)
         error = LinkLost(f"link to the robot lost: {reason}; call reconnect()")
-        with self._cond:
-            self._cond.notify_all()
-        self._publish(LinkLost, error, self.clock.now())
+        self._hub.wake()
+        now = self.clock.now()
+        self._hub.publish(LinkLost, error, now)
+        self._hub.publish(LinkState, LinkState(now, False, reason), now)
 
     # ------------------------------------------------------------------ packets
 
     def _handle_packet(self, pkt: ServerPacket, now: float) -> None:
+        event: Any = None
         if isinstance(pkt, Sip):
             with self._state_lock:
                 self._tracker.update(pkt.x_raw, pkt.y_raw, pkt.th_raw)
+                pose, heading = self._tracker.pose, self._tracker.heading_continuous_deg
             self._last_sip_s = now
             if self._sip_warned:
                 log.info("SIPs from %s resumed", self.transport.url)
                 self._sip_warned = False
+            event = Odometry(now, pose.x_mm, pose.y_mm, heading, pkt.left_vel_mm_s,
+                             pkt.right_vel_mm_s, _battery_v(pkt), pkt.motors_enabled,
+                             pkt.left_stall or pkt.right_stall)
         elif isinstance(pkt, ConfigPacket):
             self.config = pkt
-        with self._cond:
-            kind = type(pkt)
-            self._seq[kind] = self._seq.get(kind, 0) + 1
-            self._latest[kind] = (pkt, now)
-            self._cond.notify_all()
-        self._publish(type(pkt), pkt, now)
+        elif isinstance(pkt, EncoderPacket):
+            event = EncoderTicks(now, pkt.left_ticks, pkt.right_ticks)
+        elif isinstance(pkt, GyroPacket):
+            event = GyroReadings(now, tuple(pkt.readings))
+        elif isinstance(pkt, SimStatPacket):
+            event = TruePose(now, float(pkt.true_x_mm), float(pkt.true_y_mm),
+                             float(pkt.true_th_deg))
+        self._hub.record(pkt, now)
+        if event is not None:
+            self._hub.record(event, now)
 
-    def _publish(self, kind: type, item: Any, now: float) -> None:
-        with self._sub_lock:
-            callbacks = list(self._subscribers.get(kind, ()))
-        for callback in callbacks:
-            try:
-                callback(item, now)
-            except Exception:  # a subscriber's bug must not stop the reader
-                log.exception("subscriber %r for %s failed", callback, kind.__name__)
-
-    def subscribe(self, packet_type: type, callback: Callback) -> Callable[[], None]:
-        """Call `callback(packet, receive_time_s)` from the reader thread for each packet of
-        `packet_type` (or `LinkLost` for link-loss events); returns an unsubscribe function.
-        Callbacks must return quickly and must not wait for packets themselves."""
-        with self._sub_lock:
-            self._subscribers.setdefault(packet_type, []).append(callback)
-
-        def unsubscribe() -> None:
-            with self._sub_lock:
-                callbacks = self._subscribers.get(packet_type, [])
-                if callback in callbacks:
-                    callbacks.remove(callback)
-
-        return unsubscribe
+    def subscribe(self, kind: type, callback: Callback) -> Callable[[], None]:
+        """Call `callback(item, receive_time_s)` from the reader thread for each item of `kind`:
+        a typed event of `daq.devices.events` (`Odometry`, `EncoderTicks`, `GyroReadings`,
+        `TruePose`, `LinkState`), a wire packet class, or `LinkLost`; returns an unsubscribe
+        function. Callbacks must return quickly and must not wait for packets themselves."""
+        return self._hub.subscribe(kind, callback)
 
     def wait_for(self, packet_type: type, timeout_s: float = 1.0,
-                 after_s: float | None = None) -> ServerPacket:
-        """The next packet of `packet_type` received after this call (or, with `after_s`, the
-        latest one received at or after that clock time, so a reply to a request sent at
-        `after_s` is not missed); waits up to `timeout_s` clock seconds."""
+                 after_s: float | None = None) -> Any:
+        """The next packet (or event) of `packet_type` received after this call (or, with
+        `after_s`, the latest one received at or after that clock time, so a reply to a request
+        sent at `after_s` is not missed); waits up to `timeout_s` clock seconds."""
         if self._threads and threading.current_thread() is self._threads[0]:
             raise PioneerError("wait_for() called from a subscriber callback: the reader thread "
                                "cannot wait for the packets it delivers")
-        deadline = self.clock.now() + timeout_s
-        with self._cond:
-            got = self._latest.get(packet_type)
-            if after_s is not None and got is not None and got[1] >= after_s:
-                return got[0]
-            start = self._seq.get(packet_type, 0)
-            while self._seq.get(packet_type, 0) == start:
-                if self.link_lost:
-                    raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
-                remaining = deadline - self.clock.now()
-                if remaining <= 0:
-                    raise PioneerTimeout(f"no {packet_type.__name__} packet from "
-                                         f"{self.transport.url} within {timeout_s:.2f} s")
-                self._cond.wait(self.clock.poll_s(remaining, max_real_s=0.05))
-            return self._latest[packet_type][0]
 
-    def latest(self, packet_type: type) -> tuple[ServerPacket, float] | None:
-        """The most recent packet of `packet_type` and its receive time, or None."""
-        with self._cond:
-            return self._latest.get(packet_type)
+        def broken() -> BaseException | None:
+            if self.link_lost:
+                return LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
+            return None
+
+        try:
+            return self._hub.wait_for(packet_type, timeout_s, after_s=after_s, broken=broken)
+        except HubTimeout:
+            raise PioneerTimeout(f"no {packet_type.__name__} packet from "
+                                 f"{self.transport.url} within {timeout_s:.2f} s") from None
+
+    def latest(self, packet_type: type) -> tuple[Any, float] | None:
+        """The most recent packet (or event) of `packet_type` and its receive time, or None."""
+        return self._hub.latest(packet_type)
 
     # ------------------------------------------------------------------ state
 
@@ -668,9 +661,7 @@ class Pioneer:
     def battery_v(self) -> float | None:
         """Battery voltage (V), from BATTERYX10 when present."""
         sip = self.latest_sip
-        if sip is None:
-            return None
-        return sip.battery_x10_v if sip.battery_x10_v is not None else sip.battery_v
+        return None if sip is None else _battery_v(sip)
 
     @property
     def motors_enabled(self) -> bool:

@@ -10,7 +10,9 @@ from __future__ import annotations
 from typing import Any
 
 from daq.clock import Clock
+from daq.devices.events import EncoderTicks, GyroReadings, Odometry
 from daq.errors import DeviceError
+from daq.geometry import wrap_deg
 from daq.localization.calibration_file import OdometryCalibration
 from daq.localization.fusion import (
     MODE_CLIENT,
@@ -20,7 +22,6 @@ from daq.localization.fusion import (
     mode_for_gyro_type,
 )
 from daq.localization.odometry import Pose2D
-from daq.protocols.p2os import EncoderPacket, GyroPacket, Sip
 
 MIN_REAL_TIMEOUT_S = 2.0
 """A sped-up clock still waits at least this long in real seconds (a busy host stalls threads)."""
@@ -63,9 +64,9 @@ class RobotTracker:
         self._cond = self.clock.condition()
         self._seq = 0
         self._unsubscribe = [
-            robot.subscribe(EncoderPacket, self._on_encoder),
-            robot.subscribe(GyroPacket, self._on_gyro),
-            robot.subscribe(Sip, self._on_sip),
+            robot.subscribe(EncoderTicks, self._on_encoder),
+            robot.subscribe(GyroReadings, self._on_gyro),
+            robot.subscribe(Odometry, self._on_sip),
         ]
         self._link_error: BaseException | None = None
         self.gyro_overflows = 0
@@ -96,7 +97,7 @@ class RobotTracker:
             self._link_error = error
             self._cond.notify_all()
 
-    def _on_encoder(self, packet: EncoderPacket, t_s: float) -> None:
+    def _on_encoder(self, packet: EncoderTicks, t_s: float) -> None:
         with self._cond:
             self._encoder_packets += 1
             self.filter.on_encoder(packet.left_ticks, packet.right_ticks, t_s)
@@ -104,19 +105,19 @@ class RobotTracker:
                 self._seq += 1
                 self._cond.notify_all()
 
-    def _on_gyro(self, packet: GyroPacket, t_s: float) -> None:
+    def _on_gyro(self, packet: GyroReadings, t_s: float) -> None:
         with self._cond:
             self.filter.on_gyro(packet.readings, t_s)
             self.gyro_packet_sizes[len(packet.readings)] = self.gyro_packet_sizes.get(len(packet.readings), 0) + 1
             if len(packet.readings) >= GYRO_PACKET_FULL:
                 self.gyro_overflows += 1
 
-    def _on_sip(self, _packet: Sip, t_s: float) -> None:
+    def _on_sip(self, odometry: Odometry, t_s: float) -> None:
         if self.mode != MODE_FIRMWARE:
             return
-        pose = self.robot.pose
         with self._cond:
-            self.filter.on_firmware_pose(pose.x_mm, pose.y_mm, pose.th_deg, t_s)
+            self.filter.on_firmware_pose(odometry.x_mm, odometry.y_mm,
+                                         wrap_deg(odometry.heading_deg), t_s)
             self._seq += 1
             self._cond.notify_all()
 

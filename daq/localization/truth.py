@@ -18,7 +18,7 @@ from daq.clock import Clock
 from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 from daq.localization.odometry import Pose2D
-from daq.protocols.p2os import SimStatPacket
+from daq.devices.events import TruePose
 
 
 class TruthError(DeviceError, RuntimeError):
@@ -74,10 +74,10 @@ class SimTruth:
         self.timeout_s = timeout_s
         self._cond = clock.condition()
         self._seq = 0
-        self._last: SimStatPacket | None = None
+        self._last: TruePose | None = None
         self._th_unwrapped = 0.0
         self._marks: dict[str, tuple[Pose2D, float]] = {}
-        self._unsubscribe = robot.subscribe(SimStatPacket, self._on_simstat)
+        self._unsubscribe = robot.subscribe(TruePose, self._on_simstat)
         robot.request_sim_stat(2)
         self._fresh()
 
@@ -88,17 +88,17 @@ class SimTruth:
         except (OSError, RuntimeError):  # the link may already be gone; nothing to stop then
             return
 
-    def _on_simstat(self, packet: SimStatPacket, _t_s: float) -> None:
+    def _on_simstat(self, packet: TruePose, _t_s: float) -> None:
         with self._cond:
             if self._last is None:
-                self._th_unwrapped = float(packet.true_th_deg)
+                self._th_unwrapped = packet.heading_deg
             else:
-                self._th_unwrapped += wrap_deg(packet.true_th_deg - self._last.true_th_deg)
+                self._th_unwrapped += wrap_deg(packet.heading_deg - self._last.heading_deg)
             self._last = packet
             self._seq += 1
             self._cond.notify_all()
 
-    def _fresh(self, n: int = 2) -> tuple[SimStatPacket, float]:
+    def _fresh(self, n: int = 2) -> tuple[TruePose, float]:
         """Wait for `n` SIMSTAT packets newer than now; returns the last and the unwrapped heading."""
         deadline = self.clock.now() + self.clock.timeout_s(self.timeout_s, min_real_s=2.0)
         with self._cond:
@@ -116,7 +116,7 @@ class SimTruth:
 
     def _pose(self) -> tuple[Pose2D, float]:
         pkt, th = self._fresh()
-        return Pose2D(float(pkt.true_x_mm), float(pkt.true_y_mm), float(pkt.true_th_deg)), th
+        return Pose2D(pkt.x_mm, pkt.y_mm, pkt.heading_deg), th
 
     def world_pose(self) -> Pose2D:
         pose, th = self._pose()
