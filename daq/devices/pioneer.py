@@ -16,7 +16,6 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -24,10 +23,18 @@ from typing import Any, Self
 from daq.clock import Clock, RealClock
 from daq.devices.events import EncoderTicks, GyroReadings, LinkState, Odometry, TruePose
 from daq.devices.packet_hub import Callback, HubTimeout, PacketHub
+from daq.devices.pioneer_errors import (
+    LinkLost,
+    NoRobotResponding,
+    PioneerError,
+    PioneerTimeout,
+    RobotIdentity,
+    WrongRobot,
+)
+from daq.devices.pioneer_handshake import HOSTBAUD_CODES, SIP_CYCLE_S, PioneerHandshake
+from daq.devices.pioneer_motions import HEADING_DONE_DEG, MOVE_DONE_MM, PioneerMotions
 from daq.devices.pioneer_odometry import Pose, PoseTracker
-from daq.errors import DeviceError
 from daq.protocols.p2os import (
-    DIST_CONV_FACTOR_MM,
     VEL2_DIVISOR_MM_S,
     Cmd,
     ConfigPacket,
@@ -37,7 +44,6 @@ from daq.protocols.p2os import (
     ServerPacketDecoder,
     SimStatPacket,
     Sip,
-    SyncReply,
     encode_command,
     encode_sim_set_pose,
     encode_vel2,
@@ -45,6 +51,8 @@ from daq.protocols.p2os import (
 from daq.transport import Transport, TransportClosed, TransportError, open_transport
 
 __all__ = [
+    "HEADING_DONE_DEG",
+    "MOVE_DONE_MM",
     "LinkLost",
     "NoRobotResponding",
     "Pioneer",
@@ -57,24 +65,12 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SIP_CYCLE_S = 0.1
 KEEPALIVE_S = 0.5
 COMMAND_GAP_S = 0.004  # ARCOS may lose commands closer than 3-5 ms [M-AROS]
 REPLY_TIMEOUT_S = 1.0
 CONFIG_TIMEOUT_S = 1.0
 DEFAULT_WATCHDOG_S = 2.0
 TICK_S = 0.02
-# ARIA accepts a MOVE as done within ArRobot::myMoveDoneDist and a heading within
-# myHeadingDoneDiff: robot-side position control (ARCOS, MobileSim/AMRISim) may stop short.
-MOVE_DONE_MM = 40.0
-HEADING_DONE_DEG = 3.0
-MOVE_CHUNK_MM = 30000.0  # MOVE takes an int16 argument
-DHEAD_CHUNK_DEG = 150.0  # DHEAD turns the short way: keep each step under 180°
-STUCK_S = 1.5  # at rest this long short of the target: the robot is not going to move
-# ARIA sends CLOSE at each of these rates after two unanswered SYNC0s on a serial port.
-CLOSE_BAUDS = (9600, 38400, 115200, 19200, 57600)
-HOSTBAUD_CODES = {9600: 0, 19200: 1, 38400: 2, 57600: 3, 115200: 4}
-BAUD_SWITCH_WAIT_S = 0.9  # ARIA waits this long for a SIP at the new rate before reverting
 
 
 def _battery_v(sip: Sip) -> float:
@@ -82,38 +78,7 @@ def _battery_v(sip: Sip) -> float:
     return sip.battery_x10_v if sip.battery_x10_v is not None else sip.battery_v
 
 
-@dataclass(frozen=True)
-class RobotIdentity:
-    """What the robot said in its SYNC2 reply."""
-
-    name: str
-    robot_class: str
-    subclass: str
-
-
-class PioneerError(DeviceError, RuntimeError):
-    """The Pioneer did not do what was asked."""
-
-
-class NoRobotResponding(PioneerError):
-    """Nothing answered the SYNC handshake."""
-
-
-class WrongRobot(PioneerError):
-    """Something answered, but not as a supported Pioneer class/subclass."""
-
-
-class LinkLost(PioneerError):
-    """No SIP arrived within the link timeout, or the transport closed."""
-
-
-class PioneerTimeout(PioneerError):
-    """An expected packet or motion did not arrive in time."""
-
-
-
-
-class Pioneer:
+class Pioneer(PioneerHandshake, PioneerMotions):
     """A Pioneer 3-AT base on a transport: handshake, motion, odometry and packet streams.
 
     `subclasses` are the accepted SYNC2 subclasses (ARIA lower-cases them); `arg_form`
@@ -239,6 +204,8 @@ class Pioneer:
             self.connected = False
             raise
         self._session_ready = True
+        now = self.clock.now()
+        self._hub.publish(LinkState, LinkState(now, True), now)
 
     def reconnect(self) -> None:
         """After a lost link: reopen the transport if it closed, handshake again, keep the pose."""
@@ -285,205 +252,6 @@ class Pioneer:
                  tb: TracebackType | None) -> None:
         # Runs on normal exit, exceptions and KeyboardInterrupt alike: the robot stops.
         self.close()
-
-    # ------------------------------------------------------------------ handshake
-
-    def _describe_link(self) -> str:
-        baud = getattr(self.transport, "baud", None)
-        if baud is not None:
-            return f"{self.transport.url} at {baud} baud"
-        return f"{self.transport.url} (TCP, no baud)" if self.transport.url.startswith("socket://") \
-            else self.transport.url
-
-    def _close_packet(self) -> bytes:
-        return encode_command(Cmd.CLOSE, 1 if self.arg_form else None)
-
-    def _sync(self) -> RobotIdentity:
-        step = 0
-        misses = 0
-        restarts = 0
-        if self.transport.is_serial:  # ARIA flushes the input before syncing
-            while self.transport.read(4096, timeout_s=0):
-                pass
-        self._send(encode_command(Cmd.SYNC0), internal=True)
-        while True:
-            got = self._next_packet(self.reply_timeout_s)
-            if got is None:
-                misses += 1
-                log.info("Syncing %d: no packet from %s", step, self._describe_link())
-                if misses >= self.sync_attempts:
-                    raise NoRobotResponding(
-                        f"no robot responding on {self._describe_link()}: is it powered, is the "
-                        f"cable on the HOST port and is the port/baud right? "
-                        f"({misses} SYNC0s unanswered)")
-                if self.transport.is_serial and misses >= 2:
-                    self._close_at_all_bauds()
-                if misses > 3:
-                    self._send(encode_command(Cmd.OPEN), internal=True)  # ARIA: "to dislodge"
-                step = 0
-                self._send(encode_command(Cmd.SYNC0), internal=True)
-                continue
-            pkt, _ = got
-            if isinstance(pkt, Sip):
-                restarts += 1
-                if restarts > self.sync_attempts + 4:
-                    raise PioneerError(f"robot on {self._describe_link()} keeps streaming SIPs "
-                                       "although CLOSE was sent; power-cycle it")
-                log.warning("robot on %s is still open from an earlier client: "
-                            "closing the previous connection", self.transport.url)
-                self._send(self._close_packet(), internal=True)
-                self._drain(2 * SIP_CYCLE_S)
-                step = 0
-                self._send(encode_command(Cmd.SYNC0), internal=True)
-                continue
-            if not isinstance(pkt, SyncReply) or pkt.sync != step:
-                got_what = (f"reply {pkt.sync}" if isinstance(pkt, SyncReply)
-                            else f"a {type(pkt).__name__}")
-                log.info("Syncing %d: got %s, restarting", step, got_what)
-                restarts += 1
-                if restarts > self.sync_attempts + 4:
-                    raise PioneerError(f"robot on {self._describe_link()} does not follow the SYNC "
-                                       f"handshake (last answer: {got_what})")
-                step = 0
-                self._send(encode_command(Cmd.SYNC0), internal=True)
-                continue
-            if step == 2:
-                return RobotIdentity(pkt.name or "", pkt.robot_class or "", pkt.subclass or "")
-            step += 1
-            self._send(encode_command(step), internal=True)
-
-    def _close_at_all_bauds(self) -> None:
-        original = getattr(self.transport, "baud", None)
-        for baud in CLOSE_BAUDS:
-            try:
-                self.transport.set_baud(baud)
-                self._send(encode_command(Cmd.CLOSE), internal=True)
-            except TransportError:
-                return
-        if original is not None:
-            self.transport.set_baud(original)
-
-    def _drain(self, quiet_s: float) -> None:
-        """Discard packets until none arrived for `quiet_s` (at most 1 s)."""
-        deadline = self.clock.now() + 1.0
-        while self.clock.now() < deadline:
-            if self._next_packet(quiet_s) is None:
-                break
-        self._pending.clear()
-
-    def _check_identity(self, ident: RobotIdentity) -> None:
-        cls_ok = ident.robot_class.lower() == self.robot_class.lower()
-        sub_ok = ident.subclass.lower() in self.subclasses
-        if not (cls_ok and sub_ok):
-            try:
-                self._send(self._close_packet(), internal=True)
-            except TransportError:
-                pass
-            want = f"{self.robot_class}/" + " or ".join(self.subclasses)
-            raise WrongRobot(f"robot answered as {ident.robot_class}/{ident.subclass} "
-                             f"(name {ident.name!r}) on {self.transport.url}, expected {want}; "
-                             "pass subclasses=... to accept it")
-        sub = ident.subclass.lower()
-        if self._dcf_override is not None:
-            self.dist_conv_factor = self._dcf_override
-        elif sub in DIST_CONV_FACTOR_MM:
-            self.dist_conv_factor = DIST_CONV_FACTOR_MM[sub]
-        else:
-            log.warning("no DistConvFactor known for subclass %r: assuming 1.0 mm per unit", sub)
-            self.dist_conv_factor = 1.0
-        self._tracker.dist_conv_factor = self.dist_conv_factor
-
-    def _setup_after_sync(self) -> None:
-        self.clock.sleep(SIP_CYCLE_S)  # ARIA sleeps one cycle after SYNC2
-        arg = 1 if self.arg_form else None
-        self._send(encode_command(Cmd.OPEN, arg), internal=True)
-        self._send(encode_command(Cmd.CONFIG, arg), internal=True)
-        deadline = self.clock.now() + self.config_timeout_s
-        self.config = None
-        while self.config is None:
-            remaining = deadline - self.clock.now()
-            if remaining <= 0:
-                log.warning("no CONFIGpac from %s within %.1f s: continuing with defaults",
-                            self.transport.url, self.config_timeout_s)
-                break
-            got = self._next_packet(remaining)
-            if got is not None:
-                self._handle_packet(*got)
-        if self.config is not None:
-            c = self.config
-            log.info("CONFIGpac: serial %s, firmware %s, TicksMM %d, RevCount %d, DriftFactor %d, "
-                     "GyroType %d, Watchdog %d ms", c.serial_num, c.firmware_version, c.ticks_mm,
-                     c.rev_count, c.drift_factor, c.gyro_type, c.watchdog_ms)
-        self._send(encode_command(Cmd.BATTERYINFO, 1), internal=True)
-        # SIPs that arrived during setup were handled; keep no stale queue for the reader.
-        while self._pending:
-            self._handle_packet(*self._pending.popleft())
-
-    def _maybe_switch_baud(self) -> None:
-        """ARIA's step: on a serial port whose CONFIGpac says AutoBaud 2, go up to switch_to_baud."""
-        current = getattr(self.transport, "baud", None)
-        if (self.transport.is_serial and self.switch_to_baud is not None and self.config is not None
-                and self.config.auto_baud == 2 and current is not None and self.switch_to_baud > current):
-            self.switch_baud(self.switch_to_baud)
-
-    def switch_baud(self, baud: int) -> bool:
-        """HOSTBAUD to `baud`, switch the port, PULSE, and wait ≤ 0.9 s for a SIP at the new
-        rate; without one, switch back (the robot reverts on its own). True if it worked."""
-        if baud not in HOSTBAUD_CODES:
-            raise ValueError(f"baud must be one of {sorted(HOSTBAUD_CODES)}, got {baud}")
-        if not self.transport.is_serial:
-            raise PioneerError(f"{self.transport.url} is not a serial port: HOSTBAUD does not apply")
-        self._check_usable()
-        old = getattr(self.transport, "baud", None)
-        self._command(Cmd.HOSTBAUD, HOSTBAUD_CODES[baud])
-        self.clock.sleep(0.05)  # let the command leave the UART at the old rate
-        self.transport.set_baud(baud)
-        switched_s = self.clock.now()
-        self._command(Cmd.PULSE)
-        try:
-            self.wait_for(Sip, timeout_s=BAUD_SWITCH_WAIT_S, after_s=switched_s)
-        except PioneerTimeout:
-            log.warning("no SIP at %d baud on %s: staying at %s baud", baud, self.transport.url, old)
-            if old is not None:
-                self.transport.set_baud(old)
-            return False
-        log.info("switched %s to %d baud", self.transport.url, baud)
-        return True
-
-    def _apply_config_limits(self) -> None:
-        c = self.config
-        if c is None:
-            return
-        self.set_limits(
-            max_velocity_mm_s=c.trans_vel_max or None,
-            accel_mm_s2=c.trans_accel or None,
-            decel_mm_s2=c.trans_decel or None,
-            max_rot_velocity_deg_s=c.rot_vel_max or None,
-            rot_accel_deg_s2=c.rot_accel or None,
-            rot_decel_deg_s2=c.rot_decel or None,
-        )
-
-    def _next_packet(self, timeout_s: float) -> tuple[ServerPacket, float] | None:
-        """Synchronous read used before the reader thread runs; None after `timeout_s`."""
-        deadline = self.clock.now() + timeout_s
-        last_look = False
-        while not self._pending:
-            if last_look:
-                return None
-            remaining = deadline - self.clock.now()
-            if remaining <= 0:
-                last_look = True  # bytes that arrived while this thread was not scheduled count
-            try:
-                wait_s = self.clock.poll_s(max(remaining, 0.0005), max_real_s=0.05)
-                data = self.transport.read(4096, timeout_s=self.clock.real_s(wait_s or 0.0))
-            except TransportClosed as exc:
-                raise NoRobotResponding(f"no robot responding on {self._describe_link()}: "
-                                        f"the link closed ({exc})") from exc
-            if data:
-                now = self.clock.now()
-                for pkt in self._decoder.feed(data, self.clock.wire_time_s()):
-                    self._pending.append((pkt, now))
-        return self._pending.popleft()
 
     # ------------------------------------------------------------------ threads
 
@@ -898,123 +666,3 @@ class Pioneer:
             raise LinkLost(f"link to the robot on {self.transport.url} lost; call reconnect()")
         if not self.connected:
             raise PioneerError(f"not connected to {self.transport.url}: call connect() first")
-
-    # ------------------------------------------------------------------ blocking motions
-
-    def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0,
-                       tolerance_mm: float | None = None) -> Pose:
-        """Drive straight `distance_mm` (± mm) at up to `speed_mm_s`, blocking, then stop.
-
-        As ARIA's move(): MOVE runs on the robot's own odometry (so host latency cannot
-        overshoot it), SETV caps the speed for the motion, and the move is done when the
-        odometry along the start heading is within `tolerance_mm` (default `move_done_mm`)
-        and the wheels are at rest. Returns the pose then; `last_residual_mm` holds what was
-        left to go (+: short of the target).
-        """
-        if speed_mm_s <= 0:
-            raise ValueError(f"speed_mm_s must be > 0, got {speed_mm_s}")
-        tolerance_mm = self.move_done_mm if tolerance_mm is None else float(tolerance_mm)
-        self.last_residual_mm = None
-        self._check_usable()
-        self.wait_for(Sip, timeout_s=self.link_timeout_s)
-        restore = self._max_velocity_mm_s
-        self.set_limits(max_velocity_mm_s=speed_mm_s)
-        try:
-            remaining = float(distance_mm)
-            while True:
-                chunk = max(-MOVE_CHUNK_MM, min(MOVE_CHUNK_MM, remaining))
-                start = self.pose
-                heading = math.radians(start.th_deg)
-                ux, uy = math.cos(heading), math.sin(heading)
-
-                def progress(start: Pose = start, ux: float = ux, uy: float = uy) -> float:
-                    p = self.pose
-                    return (p.x_mm - start.x_mm) * ux + (p.y_mm - start.y_mm) * uy
-
-                self._setpoint = None
-                self._command(Cmd.MOVE, round(chunk))
-                decel = float(self.config.trans_decel if self.config and self.config.trans_decel else 300)
-                budget_s = 2.0 * (abs(chunk) / speed_mm_s + speed_mm_s / decel) + 5.0
-                self._wait_motion_done(progress, chunk, tolerance_mm, budget_s, "mm")
-                remaining -= progress()
-                self.last_residual_mm = remaining
-                if abs(remaining) <= tolerance_mm or abs(chunk) < MOVE_CHUNK_MM:
-                    break
-        finally:
-            self._stop_if_possible()
-            if restore is not None and self.connected and not self.link_lost:
-                self.set_limits(max_velocity_mm_s=restore)
-        return self.pose
-
-    def rotate(self, delta_deg: float, rot_speed_deg_s: float = 30.0,
-               tolerance_deg: float | None = None) -> Pose:
-        """Turn in place by `delta_deg` (+ CCW, any size) at up to `rot_speed_deg_s`, then stop.
-
-        Uses DHEAD in steps of at most 150° (DHEAD takes the short way round), SETRV for the
-        rate, and waits until the accumulated heading is within `tolerance_deg` (default
-        `heading_done_deg`) at rest; `last_residual_deg` holds what was left to turn.
-        """
-        if rot_speed_deg_s <= 0:
-            raise ValueError(f"rot_speed_deg_s must be > 0, got {rot_speed_deg_s}")
-        tolerance_deg = self.heading_done_deg if tolerance_deg is None else float(tolerance_deg)
-        self.last_residual_deg = None
-        self._check_usable()
-        self.wait_for(Sip, timeout_s=self.link_timeout_s)
-        restore = self._max_rot_velocity_deg_s
-        self.set_limits(max_rot_velocity_deg_s=rot_speed_deg_s)
-        goal = self.heading_continuous_deg + delta_deg
-        try:
-            while True:
-                remaining = goal - self.heading_continuous_deg
-                self.last_residual_deg = remaining
-                if abs(remaining) <= tolerance_deg:
-                    break
-                chunk = max(-DHEAD_CHUNK_DEG, min(DHEAD_CHUNK_DEG, remaining))
-                start = self.heading_continuous_deg
-
-                def turned(start: float = start) -> float:
-                    return self.heading_continuous_deg - start
-
-                self._setpoint = None
-                self._command(Cmd.DHEAD, round(chunk))
-                decel = float(self.config.rot_decel if self.config and self.config.rot_decel else 100)
-                budget_s = 2.0 * (abs(chunk) / rot_speed_deg_s + rot_speed_deg_s / decel) + 5.0
-                self._wait_motion_done(turned, round(chunk), tolerance_deg, budget_s, "°")
-                if abs(chunk) < DHEAD_CHUNK_DEG:
-                    self.last_residual_deg = goal - self.heading_continuous_deg
-                    break
-        finally:
-            self._stop_if_possible()
-            if restore is not None and self.connected and not self.link_lost:
-                self.set_limits(max_rot_velocity_deg_s=restore)
-        return self.pose
-
-    def _wait_motion_done(self, progress: Callable[[], float], target: float, tolerance: float,
-                          budget_s: float, unit: str) -> None:
-        """Block until `progress()` is within `tolerance` of `target` with the wheels at rest."""
-        deadline = self.clock.now() + budget_s
-        rest_since: float | None = None
-        while True:
-            sip = self.wait_for(Sip, timeout_s=self.link_timeout_s)
-            assert isinstance(sip, Sip)
-            now = self.clock.now()
-            at_rest = sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0
-            off = target - progress()
-            if at_rest and abs(off) <= tolerance:
-                return
-            rest_since = (rest_since or now) if at_rest else None
-            if rest_since is not None and now - rest_since > STUCK_S:
-                raise PioneerError(
-                    f"robot stopped {off:+.1f} {unit} short of the target and does not move: motors "
-                    f"disabled, stalled (stall flags {sip.left_stall}/{sip.right_stall}) or e-stopped?")
-            if now > deadline:
-                raise PioneerTimeout(f"motion of {target:+.1f} {unit} not done within {budget_s:.0f} s "
-                                     f"({off:+.1f} {unit} to go)")
-
-    def _stop_if_possible(self) -> None:
-        if self.connected:
-            try:
-                self._stop_motion()
-            except TransportError as exc:
-                log.warning("could not send stop to %s: %s", self.transport.url, exc)
-

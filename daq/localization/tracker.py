@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from daq.clock import Clock
-from daq.devices.events import EncoderTicks, GyroReadings, Odometry
+from daq.devices.events import EncoderTicks, GyroReadings, LinkState, Odometry
 from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 from daq.localization.calibration_file import OdometryCalibration
@@ -72,14 +72,7 @@ class RobotTracker:
         self.gyro_overflows = 0
         self._encoder_packets = 0
         self.gyro_packet_sizes: dict[int, int] = {}
-        try:
-            from daq.devices.pioneer import (
-                LinkLost,  # the driver's link-loss event, when it has one
-            )
-        except ImportError:  # pragma: no cover - a driver without link events
-            LinkLost = None
-        if LinkLost is not None:
-            self._unsubscribe.append(robot.subscribe(LinkLost, self._on_link_lost))
+        self._unsubscribe.append(robot.subscribe(LinkState, self._on_link_state))
         robot.request_encoder_packets(True)
         if self.mode == MODE_CLIENT:
             robot.request_gyro_packets(True)
@@ -92,9 +85,10 @@ class RobotTracker:
 
     # --- packet callbacks (reader thread) --------------------------------------------------
 
-    def _on_link_lost(self, error: BaseException, _t_s: float) -> None:
+    def _on_link_state(self, state: LinkState, _t_s: float) -> None:
         with self._cond:
-            self._link_error = error
+            self._link_error = (None if state.up
+                                else ConnectionError(f"link to the robot lost: {state.reason}"))
             self._cond.notify_all()
 
     def _on_encoder(self, packet: EncoderTicks, t_s: float) -> None:
