@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from daq.errors import DeviceError
+from daq.geometry import PoseM
 
 Interrupt = Callable[[], bool]
 """Polled during long actions; True means stop the robot now and return."""
@@ -33,17 +34,10 @@ class RobotLinkLost(RobotError):
 
 
 @dataclass(frozen=True)
-class RobotPose:
-    """Where a robot believes it is (fused odometry): metres, degrees CCW, at `t_s`."""
+class RobotPose(PoseM):
+    """Where a robot believes it is (fused odometry): a `PoseM` (metres, degrees CCW) at `t_s`."""
 
-    x_m: float
-    y_m: float
-    heading_deg: float
     t_s: float
-
-    @property
-    def xy_m(self) -> tuple[float, float]:
-        return (self.x_m, self.y_m)
 
 
 @dataclass(frozen=True)

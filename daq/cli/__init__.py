@@ -121,10 +121,14 @@ def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
     """Log records of `daq` to stderr: warnings by default, -v info, -vv debug, -q errors only."""
     level = logging.ERROR if quiet else max(logging.DEBUG, logging.WARNING - 10 * verbose)
     root = logging.getLogger()
-    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+    handler = next((h for h in root.handlers if isinstance(h, _StderrHandler)), None)
+    if handler is None:
         handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
         root.addHandler(handler)
+    # on the handler too: libraries that set their own loggers' levels (distributed logs at
+    # info) must not reach stderr below the asked level
+    handler.setLevel(level)
     root.setLevel(level)
 
 

@@ -13,22 +13,13 @@ import math
 from dataclasses import dataclass
 
 from daq.errors import ConfigError
-from daq.geometry import wrap_deg
+from daq.geometry import PoseM, wrap_deg
 
 MAX_ITERATIONS = 50
 
 
 class AlignmentError(ConfigError, ValueError):
     """The geometry has no answer (peer on the antenna, or an impossible servo travel)."""
-
-
-@dataclass(frozen=True)
-class Pose2D:
-    """Robot pose: position (m) and heading (deg, CCW from world +x)."""
-
-    x_m: float
-    y_m: float
-    heading_deg: float
 
 
 @dataclass(frozen=True)
@@ -57,19 +48,19 @@ class Alignment:
 
 
 
-def antenna_position(pose: Pose2D, mount: AntennaMount) -> tuple[float, float]:
+def antenna_position(pose: PoseM, mount: AntennaMount) -> tuple[float, float]:
     """World position (m) of the servo axis."""
     h = math.radians(pose.heading_deg)
     return (pose.x_m + mount.x_m * math.cos(h) - mount.y_m * math.sin(h),
             pose.y_m + mount.x_m * math.sin(h) + mount.y_m * math.cos(h))
 
 
-def beam_direction_deg(pose: Pose2D, mount: AntennaMount, servo_angle_deg: float) -> float:
+def beam_direction_deg(pose: PoseM, mount: AntennaMount, servo_angle_deg: float) -> float:
     """World direction (deg) of the beam at a servo angle."""
     return wrap_deg(pose.heading_deg + mount.yaw_deg + servo_angle_deg)
 
 
-def _servo_angle_for(pose: Pose2D, mount: AntennaMount, peer_xy: tuple[float, float]
+def _servo_angle_for(pose: PoseM, mount: AntennaMount, peer_xy: tuple[float, float]
                      ) -> tuple[float, float, float]:
     ax, ay = antenna_position(pose, mount)
     dx, dy = peer_xy[0] - ax, peer_xy[1] - ay
@@ -81,7 +72,7 @@ def _servo_angle_for(pose: Pose2D, mount: AntennaMount, peer_xy: tuple[float, fl
 
 
 def align(
-    pose: Pose2D,
+    pose: PoseM,
     mount: AntennaMount,
     peer_xy: tuple[float, float],
     travel_deg: tuple[float, float] = (-60.0, 60.0),
@@ -104,7 +95,7 @@ def align(
     for _ in range(MAX_ITERATIONS):
         target = min(max(angle, lo + margin), hi - margin)
         heading = heading + (angle - target)
-        turned = Pose2D(pose.x_m, pose.y_m, heading)
+        turned = PoseM(pose.x_m, pose.y_m, heading)
         angle, bearing, distance = _servo_angle_for(turned, mount, peer_xy)
         if lo <= angle <= hi:
             change = wrap_deg(heading - pose.heading_deg)
@@ -115,7 +106,7 @@ def align(
 
 
 def align_pair(
-    pose_a: Pose2D, mount_a: AntennaMount, pose_b: Pose2D, mount_b: AntennaMount,
+    pose_a: PoseM, mount_a: AntennaMount, pose_b: PoseM, mount_b: AntennaMount,
     travel_a_deg: tuple[float, float] = (-60.0, 60.0),
     travel_b_deg: tuple[float, float] = (-60.0, 60.0),
     *, margin_deg: float = 5.0, tolerance_m: float = 1e-9,
@@ -124,10 +115,10 @@ def align_pair(
     a, b = pose_a, pose_b
     for _ in range(MAX_ITERATIONS):
         al_a = align(a, mount_a, antenna_position(b, mount_b), travel_a_deg, margin_deg=margin_deg)
-        a_new = Pose2D(a.x_m, a.y_m, al_a.heading_deg)
+        a_new = PoseM(a.x_m, a.y_m, al_a.heading_deg)
         al_b = align(b, mount_b, antenna_position(a_new, mount_a), travel_b_deg,
                      margin_deg=margin_deg)
-        b_new = Pose2D(b.x_m, b.y_m, al_b.heading_deg)
+        b_new = PoseM(b.x_m, b.y_m, al_b.heading_deg)
         moved = max(math.dist(antenna_position(a, mount_a), antenna_position(a_new, mount_a)),
                     math.dist(antenna_position(b, mount_b), antenna_position(b_new, mount_b)))
         a, b = a_new, b_new

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
-from daq.geometry import wrap_deg
+from daq.geometry import PoseMm, wrap_deg
 from daq.protocols.p2os import th_raw_to_deg, unwrap_delta_15bit
 
 # A per-SIP step this large (> 1.9 m at 0.465 mm/unit in 100 ms) is a reset, not motion.
@@ -14,13 +13,7 @@ RESET_WINDOW_UNITS = 0x200
 RESET_WINDOW_DEG = 10.0
 
 
-@dataclass(frozen=True)
-class Pose:
-    """Odometry pose: position in mm, heading in degrees in (-180, 180], positive CCW."""
-
-    x_mm: float
-    y_mm: float
-    th_deg: float
+Pose = PoseMm  # the driver's odometry: heading folded into (−180, 180]
 
 
 def signed15(raw: int) -> int:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from daq.geometry import wrap_deg
+from daq.geometry import PoseMm
 from daq.localization.umbmark import wheel_split
 
 DIFF_CONV_FACTOR_P3AT = 0.0034
@@ -18,35 +18,7 @@ NOMINAL_WHEELBASE_MM = 2.0 / DIFF_CONV_FACTOR_P3AT
 """Start value of the effective track: 588.2 mm (calibration spec §6)."""
 
 
-@dataclass(frozen=True)
-class Pose2D:
-    """x, y in mm; th_deg counter-clockwise, continuous (not wrapped)."""
-
-    x_mm: float = 0.0
-    y_mm: float = 0.0
-    th_deg: float = 0.0
-
-    @property
-    def heading_deg(self) -> float:
-        """Heading normalised to (−180, 180]."""
-        return wrap_deg(self.th_deg)
-
-    def relative_to(self, origin: Pose2D) -> Pose2D:
-        """This pose expressed in the frame of `origin` (x forward, y left)."""
-        c, s = math.cos(math.radians(origin.th_deg)), math.sin(math.radians(origin.th_deg))
-        dx, dy = self.x_mm - origin.x_mm, self.y_mm - origin.y_mm
-        return Pose2D(c * dx + s * dy, -s * dx + c * dy, self.th_deg - origin.th_deg)
-
-    def compose(self, delta: Pose2D) -> Pose2D:
-        """The pose reached by applying `delta` (in this pose's frame)."""
-        c, s = math.cos(math.radians(self.th_deg)), math.sin(math.radians(self.th_deg))
-        return Pose2D(
-            self.x_mm + c * delta.x_mm - s * delta.y_mm,
-            self.y_mm + s * delta.x_mm + c * delta.y_mm,
-            self.th_deg + delta.th_deg,
-        )
-
-
+Pose2D = PoseMm  # the calibration and fusion code's name for the one pose in mm
 
 
 def int32_delta(previous: int, current: int) -> int:
