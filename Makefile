@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Debian packages the firmware build and its simulator tests need.
 APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev
 
-.PHONY: all venv demo test test-all bench firmware firmware-deps clean
+.PHONY: all venv demo test test-all bench docs firmware firmware-deps clean
 
 all: test
 
@@ -38,5 +38,12 @@ bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[test,bench]'
 	@set -e; for b in bench/*.py; do echo "== $$b"; $(PY) $$b; done
 
+# The documentation site: strict build (broken links or anchors fail), then a check that the
+# command-line reference lists every command.
+docs: $(STAMP)
+	$(PY) -m pip install -q -e '.[docs]'
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+	$(PY) scripts/check_cli_docs.py site/reference/cli/index.html
+
 clean:
-	rm -rf $(VENV) firmware/build .pytest_cache
+	rm -rf $(VENV) firmware/build .pytest_cache site
