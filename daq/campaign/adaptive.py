@@ -1,4 +1,5 @@
-"""Adaptive extension of a random-pair run ([GR] Algorithm 3 driven by the campaign runner).
+"""Adaptive extension of a random-pair run (Gonzalez-Ruiz 2012, Algorithm 3,
+driven by the campaign runner; docs/references.md#gr).
 
 From a finished or interrupted random-plan run: candidate TX/RX positions every `spacing_m` along
 the allowed stretches of the plan's perimeter (forbidden segments and corner margins excluded,

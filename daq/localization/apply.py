@@ -2,7 +2,7 @@
 
 TICKSMM (#93), REVCOUNT (#88) and DRIFTFACTOR (#89) are working values until the controller is
 reset (only ARCOScf writes FLASH); GYROCALCW/CCW (#38/#39) only matter with firmware gyro fusion.
-Formulas (calibration spec §9):
+Formulas (docs/guide/calibration.md#robot-parameters):
   DriftFactor = 8192·(1/E_d − 1), assuming ARCOS scales the left count by (1 + DF/8192) — the sign
   is UNCONFIRMED on hardware: run the DriftFactor sign check before trusting it;
   TicksMM = 1/m_R (right wheel mm per tick; with that DriftFactor the mean scale is right);

@@ -1,4 +1,5 @@
-"""Gated complementary filter: gyro heading in turns, gyro/encoder blend on straights (spec §10.2).
+"""Gated complementary filter: gyro heading in turns, gyro/encoder blend on straights
+(docs/guide/calibration.md#fusion).
 
 Mode A (GyroType 1, client fusion): GYROpac readings are buffered as they arrive and consumed with
 the next ENCODERpac (which follows each SIP): the wheel increments give distance and encoder heading,
@@ -321,7 +322,8 @@ class FusionFilter:
     # --- drift budget --------------------------------------------------------------------
 
     def predicted_heading_error_deg(self, extra_turn_deg: float = 0.0, extra_motion_s: float = 0.0) -> float:
-        """|b_g|·T_motion + ε·Σ|Δθ_turn| since the last reset, with the configured residuals (spec §10.3);
+        """|b_g|·T_motion + ε·Σ|Δθ_turn| since the last reset, with the configured residuals
+        (docs/guide/calibration.md#drift-bound-and-resets);
         `extra_*` add the manoeuvres still to come before the measurement straight."""
         return (
             self.config.residual_bias_deg_s * (self._budget.motion_s + extra_motion_s)

@@ -1,9 +1,10 @@
 """Analog rate gyro of the Pioneer (GYROpac counts): rate conversion, bias at rest, per-direction
 scale, Allan deviation and the bias-against-temperature fit.
 
-Conventions (calibration spec §1, §3): counts c are 10-bit ADC values, ≈ 512 at rest; counts above
-the bias are clockwise, so rate = −(c − b̂)·(5/1023)·(300/2.5)·k °/s with k = GyroScaler, which makes
-counter-clockwise positive. ARIA integrates every reading with a fixed 25 ms step.
+Conventions (docs/guide/calibration.md#gyro-conventions): counts c are 10-bit ADC values, ≈ 512 at
+rest; counts above the bias are clockwise, so rate = −(c − b̂)·(5/1023)·(300/2.5)·k °/s with k =
+GyroScaler, which makes counter-clockwise positive. ARIA integrates every reading with a fixed 25 ms
+step.
 """
 
 from __future__ import annotations
@@ -165,7 +166,7 @@ class BiasEstimate:
 
 
 def estimate_bias(counts: Sequence[float] | np.ndarray, temperatures_raw: Sequence[float] | None = None) -> BiasEstimate:
-    """Bias at rest as the mean of the counts (calibration spec §8.1)."""
+    """Bias at rest as the mean of the counts (docs/guide/calibration.md#gyro-bias-at-rest)."""
     c = np.asarray(counts, dtype=float)
     if c.size < 2:
         raise GyroError(f"need at least 2 at-rest gyro readings for a bias, got {c.size}")
@@ -186,7 +187,8 @@ def integrate_counts_deg(
 
 
 def scale_from_turn(theta_true_deg: float, theta_gyro_deg: float, scaler_used: float = GYRO_SCALER_NOMINAL) -> float:
-    """Calibrated GyroScaler k̂ = k·θ_true/θ_gyro for one direction (calibration spec §8.2)."""
+    """Calibrated GyroScaler k̂ = k·θ_true/θ_gyro for one direction
+    (docs/guide/calibration.md#gyro-scale-factor)."""
     if abs(theta_gyro_deg) < 90.0 or abs(theta_true_deg) < 90.0:
         raise GyroError(
             f"a gyro scale needs at least a quarter turn: true {theta_true_deg:.1f}°, gyro {theta_gyro_deg:.1f}°"
@@ -291,7 +293,8 @@ def noise_terms(result: AllanResult) -> NoiseTerms:
 
 
 def apparent_arw_deg_rt_s(arw_deg_rt_s: float, lsb_deg_s: float, rate_hz: float) -> float:
-    """ARW including quantisation: N_app² = N² + (LSB²/12)/f_s (calibration spec §8.3)."""
+    """ARW including quantisation: N_app² = N² + (LSB²/12)/f_s
+    (docs/guide/calibration.md#allan-deviation)."""
     return math.sqrt(arw_deg_rt_s**2 + lsb_deg_s**2 / 12.0 / rate_hz)
 
 
@@ -313,7 +316,8 @@ class TemperatureFit:
 
 
 def fit_bias_temperature(temperatures_raw: Sequence[float], biases_counts: Sequence[float], t0_raw: float | None = None) -> TemperatureFit:
-    """Least-squares line of rest biases against temperature (calibration spec §8.4)."""
+    """Least-squares line of rest biases against temperature
+    (docs/guide/calibration.md#temperature)."""
     t = np.asarray(temperatures_raw, dtype=float)
     b = np.asarray(biases_counts, dtype=float)
     if t.shape != b.shape or t.size < 2:

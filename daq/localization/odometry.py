@@ -15,7 +15,7 @@ from daq.localization.umbmark import wheel_split
 DIFF_CONV_FACTOR_P3AT = 0.0034
 """ARIA's DiffConvFactor for the P3-AT: rotvel = (v_R − v_L)/2 · DiffConvFactor, so b_eff = 2/0.0034."""
 NOMINAL_WHEELBASE_MM = 2.0 / DIFF_CONV_FACTOR_P3AT
-"""Start value of the effective track: 588.2 mm (calibration spec §6)."""
+"""Start value of the effective track: 588.2 mm (docs/guide/calibration.md#rotation-test)."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,8 @@ class WheelGeometry:
     def from_factors(
         cls, ticks_mm: float, distance_scale: float = 1.0, wheel_ratio: float = 1.0, wheelbase_mm: float = NOMINAL_WHEELBASE_MM
     ) -> WheelGeometry:
-        """m_L = c_L·m_avg, m_R = c_R·m_avg with m_avg = E_s/TicksMM (calibration spec §9)."""
+        """m_L = c_L·m_avg, m_R = c_R·m_avg with m_avg = E_s/TicksMM
+        (docs/guide/calibration.md#robot-parameters)."""
         if ticks_mm <= 0 or distance_scale <= 0 or wheelbase_mm <= 0:
             raise ValueError(
                 f"ticks_mm, distance_scale and wheelbase_mm must be > 0, got {ticks_mm}, {distance_scale}, {wheelbase_mm}"

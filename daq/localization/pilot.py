@@ -1,9 +1,9 @@
 """Closed-loop moves on the toolkit's own pose: straights that hold a line, turns to a heading.
 
-The calibration procedures drive with the robot's current odometry, as a real run does (calibration
-spec §11.1: UMBmark depends on it). Commands are VEL (mm/s) and RVEL (°/s, whole degrees on the
-wire), recomputed on every odometry update (10 Hz); speeds follow a v = √(2·a·d) profile with a
-planning deceleration below the controller's so the stop lands on the target.
+The calibration procedures drive with the robot's current odometry, as a real run does (UMBmark
+depends on it: docs/guide/calibration.md#check). Commands are VEL (mm/s) and RVEL (°/s, whole
+degrees on the wire), recomputed on every odometry update (10 Hz); speeds follow a v = √(2·a·d)
+profile with a planning deceleration below the controller's so the stop lands on the target.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """Calibration procedures: each a plan the robot drives through the driver, with a truth source.
 
-Order (calibration spec §4): gyro bias at rest → straight (distance scale) → rotation (effective
-track, gyro scale per direction) → UMBmark pass 1 → apply → pass 2 → apply. Encoder steps drive on
-encoder-only odometry with the gyro logged; the check drives on the fused pose. Every procedure
-returns a result with the values, their uncertainties and the raw measurements, and a new
+Order (docs/guide/calibration.md#sequence): gyro bias at rest → straight (distance scale) → rotation
+(effective track, gyro scale per direction) → UMBmark pass 1 → apply → pass 2 → apply. Encoder steps
+drive on encoder-only odometry with the gyro logged; the check drives on the fused pose. Every
+procedure returns a result with the values, their uncertainties and the raw measurements, and a new
 OdometryCalibration with the result applied.
 """
 
@@ -123,7 +123,8 @@ def _rest_readings(session: Session, rest_s: float) -> list[tuple[float, int, in
 
 
 def gyro_bias(session: Session, rest_s: float = 30.0) -> BiasResult:
-    """Bias as the mean of the counts over a rest of `rest_s` seconds (spec §8.1)."""
+    """Bias as the mean of the counts over a rest of `rest_s` seconds
+    (docs/guide/calibration.md#gyro-bias-at-rest)."""
     log = _rest_readings(session, rest_s)
     est = estimate_bias([c for _, c, _ in log], [tmp for _, _, tmp in log])
     cal = dataclasses.replace(
@@ -171,7 +172,8 @@ class StraightResult:
 
 
 def straight_test(session: Session, distance_mm: float = 3000.0, runs_each_way: int = 3, speed_mm_s: float | None = None) -> StraightResult:
-    """Straights out and back along a line; Ê_s = mean(d_true/d_odo) (spec §5).
+    """Straights out and back along a line; Ê_s = mean(d_true/d_odo)
+    (docs/guide/calibration.md#scale-test).
 
     The true length is the arc through the measured end point (tangent at the start), so a curved
     path from a wheel-diameter mismatch does not bias the scale.
@@ -200,7 +202,8 @@ def straight_test(session: Session, distance_mm: float = 3000.0, runs_each_way: 
     cal0 = session.calibration
     total = cal0.distance_scale * step
     ticks_mm = int(round(cal0.ticks_mm_basis / total))
-    # y_end ≈ (E_d − 1)·L²/(2 b) on forward runs driven with equal odometric wheel travel (spec §5)
+    # y_end ≈ (E_d − 1)·L²/(2 b) on forward runs driven with equal odometric wheel travel
+    # (docs/guide/calibration.md#scale-test)
     fwd = [r for r in runs if r["direction"] > 0]
     y_mean = float(np.mean([r["y_true_mm"] - r["y_odo_mm"] for r in fwd]))
     hint = cal0.wheel_ratio * (1.0 + 2.0 * cal0.wheelbase_mm * y_mean / distance_mm**2)
@@ -230,7 +233,8 @@ class RotationResult:
 def _turn_run(session: Session, direction: float, turns: int, rot_speed_deg_s: float | None, rest_s: float,
               bias_before: float) -> tuple[dict[str, float], float]:
     """Turn `turns` full turns by encoder odometry, rest, and measure true and gyro angles; the
-    gyro bias is the mean of the rests before and after (spec §8.2). Returns (run, bias after)."""
+    gyro bias is the mean of the rests before and after
+    (docs/guide/calibration.md#gyro-scale-factor). Returns (run, bias after)."""
     name = "ccw" if direction > 0 else "cw"
     label = f"rotation {name}"
     pilot = session.pilot("encoder")
@@ -264,7 +268,8 @@ def rotation_test(
     session: Session, turns: int = 5, rot_speed_deg_s: float | None = None, rest_s: float = 30.0,
     update_wheelbase: bool = True, update_gyro: bool = True,
 ) -> RotationResult:
-    """N full turns each way: b₁ = b·θ_odo/θ_true (spec §6) and k̂ = k·θ_true/θ_gyro (spec §8.2)."""
+    """N full turns each way: b₁ = b·θ_odo/θ_true and k̂ = k·θ_true/θ_gyro
+    (docs/guide/calibration.md#rotation-test)."""
     if turns < 1:
         raise ProcedureError("the rotation test needs at least one full turn each way (5 recommended)")
     bias = gyro_bias_quick(session, rest_s)
@@ -317,7 +322,8 @@ def _square(session: Session, direction: str, side_mm: float, speed_mm_s: float 
 
 def umbmark_pass(session: Session, side_mm: float = 2000.0, runs_each_way: int = 5, first_pass: bool = True,
                  speed_mm_s: float | None = None) -> UmbmarkPassResult:
-    """One UMBmark pass: `runs_each_way` CW and CCW squares closed on encoder odometry (spec §7)."""
+    """One UMBmark pass: `runs_each_way` CW and CCW squares closed on encoder odometry
+    (docs/guide/calibration.md#umbmark)."""
     if runs_each_way < 1:
         raise ProcedureError("UMBmark needs at least one run each way (5 recommended)")
     label = "umbmark start"
@@ -372,8 +378,9 @@ class AllanRunResult:
 
 
 def allan_run(session: Session, duration_s: float = 7200.0, window_s: float = 60.0) -> AllanRunResult:
-    """Log the gyro at rest for `duration_s`; Allan deviation (spec §8.3) and, when the temperature
-    moved, the bias against temperature from `window_s` windows (spec §8.4)."""
+    """Log the gyro at rest for `duration_s`; Allan deviation and, when the temperature moved, the
+    bias against temperature from `window_s` windows (docs/guide/calibration.md#allan-deviation,
+    #temperature)."""
     log = _rest_readings(session, duration_s)
     counts = np.array([c for _, c, _ in log], dtype=float)
     temps = np.array([tmp for _, _, tmp in log], dtype=float)
@@ -436,7 +443,8 @@ class CheckResult:
 
 def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: float = 2.0,
           limit_mm_per_m: float = 25.0, reset_policy: bool = True, random_turns: bool = True) -> CheckResult:
-    """N random 1 m straights on the fused pose, each error measured against truth (spec §11.3).
+    """N random 1 m straights on the fused pose, each error measured against truth
+    (docs/guide/calibration.md#check).
 
     With a truth source that knows the world pose (a simulator), every segment starts with a rest
     (bias update) and a position reset; the heading is reset too when the drift budget predicted for
@@ -489,7 +497,7 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
     return CheckResult(errors, lengths, resets, limit_mm_per_m)
 
 
-# --- DriftFactor sign check (spec §9) ----------------------------------------------------------
+# --- DriftFactor sign check (docs/guide/calibration.md#robot-parameters) ---------------------
 
 
 @dataclass
@@ -542,7 +550,7 @@ def drift_factor_sign_check(session: Session, drift_factor: int, distance_mm: fl
     return DriftSignResult(y0, y1, sign, chosen, cal)
 
 
-# --- bias against temperature (spec §8.4) ------------------------------------------------------
+# --- bias against temperature (docs/guide/calibration.md#temperature) ------------------------
 
 
 @dataclass

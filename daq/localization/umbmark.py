@@ -1,8 +1,8 @@
-"""UMBmark (Borenstein & Feng 1996): bidirectional square test and its correction formulas.
+"""UMBmark (Borenstein & Feng 1996; [BF96] in docs/references.md): square test and corrections.
 
 Frame: x along the first leg, y to the left; a CW run makes right turns. Errors ε are the true stop
 position minus the odometric one (odometry closes the square at its start), millimetres. Angles in
-radians inside the formulas (calibration spec §7.2).
+radians inside the formulas (docs/guide/calibration.md#umbmark).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ class UmbmarkError(DataError, ValueError):
 
 
 MAX_PASS1_WHEELBASE_ERROR = 0.2
-"""Refuse a first pass with |E_b − 1| beyond this: the wheelbase was far off (spec §7.4)."""
+"""Refuse a first pass with |E_b − 1| beyond this: the wheelbase was far off
+(docs/guide/calibration.md#umbmark)."""
 MAX_PASS1_WHEEL_RATIO_ERROR = 0.2
 """Tyres differing by 20 % are not a calibration problem: such an E_d comes from a bad run."""
 
@@ -81,7 +82,7 @@ def wheel_split(wheel_ratio: float) -> tuple[float, float]:
 def corrections(
     x_cw_mm: float, y_cw_mm: float, x_ccw_mm: float, y_ccw_mm: float, side_mm: float, wheelbase_mm: float
 ) -> tuple[float, float, float, float]:
-    """(α, β, E_d, E_b) from the four centres of gravity (spec §7.2)."""
+    """(α, β, E_d, E_b) from the four centres of gravity ([BF96])."""
     four_l = -4.0 * side_mm
     alpha = 0.5 * ((x_cw_mm + x_ccw_mm) / four_l + (y_cw_mm - y_ccw_mm) / four_l)
     beta = 0.5 * ((x_cw_mm - x_ccw_mm) / four_l + (y_cw_mm + y_ccw_mm) / four_l)
@@ -145,5 +146,5 @@ def check_first_pass(result: UmbmarkResult) -> None:
 
 
 def apply_correction(wheel_ratio_old: float, wheelbase_mm_old: float, result: UmbmarkResult) -> tuple[float, float]:
-    """(new D_R/D_L, new wheelbase mm): both corrected multiplicatively (spec §7.4)."""
+    """(new D_R/D_L, new wheelbase mm): both corrected multiplicatively (two passes)."""
     return wheel_ratio_old * result.wheel_ratio, wheelbase_mm_old * result.wheelbase_ratio

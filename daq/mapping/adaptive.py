@@ -1,4 +1,5 @@
-"""Adaptive measurement selection ([GR] §5.6, Algorithm 3): choose the next TX/RX pair online.
+"""Adaptive measurement selection (Gonzalez-Ruiz 2012, §5.6, Algorithm 3; docs/references.md#gr):
+choose the next TX/RX pair online.
 
 Candidates: pairs of admissible robot positions P (e.g. 256 points on the square around the map),
 rows ψ(p1, p2) built once as one CSR matrix, so that scoring every pair is one sparse mat-vec.

@@ -1,4 +1,5 @@
-"""Bayesian compressive sensing with an exponential spatial-correlation prior and EM ([GR] §5.3).
+"""Bayesian compressive sensing with an exponential spatial-correlation prior and EM (Gonzalez-Ruiz
+2012, §5.3; docs/references.md#gr).
 
 Prior α ~ N(0, R), R = diag(σ)·S·diag(σ), S_ij = exp(−‖ξ_i − ξ_j‖/ζ) (ξ: cell centres, m).
 Posterior Σ = (ΨᵀΨ/σ0² + R⁻¹)⁻¹, α̂ = ΣΨᵀỹ/σ0², computed in the measurement space (Woodbury):
@@ -178,7 +179,7 @@ def bcs_reconstruct(
     estimate_noise: bool = True,
     guard: bool = True,
 ) -> BCSResult:
-    """BCS with EM hyperparameters ([GR] Algorithm 1 without the laser part).
+    """BCS with EM hyperparameters (Gonzalez-Ruiz 2012, Algorithm 1 without the laser part).
 
     `unknown` (bool mask or cell indices) restricts the unknowns to I_o ∪ I_u; other cells are 0
     with zero variance. `update="mackay"` uses the sparse-Bayesian fixed point γ ← α̂²/(1 − Σ/γ).
@@ -303,7 +304,7 @@ def agreement_curve(
 def fit_correlation_length(distance_m: np.ndarray, gamma: np.ndarray) -> float:
     """ζ̂ from γ(d) ≈ exp(−d/ζ): least squares on Γ = ln γ gives 1/ζ̂ = −DᵀΓ/DᵀD, so ζ̂ = −DᵀD/DᵀΓ.
 
-    (The formula printed in [GR] Eq. 5.16 is the reciprocal of this.)
+    (The formula printed in Gonzalez-Ruiz 2012, Eq. 5.16, is the reciprocal of this.)
     """
     d = np.asarray(distance_m, dtype=float)
     g = np.asarray(gamma, dtype=float)

@@ -1,4 +1,5 @@
-"""Frequency sampling via the Fourier slice theorem ([GR] Eqs. 3.18–3.20).
+"""Frequency sampling via the Fourier slice theorem (Gonzalez-Ruiz 2012, Eqs. 3.18–3.20;
+docs/references.md#gr).
 
 Ideal sampling: A_f = P_Ω F, F the unitary 2-D DFT of an m×m map, Ω the grid frequencies on K
 radial lines (index (kx, ky) = (round(r·cosθ/c), round(r·sinθ/c)) mod m, c = max(|cosθ|, |sinθ|), so

@@ -1,9 +1,10 @@
-"""Laser + wireless mapping ([GR] Algorithms 1 and 2): laser decisions are final, the rest is RF.
+"""Laser + wireless mapping (Gonzalez-Ruiz 2012, Algorithms 1 and 2; docs/references.md#gr): laser
+decisions are final, the rest is RF.
 
 Cells in I_f (laser free) are fixed at α = 0 (x̂ = 0); cells in I_o (laser occupied) keep an
 estimated α but x̂ = 1; cells in I_u are reconstructed and thresholded at α_th.
 Algorithm 1: BCS on the columns I_o ∪ I_u. Algorithm 2: TV-ε with upper = 0 on I_f (the noise ball
-replaces [GR]'s equality rows [Ψ; Ψ_las]α = [ỹ; 0], which are infeasible with noisy data).
+replaces Gonzalez-Ruiz's equality rows [Ψ; Ψ_las]α = [ỹ; 0], which are infeasible with noisy data).
 """
 
 from __future__ import annotations

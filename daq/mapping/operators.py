@@ -10,7 +10,7 @@ from scipy.sparse.linalg import LinearOperator, aslinearoperator
 
 
 def difference_operator(shape: tuple[int, int], *, padded: bool = False) -> sp.csr_matrix:
-    """D = [D_x; D_y], forward differences with no wrap-around ([GR] Eq. 3.9).
+    """D = [D_x; D_y], forward differences with no wrap-around (Gonzalez-Ruiz 2012, Eq. 3.9).
 
     Unpadded: ny(nx−1) + nx(ny−1) rows. Padded: 2·n rows, zero rows at the last column (D_x) and
     last row (D_y), so that row k of D_x and row k of D_y belong to cell k (isotropic TV groups).

@@ -3,7 +3,8 @@
 Model (dB): y_m = β − 10·η·log10(d_m / 1 m) − Σ_k ℓ_mk·α_k + w_m, so ỹ = (β̂ − 10·η̂·log10 d) − y ≥ 0
 on average for obstructed links. β, η come from an OLS fit on line-of-sight links, or are given.
 Repeated samples at one TX/RX pose pair are averaged in dB (count and standard deviation kept).
-Also the unit conversions between the project and the reference's two conventions.
+Also the unit conversions between the project and the two conventions of the reference
+(Gonzalez-Ruiz 2012, docs/references.md#gr).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Studies reproducing the reference's trade-offs on simulated structures (y = Ψα + noise).
+"""Studies reproducing the trade-offs of the reference (Gonzalez-Ruiz 2012, docs/references.md#gr)
+on simulated structures (y = Ψα + noise).
 
 Each study is a `Plan`: independent units (one seed × configuration each: a module-level function
 of plain arguments, with its randomness drawn only from a seed among them) and a reduce step that

@@ -3,7 +3,8 @@
 Frame: ``FA FB N body ck_hi ck_lo`` with N = len(body) + 2 and body = command/type byte + data.
 Every multi-byte field is little-endian except the checksum (big-endian). Positions are in robot
 units (mm × 1/DistConvFactor), headings in 2π/4096 rad, velocities in mm/s, battery in 0.1 V.
-Layouts follow ``spec/p2os.md`` (§2–§9 and the SIMSTAT appendix).
+Layouts follow the Pioneer 3 manual's ARCOS chapter, ARIA and AMRISim ([M-ARCOS], [AC], [SIM] in
+``docs/references.md``); the wire-log format is in ``docs/formats.md``.
 """
 
 from __future__ import annotations
@@ -472,7 +473,8 @@ def _to_i16(v: int) -> int:
     return v - 0x10000 if v & 0x8000 else v
 
 
-# CONFIGpac 0x20 layout in ARIA's read order (spec §9.5): (field name, kind).
+# CONFIGpac 0x20 layout in ARIA's read order (ArRobotConfigPacketReader.cpp, [AC] in
+# docs/references.md): (field name, kind).
 _CONFIG_LAYOUT: tuple[tuple[str, str], ...] = (
     ("robot_type", "str"), ("subtype", "str"), ("serial_num", "str"), ("four_mots", "B"),
     ("rot_vel_top", "H"), ("trans_vel_top", "H"), ("rot_acc_top", "H"), ("trans_acc_top", "H"),
@@ -500,7 +502,7 @@ _CONFIG_STRUCTS = {k: struct.Struct("<" + k) for k in ("B", "b", "H", "h", "I")}
 
 @dataclass(frozen=True, slots=True)
 class ConfigPacket:
-    """CONFIGpac 0x20: FLASH and working configuration (spec §9.5 order). Velocities mm/s or °/s,
+    """CONFIGpac 0x20: FLASH and working configuration (ARIA's read order). Velocities mm/s or °/s,
     accelerations mm/s² or °/s², low_battery/shutdown_volts in 0.1 V, drift_factor in 1/8192.
 
     Defaults are one factory P3-AT-SH's values. ``field_count`` is how many layout fields the
@@ -828,10 +830,10 @@ _HEADER = b"\xfa\xfb"
 
 
 class FrameDecoder:
-    """Incremental P2OS framing with resync (spec §5): feed any chunking, get checksum-verified
-    bodies. A bad checksum or count resumes the search at the byte after the failed 0xFA; a
-    partial frame stalled longer than ``inter_byte_timeout_s`` (when feed gets ``now_s``) is
-    discarded."""
+    """Incremental P2OS framing with resync (docs/guide/real-pioneer.md, USB-serial adapters): feed
+    any chunking, get checksum-verified bodies. A bad checksum or count resumes the search at the
+    byte after the failed 0xFA; a partial frame stalled longer than ``inter_byte_timeout_s`` (when
+    feed gets ``now_s``) is discarded."""
 
     def __init__(self, *, inter_byte_timeout_s: float = 0.1, max_count: int = 255) -> None:
         if not 3 <= max_count <= 255:

@@ -1,6 +1,6 @@
 """The radio channel model: received power between poses in a floor plan, as RSSI samples.
 
-Received power in dBm at 3-D TX–RX distance d (channel-analysis spec §1):
+Received power in dBm at 3-D TX–RX distance d (docs/guide/channel-analysis.md#the-model):
 
     P = β − 10 η log10(d/d0) + S + F − A_obst + G_tx + G_rx + offset + noise
 

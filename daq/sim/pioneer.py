@@ -6,7 +6,8 @@ controller's odometry are kept apart; systematic and random errors (``PioneerErr
 between them. ``PioneerSimServer`` serves a model on TCP or a pty (``daq.sim.server``).
 
 Units: mm, mm/s, degrees (°/s) at the interface; radians inside. Time: model seconds from the
-injected clock. Controller behaviour follows ``spec/p2os.md`` §6–§9 and the SIMSTAT appendix.
+injected clock. Controller behaviour follows the ARCOS manual and AMRISim's ``EmulatePioneer.cc``
+([M-ARCOS], [SIM] in ``docs/references.md``; listed in ``docs/guide/simulated-pioneer.md``).
 """
 
 from __future__ import annotations
