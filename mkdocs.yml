@@ -41,6 +41,7 @@ markdown_extensions:
       permalink: true
   - pymdownx.details
   - pymdownx.superfences
+  - pymdownx.tasklist
   - mkdocs-click
 
 plugins:
