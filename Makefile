@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Debian packages the firmware build and its simulator tests need.
 APT_FIRMWARE := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev
 
-.PHONY: all venv demo test test-all bench bench-check firmware firmware-deps clean
+.PHONY: all venv demo test test-all bench bench-check docs firmware firmware-deps clean
 
 all: test
 
@@ -47,5 +47,12 @@ bench-check: $(STAMP)
 	@failed=""; for b in $(BENCHES); do echo "== $$b"; $(PY) $$b --check || failed="$$failed $$b"; done; \
 	if [ -n "$$failed" ]; then echo "bench-check failed:$$failed"; exit 1; fi
 
+# The documentation site: strict build (broken links or anchors fail), then a check that the
+# command-line reference lists every command.
+docs: $(STAMP)
+	$(PY) -m pip install -q -e '.[docs]'
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+	$(PY) scripts/check_cli_docs.py site/reference/cli/index.html
+
 clean:
-	rm -rf $(VENV) firmware/build .pytest_cache
+	rm -rf $(VENV) firmware/build .pytest_cache site
