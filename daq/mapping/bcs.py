@@ -13,71 +13,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.fft as sfft
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from daq.mapping.correlation import ExpCorrelation
+from daq.mapping.evidence import EvidenceModel, fit_evidence, posterior
 from daq.mapping.grid import Grid
 
-DENSE_LIMIT_CELLS = 8000
-
-
-class ExpCorrelation:
-    """S on a subset of grid cells: dense up to 8000 cells, else applied by FFT convolution."""
-
-    def __init__(self, grid: Grid, zeta_m: float, cells: np.ndarray | None = None) -> None:
-        if not zeta_m > 0:
-            raise ValueError(f"correlation length zeta_m must be > 0 m, got {zeta_m}")
-        self.grid = grid
-        self.zeta_m = float(zeta_m)
-        self.cells = np.arange(grid.n_cells) if cells is None else np.asarray(cells, dtype=np.int64)
-        self.n = self.cells.size
-        self.dense: np.ndarray | None = None
-        if self.n <= DENSE_LIMIT_CELLS:
-            xy = grid.cell_centres_m()[self.cells]
-            d = np.sqrt(((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=-1))
-            self.dense = np.exp(-d / self.zeta_m)
-        else:
-            ny, nx = grid.shape
-            py, px = 2 * ny, 2 * nx
-            iy = np.minimum(np.arange(py), py - np.arange(py))
-            ix = np.minimum(np.arange(px), px - np.arange(px))
-            dist = grid.cell_m * np.hypot(iy[:, None], ix[None, :])
-            self._kernel_hat = sfft.rfft2(np.exp(-dist / self.zeta_m))
-            self._pad = (py, px)
-
-    def matmat_rows(self, rows: np.ndarray) -> np.ndarray:
-        """X·S for X of shape (k, n) (S is symmetric), dense result."""
-        rows = np.asarray(rows, dtype=float)
-        if self.dense is not None:
-            return rows @ self.dense
-        ny, nx = self.grid.shape
-        out = np.empty_like(rows)
-        chunk = 64
-        for start in range(0, rows.shape[0], chunk):
-            block = rows[start : start + chunk]
-            full = np.zeros((block.shape[0], ny * nx))
-            full[:, self.cells] = block
-            img = np.zeros((block.shape[0],) + self._pad)
-            img[:, :ny, :nx] = full.reshape(-1, ny, nx)
-            conv = sfft.irfft2(
-                sfft.rfft2(img, workers=-1) * self._kernel_hat, s=self._pad, workers=-1
-            )
-            out[start : start + chunk] = conv[:, :ny, :nx].reshape(block.shape[0], -1)[
-                :, self.cells
-            ]
-        return out
-
-    def sparse_rows_times_s(self, p: sp.csr_matrix) -> np.ndarray:
-        """P·S for sparse P (M × n): cost nnz(P)·n when dense."""
-        if self.dense is not None:
-            return np.asarray(p @ self.dense)
-        return self.matmat_rows(p.toarray())
-
-    def to_dense(self) -> np.ndarray:
-        if self.dense is not None:
-            return self.dense
-        return self.matmat_rows(np.eye(self.n))
+__all__ = ["ExpCorrelation", "bcs_reconstruct", "posterior_woodbury"]
 
 
 @dataclass
@@ -163,12 +106,22 @@ class BCSResult:
     info: dict = field(default_factory=dict)
 
 
+PRIORS = ("scalar", "per-cell")
+
+
+def _cells_of(unknown: np.ndarray | None, n: int) -> np.ndarray:
+    if unknown is None:
+        return np.arange(n)
+    u = np.asarray(unknown)
+    return np.flatnonzero(u.ravel()) if u.dtype == bool else np.sort(u.astype(np.int64))
+
+
 def bcs_reconstruct(
     psi: sp.spmatrix,
     y: np.ndarray,
     grid: Grid,
     *,
-    zeta_m: float,
+    zeta_m: float | None = None,
     sigma0_init: float,
     sigma_cell_init: float = 1.0,
     unknown: np.ndarray | None = None,
@@ -177,27 +130,108 @@ def bcs_reconstruct(
     update: str = "em",
     estimate_noise: bool = True,
     guard: bool = True,
+    prior: str = "per-cell",
 ) -> BCSResult:
-    """BCS with EM hyperparameters ([GR] Algorithm 1 without the laser part).
+    """BCS with an exponential-correlation prior ([GR] Algorithm 1 without the laser part).
 
-    `unknown` (bool mask or cell indices) restricts the unknowns to I_o ∪ I_u; other cells are 0
-    with zero variance. `update="mackay"` uses the sparse-Bayesian fixed point γ ← α̂²/(1 − Σ/γ).
-    σ0 = 0 runs stay noise-free. Returns the posterior mean (may be negative) and diag Σ.
-    `guard` stops the EM when an update lowers the evidence ln p(ỹ) (it can diverge when ζ > 0,
-    where the M-step is not exact) and keeps the best estimate; `info["stopped"]` says why.
+    `prior="scalar"`: R = σ_α²·S with σ_α, σ0 and ζ (when `zeta_m` is None) chosen by maximising
+    the evidence (`daq.mapping.evidence`); well posed and certified by its 1-D searches.
+    `prior="per-cell"` ([GR]): one σ_k per cell by EM (`update="em"`, or "mackay" for the
+    sparse-Bayesian fixed point γ ← α̂²/(1 − Σ/γ)), from σ_k = `sigma_cell_init`, or from the
+    scalar fit when `zeta_m` is None. With fewer rays than cells its evidence keeps rising while
+    most σ_k shrink geometrically to zero: cells below 1e-3·max σ count as pruned and are left
+    out of the tol test. `unknown` (bool mask or cell indices) restricts the unknowns to
+    I_o ∪ I_u; other cells are 0 with zero variance. σ0 = 0 runs stay noise-free. `guard`
+    stops the per-cell EM when an update lowers the evidence and keeps the best estimate;
+    `info["stopped"]` says why the solver stopped. Returns the posterior mean (may be negative)
+    and diag Σ.
     """
     t0 = time.perf_counter()
     if update not in ("em", "mackay"):
         raise ValueError(f"update must be 'em' or 'mackay', got {update!r}")
+    if prior not in PRIORS:
+        raise ValueError(f"prior must be one of {', '.join(PRIORS)}, got {prior!r}")
     psi = sp.csr_matrix(psi)
     y = np.asarray(y, dtype=float).ravel()
     n = grid.n_cells
-    if unknown is None:
-        cells = np.arange(n)
+    cells = _cells_of(unknown, n)
+    noise_given = None if (estimate_noise and sigma0_init > 0) else float(sigma0_init) ** 2
+    fit = None
+    if prior == "scalar" or zeta_m is None:
+        model = EvidenceModel(psi, y, grid, cells)
+        fit = fit_evidence(model, zeta_m=zeta_m, noise_var=noise_given, max_iter=max_iter)
+    if prior == "scalar":
+        assert fit is not None
+        mean, var, _ = posterior(model, fit)
+        sigma = np.full(cells.size, fit.sigma_alpha)
+        info = {
+            "method": "bcs",
+            "prior": "scalar",
+            "iterations": fit.evaluations,
+            "converged": fit.converged,
+            "stopped": fit.stopped,
+            "at_bound": fit.at_bound,
+            "zeta_m": fit.zeta_m,
+            "sigma_alpha": fit.sigma_alpha,
+            "log_evidence": fit.log_evidence,
+            "zeta_profile": fit.zeta_profile,
+            "sigma0_db": fit.sigma0,
+            "noise": "estimated" if noise_given is None else "given",
+            "n_unknown": int(cells.size),
+            "form": "evidence",
+        }
+        noise_sd = fit.sigma0 if noise_given is None else float(sigma0_init)
+        converged, it = fit.converged, fit.evaluations
     else:
-        u = np.asarray(unknown)
-        cells = np.flatnonzero(u.ravel()) if u.dtype == bool else np.sort(u.astype(np.int64))
-    psi_u = sp.csr_matrix(psi[:, cells])
+        if fit is not None:
+            zeta_m = fit.zeta_m
+            sigma_cell_init = fit.sigma_alpha
+            if noise_given is None:
+                sigma0_init = fit.sigma0
+        assert zeta_m is not None
+        mean, var, sigma, noise_sd, converged, it, info = _per_cell_em(
+            psi[:, cells],
+            y,
+            grid,
+            cells,
+            float(zeta_m),
+            float(sigma0_init),
+            sigma_cell_init,
+            max_iter=max_iter,
+            tol=tol,
+            update=update,
+            estimate_noise=estimate_noise,
+            guard=guard,
+        )
+        if fit is not None:
+            info["zeta_source"] = "evidence (scalar fit)"
+    alpha = np.zeros(n)
+    variance = np.zeros(n)
+    alpha[cells] = mean
+    variance[cells] = var
+    sigma_full = np.zeros(n)
+    sigma_full[cells] = sigma
+    info["solve_s"] = time.perf_counter() - t0
+    return BCSResult(alpha, variance, float(noise_sd), sigma_full, bool(converged), it, info)
+
+
+def _per_cell_em(
+    psi_u: sp.csr_matrix,
+    y: np.ndarray,
+    grid: Grid,
+    cells: np.ndarray,
+    zeta_m: float,
+    sigma0_init: float,
+    sigma_cell_init: float,
+    *,
+    max_iter: int,
+    tol: float,
+    update: str,
+    estimate_noise: bool,
+    guard: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool, int, dict]:
+    """[GR]'s EM on one σ_k per cell (Eqs. 5.17–5.19)."""
+    psi_u = sp.csr_matrix(psi_u)
     corr = ExpCorrelation(grid, zeta_m, cells)
     sigma = np.full(cells.size, float(sigma_cell_init))
     noise_var = float(sigma0_init) ** 2
@@ -208,13 +242,14 @@ def bcs_reconstruct(
     s_inv = np.linalg.inv(corr.to_dense()) if direct else None
     psi_dense = psi_u.toarray() if direct else None
 
-    def posterior(sig: np.ndarray, nv: float) -> Posterior:
+    def post_of(sig: np.ndarray, nv: float) -> Posterior:
         if s_inv is None or nv <= 0:
             return posterior_woodbury(psi_u, y, sig, corr, nv)
         return _posterior_direct_fast(psi_dense, y, sig, s_inv, nv)  # type: ignore[arg-type]
 
-    post = posterior(sigma, noise_var)
+    post = post_of(sigma, noise_var)
     stopped = "max_iter"
+    pruned = np.zeros(cells.size, dtype=bool)
     for it in range(1, max_iter + 1):
         if update == "em":
             new_sigma = np.sqrt(post.variance + post.mean**2)
@@ -222,19 +257,22 @@ def bcs_reconstruct(
             gamma = sigma**2
             denom = np.maximum(1.0 - post.variance / np.maximum(gamma, 1e-300), 1e-12)
             new_sigma = np.sqrt(post.mean**2 / denom)
-        floor = 1e-6 * float(new_sigma.max()) if new_sigma.size else 0.0
-        floored = new_sigma <= floor
+        top = float(new_sigma.max()) if new_sigma.size else 0.0
+        floor = 1e-6 * top
         new_sigma = np.maximum(new_sigma, max(floor, 1e-300))
+        # EM shrinks a pruned cell's σ_k by a near-constant factor per step: it would reach the
+        # floor only after tens of iterations and hold the tol test off all that time
+        pruned = (new_sigma <= 1e-3 * top) | (sigma <= 1e-3 * top)
         prev_noise = noise_var
         if estimate_noise and noise_var > 0:
             noise_var = float((post.trace_term + post.residual @ post.residual) / m)
-        active = ~floored & (sigma > floor)
+        active = ~pruned
         change = (
             float(np.max(np.abs(np.log(new_sigma[active] / sigma[active]))))
             if active.any()
             else 0.0
         )
-        candidate = posterior(new_sigma, noise_var)
+        candidate = post_of(new_sigma, noise_var)
         if (
             guard
             and np.isfinite(post.log_evidence)
@@ -250,27 +288,22 @@ def bcs_reconstruct(
             converged = True
             stopped = "tolerance"
             break
-    alpha = np.zeros(n)
-    variance = np.zeros(n)
-    alpha[cells] = post.mean
-    variance[cells] = post.variance
-    sigma_full = np.zeros(n)
-    sigma_full[cells] = sigma
     info = {
         "method": "bcs",
+        "prior": "per-cell",
         "update": update,
         "iterations": it,
         "converged": converged,
         "zeta_m": zeta_m,
         "stopped": stopped,
+        "pruned_cells": int(pruned.sum()),
         "log_evidence": post.log_evidence,
         "sigma0_db": float(np.sqrt(noise_var)),
         "n_unknown": int(cells.size),
         "s_dense": corr.dense is not None,
         "form": "direct" if direct else "woodbury",
-        "solve_s": time.perf_counter() - t0,
     }
-    return BCSResult(alpha, variance, float(np.sqrt(noise_var)), sigma_full, converged, it, info)
+    return post.mean, post.variance, sigma, float(np.sqrt(noise_var)), converged, it, info
 
 
 def agreement_curve(

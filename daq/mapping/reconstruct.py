@@ -265,9 +265,16 @@ def solve(
         alpha, info = res.alpha, res.info
     elif method == "bcs":
         unknown = None if known_free is None else ~np.asarray(known_free, dtype=bool).ravel()
-        zeta = float(opts.pop("zeta_m", 2.0 * grid.cell_m))  # type: ignore[arg-type]
+        zeta = opts.pop("zeta_m", None)
         bres = bcs_reconstruct(
-            psi, y, grid, zeta_m=zeta, sigma0_init=problem.sigma0_db, unknown=unknown, **opts
+            psi,
+            y,
+            grid,
+            zeta_m=None if zeta is None else float(zeta),  # type: ignore[arg-type]
+            sigma0_init=problem.sigma0_db,
+            unknown=unknown,
+            prior=str(opts.pop("prior", "scalar")),
+            **opts,
         )  # type: ignore[arg-type]
         alpha, info, variance = bres.alpha, bres.info, bres.variance
     elif method in ("omp", "romp"):

@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from daq.mapping import bcs
+from daq.mapping import correlation
 from daq.mapping.bcs import (
     ExpCorrelation,
     agreement_curve,
@@ -58,7 +58,7 @@ def test_correlation_matrix_is_spd_and_fft_matches_dense(monkeypatch: pytest.Mon
     np.testing.assert_allclose(s, s.T)
     np.testing.assert_allclose(np.diag(s), 1.0)
     assert np.linalg.eigvalsh(s).min() > 0
-    monkeypatch.setattr(bcs, "DENSE_LIMIT_CELLS", 10)
+    monkeypatch.setattr(correlation, "DENSE_LIMIT_CELLS", 10)
     cells = np.arange(0, grid.n_cells, 2)
     fft = ExpCorrelation(grid, 0.5, cells)
     assert fft.dense is None
