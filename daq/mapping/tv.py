@@ -18,6 +18,7 @@ from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import LinearOperator
 
 from daq.errors import DataError
+from daq.mapping.certificate import best_dual_value, certified_upper_bounds, onto_ball
 from daq.mapping.operators import as_matrix_pair, bounds_arrays, difference_operator, operator_norm
 
 
@@ -65,13 +66,19 @@ def pdhg_l1(
     dual0: tuple[np.ndarray, np.ndarray] | None = None,
     psi_norm: float | None = None,
     seed: int = 0,
-    step_ratio: float = 3.0,
+    step_ratio: float = 8.0,
+    gap_tol: float = 1e-3,
+    reg_is_difference: bool = False,
 ) -> SolverResult:
     """min ‖Rα‖₁ s.t. ‖Ψα − y‖ ≤ ε (or ½‖Ψα − y‖² + λ‖Rα‖₁), lower ≤ α ≤ upper, by PDHG.
 
-    `isotropic` groups R's rows in halves (R = [R_x; R_y], padded). Warm start with `x0` (and
-    `dual0` from a previous result). Stops when residual/ε ≤ 1.01 and ‖Δα‖/‖α‖ ≤ `tol` (checked
-    every `check_every` iterations). `step_ratio` = √(σ/τ) on the normalised problem.
+        `isotropic` groups R's rows in halves (R = [R_x; R_y], padded). Warm start with `x0` (and
+        `dual0` from a previous result). Checked every `check_every` iterations, it stops on a
+        certificate (`daq.mapping.certificate`): a primal-dual gap ≤ `gap_tol` × objective at a point
+        moved exactly into the noise ball (residual ≤ ε). Where no finite dual bound exists (an
+        operator with negative entries, unbounded cells not under a difference operator) it stops
+        when residual/ε ≤ 1.01 and ‖Δα‖/‖α‖ ≤ `tol`. `step_ratio` = √(σ/τ) on the normalised problem
+    (the certificate favours a large ratio: the dual bound is what lags).
     """
     t_start = time.perf_counter()
     y = np.asarray(y, dtype=float).ravel()
@@ -114,7 +121,45 @@ def pdhg_l1(
     converged = False
     it = 0
     rel_change = np.inf
+    hi_cert = certified_upper_bounds(
+        psi,
+        y,
+        eps if eps is not None else float(np.linalg.norm(y)),
+        lo,
+        hi,
+        differences=reg_is_difference,
+    )
+    gap = dual = np.nan
+    feasible = eps is None
+
+    def primal_of(reg_x: np.ndarray, resid: float) -> float:
+        l1 = _l1_groups(reg_x, isotropic)
+        return l1 if lam is None else 0.5 * resid**2 + lam * l1
+
+    def dual_bound() -> float:
+        assert hi_cert is not None
+        return best_dual_value(radj(z2) / b, adj(z1) / a, z1 / a, y, lo, hi_cert, eps=eps)
+
+    def certify(x: np.ndarray, reg_x: np.ndarray, psi_x: np.ndarray):  # type: ignore[no-untyped-def]
+        """(certified, point, its Ψ and R images, gap, dual bound) at the current iterates."""
+        d_val = dual_bound()
+        resid = float(np.linalg.norm(psi_x - y))
+        p_val = primal_of(reg_x, resid)
+        tol_abs = gap_tol * abs(p_val) + 1e-12
+        if p_val - d_val > tol_abs:
+            return False, x, psi_x, reg_x, p_val - d_val, d_val
+        if eps is None or resid <= eps:
+            return True, x, psi_x, reg_x, p_val - d_val, d_val
+        if resid > (1.0 + gap_tol) * eps:
+            return False, x, psi_x, reg_x, p_val - d_val, d_val
+        x_in, ok = onto_ball(x, fwd, adj, y, eps, lo, hi, a)
+        psi_in, reg_in = fwd(x_in), rfwd(x_in)
+        p_in = primal_of(reg_in, float(np.linalg.norm(psi_in - y)))
+        good = ok and p_in - d_val <= gap_tol * abs(p_in) + 1e-12
+        return good, x_in, psi_in, reg_in, p_in - d_val, d_val
+
     for it in range(1, max_iter + 1):
+        checking = it % check_every == 0
         v = z1 + sigma * psi_bar / a
         if eps is not None:
             w = v / sigma - c
@@ -136,19 +181,36 @@ def pdhg_l1(
         new = np.clip(alpha - tau * grad, lo, hi)
         psi_new = fwd(new)
         reg_new = rfwd(new)
-        psi_bar = 2.0 * psi_new - psi_alpha
-        reg_bar = 2.0 * reg_new - reg_alpha
-        if it % check_every == 0:
+        if checking:
             norm_new = np.linalg.norm(new)
             rel_change = np.linalg.norm(new - alpha) / max(norm_new, 1e-300)
-            fit_ok = True
-            if eps is not None:
-                fit_ok = np.linalg.norm(psi_new - y) <= 1.01 * eps + 1e-300
-            if fit_ok and (rel_change <= tol or norm_new == 0.0):
-                alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
-                converged = True
-                break
+            if hi_cert is not None:
+                done, x_c, psi_c, reg_c, gap, dual = certify(new, reg_new, psi_new)
+                if done:
+                    alpha, psi_alpha, reg_alpha = x_c, psi_c, reg_c
+                    converged = True
+                    break
+            else:
+                fit_ok = True
+                if eps is not None:
+                    fit_ok = np.linalg.norm(psi_new - y) <= 1.01 * eps + 1e-300
+                if fit_ok and (rel_change <= tol or norm_new == 0.0):
+                    alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
+                    converged = True
+                    break
+        psi_bar = 2.0 * psi_new - psi_alpha
+        reg_bar = 2.0 * reg_new - reg_alpha
         alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
+    if eps is not None:
+        if not converged:
+            moved, ok = onto_ball(alpha, fwd, adj, y, eps, lo, hi, a)
+            if ok:
+                alpha = moved
+                psi_alpha, reg_alpha = fwd(alpha), rfwd(alpha)
+        feasible = bool(np.linalg.norm(psi_alpha - y) <= eps)
+    if hi_cert is not None and not converged:
+        dual = dual_bound()
+        gap = primal_of(reg_alpha, float(np.linalg.norm(psi_alpha - y))) - dual
     alpha, psi_alpha, reg_alpha, y = alpha * scale, psi_alpha * scale, reg_alpha * scale, y * scale
     eps = None if eps is None else eps * scale
     lam = None if lam is None else lam * scale
@@ -164,6 +226,14 @@ def pdhg_l1(
         "lam": lam,
         "residual_over_eps": (residual / eps) if eps else None,
         "relative_change": float(rel_change),
+        "certificate": "primal-dual gap" if hi_cert is not None else "relative change",
+        "gap": float(gap * scale) if np.isfinite(gap) else None,
+        "relative_gap": float(gap / max(abs(objective / scale), 1e-300))
+        if np.isfinite(gap)
+        else None,
+        "dual_bound": float(dual * scale) if np.isfinite(dual) else None,
+        "gap_tol": gap_tol,
+        "feasible": feasible,
         "psi_norm": a,
         "reg_norm": b,
         "step_ratio": float(np.sqrt(sigma / tau)),
@@ -202,6 +272,7 @@ def tv_reconstruct(
     dual0: tuple[np.ndarray, np.ndarray] | None = None,
     check_feasibility: bool = False,
     seed: int = 0,
+    gap_tol: float = 1e-3,
 ) -> SolverResult:
     """TV reconstruction on a (ny, nx) map: TV-ε (default), TV-λ (`lam`), or TV-eq (`equality`).
 
@@ -231,6 +302,8 @@ def tv_reconstruct(
         x0=x0,
         dual0=dual0,
         seed=seed,
+        gap_tol=gap_tol,
+        reg_is_difference=True,
     )
     result.info["method"] = "tv-eq" if equality else ("tv-lambda" if lam is not None else "tv-eps")
     result.info["isotropic"] = isotropic
@@ -291,6 +364,7 @@ def tv_discrepancy(
     **kwargs: object,
 ) -> SolverResult:
     """TV-λ with λ chosen by the discrepancy principle: bisection on log λ until ‖Ψα̂ − y‖ ≈ ε."""
+
     def solve(lam: float, previous: SolverResult | None) -> SolverResult:
         x0 = None if previous is None else previous.alpha
         return tv_reconstruct(psi, y, shape, lam=lam, x0=x0, **kwargs)  # type: ignore[arg-type]
