@@ -15,6 +15,11 @@ import scipy.sparse as sp
 from daq.mapping.tv import SolverResult
 from daq.mapping.wavelet import HaarOperator, pad_columns, padded_size
 
+ROMP_WIDTH = 10
+"""Atoms ROMP may add per step when the sparsity is unknown: the ray dictionaries are too coherent
+(mutual coherence ≈ 0.9) for a step of s ≈ M/10 atoms, whose least-squares fit on a partly wrong
+support gives maps worse than zero."""
+
 
 def dictionary(
     psi: sp.spmatrix, shape: tuple[int, int], domain: str = "space"
@@ -100,28 +105,31 @@ def romp_select(u: np.ndarray, s: int) -> np.ndarray:
 
 
 def romp(
-    a: np.ndarray, y: np.ndarray, s: int, *, tol: float | None = None
+    a: np.ndarray,
+    y: np.ndarray,
+    s: int,
+    *,
+    tol: float | None = None,
+    max_atoms: int | None = None,
 ) -> tuple[np.ndarray, int]:
-    """ROMP with sparsity level s: stop when |I| ≥ 2s or ‖r‖² ≤ `tol`."""
+    """ROMP selecting ≤ s atoms per step: stop when ‖r‖² ≤ `tol` or |I| reaches `max_atoms`
+    (default 2s, Needell–Vershynin's rule for a known sparsity s)."""
     m, n = a.shape
+    cap = min(2 * s if max_atoms is None else max_atoms, m, n)
     support = np.zeros(0, dtype=np.int64)
     r = y.copy()
     x_s = np.zeros(0)
-    iterations = 0
-    while support.size < 2 * s and support.size < m:
+    while support.size < cap:
         if tol is not None and r @ r <= tol:
             break
-        iterations += 1
         u = a.T @ r
         u[support] = 0.0
-        j0 = romp_select(u, s)
+        j0 = romp_select(u, s)[: cap - support.size]
         if j0.size == 0:
             break
         support = np.union1d(support, j0)
         x_s, *_ = np.linalg.lstsq(a[:, support], y, rcond=None)
         r = y - a[:, support] @ x_s
-        if iterations > 4 * s + 10:
-            break
     x = np.zeros(n)
     x[support] = x_s
     return x, int(support.size)
@@ -137,17 +145,29 @@ def greedy_reconstruct(
     sigma0: float | None = None,
     sparsity: int | None = None,
 ) -> SolverResult:
-    """OMP/ROMP reconstruction of a (ny, nx) map; tol = M·σ0² when σ0 is given."""
+    """OMP/ROMP reconstruction of a (ny, nx) map; tol = M·σ0² when σ0 is given.
+
+    ROMP with a known `sparsity` s adds ≤ s atoms per step and stops at 2s atoms; without it,
+    ≤ `ROMP_WIDTH` atoms per step until ‖r‖² ≤ M·σ0² (at most M/2 atoms). `converged` says
+    whether the residual reached the noise level.
+    """
     t0 = time.perf_counter()
     y = np.asarray(y, float).ravel()
     a, norms, kept = dictionary(psi, shape, domain)
     tol = y.size * sigma0**2 if sigma0 is not None else None
+    width = None
     if method == "omp":
         c, k = omp(a, y, n_nonzero=sparsity, tol=tol)
     elif method == "romp":
+        if sparsity is None and tol is None:
+            raise ValueError("ROMP needs sparsity (atoms) or sigma0 (noise level) to stop")
         if sparsity is None:
-            sparsity = max(1, y.size // 10)
-        c, k = romp(a, y, sparsity, tol=tol)
+            # unknown sparsity: few atoms per step, stop on the noise level; a support wider
+            # than M/2 only fits the noise
+            width, cap = ROMP_WIDTH, y.size // 2
+        else:
+            width, cap = sparsity, 2 * sparsity
+        c, k = romp(a, y, width, tol=tol, max_atoms=cap)
     else:
         raise ValueError(f"greedy method must be 'omp' or 'romp', got {method!r}")
     n = shape[0] * shape[1]
@@ -162,11 +182,15 @@ def greedy_reconstruct(
         _, index = pad_columns(sp.csr_matrix((0, n)), shape, p)
         alpha = alpha_p[index]
     residual = float(np.linalg.norm(sp.csr_matrix(psi) @ alpha - y))
+    converged = tol is None or residual**2 <= tol * (1.0 + 1e-9)
     info = {
         "method": f"{method}-{domain}",
         "atoms": k,
         "sparsity": sparsity,
+        "atoms_per_step": width,
         "tol": tol,
+        "converged": converged,
+        "stopped": "noise level reached" if converged else "atom limit before the noise level",
         "solve_s": time.perf_counter() - t0,
     }
-    return SolverResult(alpha, True, k, residual, None, float(k), info)
+    return SolverResult(alpha, converged, k, residual, None, float(k), info)

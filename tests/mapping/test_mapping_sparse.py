@@ -15,6 +15,8 @@ from daq.mapping.metrics import nmse
 from daq.mapping.raymodel import ray_matrix
 from daq.mapping.wavelet import HaarOperator, bp_eps, bp_lambda_fista, haar2, ihaar2
 
+from .helpers import l_wall_phantom, simulate
+
 
 def test_haar_is_orthonormal_and_counts_t64() -> None:
     rng = np.random.default_rng(0)
@@ -144,3 +146,25 @@ def test_nonideal_equals_ideal_at_0_and_90_degrees() -> None:
         psi = ray_matrix(rays.tx_xy_m, rays.rx_xy_m, grid)
         op, data = nonideal_samples(psi @ truth.ravel(), rays.offset_m, rays.theta_deg, grid)
         np.testing.assert_allclose(data, op.matvec(truth.ravel()), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [41, 42])
+def test_haar_romp_with_unknown_sparsity_fits_to_the_noise_and_beats_the_zero_map(
+    seed: int,
+) -> None:
+    truth = l_wall_phantom(32, seed)
+    grid = Grid(32, 32, 0.125)
+    psi, y, eps = simulate(
+        truth, random_pair_rays(grid, 400, seed=seed), grid, noise_frac=0.05, seed=seed + 3
+    )
+    sigma0 = eps / np.sqrt(y.size)
+    res = greedy_reconstruct(psi, y, grid.shape, method="romp", domain="haar", sigma0=sigma0)
+    assert res.converged and res.info["stopped"] == "noise level reached"
+    assert res.residual <= eps * (1 + 1e-9)
+    assert res.info["atoms"] <= y.size // 2
+    assert nmse(res.alpha, truth.ravel()) < 0.7  # an all-zero map has NMSE 1
+    # the 2s rule with s = M/10 atoms per step stops far above the noise level on these rays
+    wide = greedy_reconstruct(
+        psi, y, grid.shape, method="romp", domain="haar", sigma0=sigma0, sparsity=y.size // 10
+    )
+    assert not wide.converged and wide.residual > 2 * eps
