@@ -18,6 +18,7 @@ METHOD_CHOICES = (
     "fourier",
     "tikhonov",
 )
+ITERATIVE_METHODS = ("tv", "tv-iso", "wavelet", "space-bp", "fourier", "bcs")
 
 
 @click.group("map")
@@ -76,7 +77,27 @@ def map_group() -> None:
 @click.option(
     "--png", "png_path", type=click.Path(path_type=Path), default=None, help="figure of the map"
 )
+@click.option(
+    "--min-rays",
+    type=click.IntRange(min=1),
+    default=3,
+    show_default=True,
+    help="coverage indicator: count the cells crossed by fewer rays than this",
+)
+@click.option(
+    "--max-iter",
+    type=click.IntRange(min=1),
+    default=None,
+    help="iteration cap of the iterative solvers (tv, tv-iso, wavelet, space-bp, fourier, bcs)",
+)
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="exit non-zero (after writing the result) when the solver did not converge",
+)
+@click.pass_context
 def reconstruct_cmd(
+    ctx: click.Context,
     input_path: Path,
     grid_size: tuple[int, int],
     cell_m: float,
@@ -90,13 +111,29 @@ def reconstruct_cmd(
     seed: int,
     out_path: Path,
     png_path: Path | None,
+    min_rays: int,
+    max_iter: int | None,
+    strict: bool,
 ) -> None:
-    """Reconstruct a map from INPUT (a run directory, or a .csv/.parquet measurement table)."""
+    """Reconstruct a map from INPUT (a run directory, or a .csv/.parquet measurement table).
+
+    Prints one JSON line: the solve, and `quality` (residual against the noise radius ε,
+    cells crossed by fewer than --min-rays rays, sampling rate M/N) with hints. A solver that
+    did not converge prints a warning on stderr, recorded as `warnings` in the result's JSON;
+    with --strict that is an error (exit code 1) once the result is written.
+    """
     from daq.mapping.grid import Grid
     from daq.mapping.occupancy import index_sets_from_map_file
     from daq.mapping.reconstruct import reconstruct
     from daq.store.table import read_measurement_table
 
+    opts: dict[str, object] = {}
+    if max_iter is not None:
+        if method not in ITERATIVE_METHODS:
+            raise click.UsageError(
+                f"--max-iter applies to {', '.join(ITERATIVE_METHODS)}, not to {method}"
+            )
+        opts["max_iter"] = max_iter
     try:
         grid = Grid(grid_size[0], grid_size[1], cell_m, origin)
         table = read_measurement_table(input_path)
@@ -112,6 +149,8 @@ def reconstruct_cmd(
             alpha_th=alpha_th,
             seed=seed,
             source=str(input_path),
+            min_rays=min_rays,
+            **opts,
         )
     except ValueError as exc:
         raise click.ClickException(str(exc)) from exc
@@ -136,8 +175,19 @@ def reconstruct_cmd(
     summary = {k: result.info.get(k) for k in keys}
     summary["alpha_max_db_per_m"] = float(result.alpha_db_per_m.max())
     summary["occupied_cells"] = int((result.binary == 1).sum())
+    summary["quality"] = result.info.get("quality")
+    summary["warnings"] = result.info.get("warnings", [])
     summary["out"] = str(out_path)
+    for line in summary["warnings"]:
+        click.echo(f"warning: {line}", err=True)
     click.echo(json.dumps(summary))
+    if strict and summary["warnings"]:
+        from daq.errors import exit_code_of
+        from daq.mapping.quality import NotConvergedError
+
+        error = NotConvergedError("; ".join(summary["warnings"]) + " (--strict)")
+        click.echo(f"Error: {error}", err=True)
+        ctx.exit(exit_code_of(error))
 
 
 @map_group.command("study")

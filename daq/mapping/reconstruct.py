@@ -28,6 +28,7 @@ from daq.mapping.pathloss_removal import (
     fit_pathloss,
     links_from_table,
 )
+from daq.mapping.quality import convergence_warnings, quality_indicators
 from daq.mapping.raymodel import ray_matrix
 from daq.mapping.tikhonov import tikhonov_discrepancy
 from daq.mapping.tv import tv_reconstruct
@@ -226,6 +227,7 @@ def solve(
     known_occupied: np.ndarray | None = None,
     alpha_th: float | None = None,
     seed: int = 0,
+    min_rays: int = 3,
     **opts: object,
 ) -> MapResult:
     """Solve a prepared problem with one method; see `reconstruct` for the methods and options."""
@@ -327,6 +329,11 @@ def solve(
     full_info.update(
         {"method": method, "solver": info.get("method", method), "alpha_th": th, "seed": seed}
     )
+    estimated = None if known_free is None else ~np.asarray(known_free, dtype=bool).ravel()
+    full_info["quality"] = quality_indicators(
+        psi, y, np.asarray(alpha, float), eps, min_rays=min_rays, estimated=estimated
+    )
+    full_info["warnings"] = convergence_warnings(method, _jsonable(info))  # type: ignore[arg-type]
     var_img = grid.to_image(variance) if variance is not None else None
     return MapResult(alpha_img, binary, grid, coverage, var_img, full_info)
 
@@ -344,6 +351,7 @@ def reconstruct(
     alpha_th: float | None = None,
     seed: int = 0,
     source: str = "<table>",
+    min_rays: int = 3,
     **opts: object,
 ) -> MapResult:
     """Reconstruct the decay map α (dB/m) on `grid` from a measurement table.
@@ -379,5 +387,6 @@ def reconstruct(
         known_occupied=known_occ,
         alpha_th=alpha_th,
         seed=seed,
+        min_rays=min_rays,
         **opts,
     )
