@@ -155,8 +155,9 @@ def fit_evidence(
     """Maximise ln p(ỹ) over σ_α, σ0 (unless `noise_var` is given) and ζ (unless `zeta_m` is).
 
     ζ is searched on octaves of the cell size within `zeta_range_cells` (capped at the map
-    diagonal), then refined by bounded Brent in ln ζ to `zeta_xatol` (relative) within `max_iter`
-    evaluations. `converged` is False when an inner or the outer search ran out of iterations.
+    diagonal), then at the vertex of the parabola in ln ζ through the best octave and its
+    neighbours (unless within `zeta_xatol` of it; the evidence is flat there). `max_iter` caps
+    each inner 1-D search; `converged` is False when one ran out of iterations.
     """
     h = model.grid.cell_m
     evaluations = 0
@@ -166,7 +167,9 @@ def fit_evidence(
 
     def evaluate(zeta: float) -> float:
         nonlocal evaluations, converged
-        sa2, s, nll, ok, nfev, hit = fit_fixed_zeta(model.spectrum(zeta), noise_var=noise_var)
+        sa2, s, nll, ok, nfev, hit = fit_fixed_zeta(
+            model.spectrum(zeta), noise_var=noise_var, max_iter=max_iter
+        )
         evaluations += nfev
         converged &= ok
         best[zeta] = (sa2, s, nll, hit)
@@ -189,18 +192,19 @@ def fit_evidence(
         octaves = np.unique(np.minimum(octaves, max(diag_m, h * lo_c)))
         values = [evaluate(float(z)) for z in octaves]
         k = int(np.argmin(values))
-        if octaves.size >= 3:
-            a = np.log(octaves[max(k - 1, 0)])
-            b = np.log(octaves[min(k + 1, octaves.size - 1)])
-            res = minimize_scalar(
-                lambda lz: evaluate(float(np.exp(lz))),
-                bounds=(a, b),
-                method="bounded",
-                options={"xatol": zeta_xatol, "maxiter": max_iter},
-            )
-            if not res.success:
-                converged = False
-                stopped = f"ζ search reached {max_iter} evaluations"
+        if 0 < k < octaves.size - 1:
+            # the vertex of the parabola through the best octave and its neighbours, in ln ζ
+            x = np.log(octaves[k - 1 : k + 2])
+            f = np.asarray(values[k - 1 : k + 2])
+            denom = (x[0] - x[1]) * (x[0] - x[2]) * (x[1] - x[2])
+            a2 = (x[2] * (f[1] - f[0]) + x[1] * (f[0] - f[2]) + x[0] * (f[2] - f[1])) / denom
+            a1 = (
+                x[2] ** 2 * (f[0] - f[1]) + x[1] ** 2 * (f[2] - f[0]) + x[0] ** 2 * (f[1] - f[2])
+            ) / denom
+            if a2 > 0:
+                vertex = float(np.clip(-a1 / (2 * a2), x[0], x[2]))
+                if abs(vertex - x[1]) > zeta_xatol:
+                    evaluate(float(np.exp(vertex)))
         zeta = min(best, key=lambda zz: best[zz][2])
         if np.isclose(zeta, octaves[-1]) and k == octaves.size - 1:
             at_bound.append(f"ζ at the upper end of its search range ({octaves[-1]:.4g} m)")
