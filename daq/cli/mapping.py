@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import click
+import numpy as np
 
 METHOD_CHOICES = (
     "tv",
@@ -158,7 +159,10 @@ def reconstruct_cmd(
     if png_path is not None:
         from daq.mapping.figures import save_map_figure
 
-        save_map_figure(result, png_path)
+        ends = [table[[f"{end}_x_m", f"{end}_y_m"]].to_numpy(float) for end in ("tx", "rx")
+                if f"{end}_x_m" in table.columns and f"{end}_y_m" in table.columns]
+        robots = np.unique(np.round(np.vstack(ends), 3), axis=0) if ends else None
+        save_map_figure(result, png_path, robots_xy_m=robots)
     keys = (
         "method",
         "solver",

@@ -189,6 +189,30 @@ def test_cli_reconstruct_writes_npz_and_png(
         assert {"alpha", "binary"} <= set(data.files)
         assert nmse(data["alpha"], truth) < 0.05
     assert png.stat().st_size > 1000
+    svg = png.with_suffix(".svg").read_text()
+    assert "x (m)" in svg and "α (dB/m)" in svg and "robot positions" in svg
+
+
+def test_map_figure_is_in_metres_with_unit_colour_bars(
+    column_case: tuple[Grid, np.ndarray, pd.DataFrame],
+) -> None:
+    from matplotlib.text import Text
+
+    from daq.mapping.figures import map_figure
+    from daq.mapping.reconstruct import reconstruct
+
+    grid, _, table = column_case
+    result = reconstruct(table, grid, "tikhonov")
+    robots = table[["rx_x_m", "rx_y_m"]].to_numpy()
+    fig = map_figure(result, robots_xy_m=robots)
+    maps = [ax for ax in fig.axes if ax.get_images()]
+    x0, y0, x1, y1 = grid.extent_m
+    assert maps[0].get_images()[0].get_extent() == [x0, x1, y0, y1]
+    assert all(ax.get_xlabel() == "x (m)" for ax in maps)
+    bars = [ax.get_ylabel() for ax in fig.axes if not ax.get_images()]
+    assert "α (dB/m)" in bars and "ray length per cell (m)" in bars
+    sizes = [t.get_fontsize() for t in fig.findobj(Text) if t.get_text().strip()]
+    assert min(sizes) >= 9
 
 
 def test_cli_reports_bad_grid_cleanly(
