@@ -28,6 +28,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from types import TracebackType
 from typing import Any, Protocol
 
 __all__ = [
@@ -45,7 +46,8 @@ class ClockCondition(Protocol):
     """A condition variable whose timeouts are clock seconds."""
 
     def __enter__(self) -> Any: ...
-    def __exit__(self, *exc: object) -> None: ...
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None: ...
     def wait(self, timeout_s: float | None = None) -> bool: ...
     def wait_for(self, predicate: Callable[[], Any], timeout_s: float | None = None) -> Any: ...
     def notify(self, n: int = 1) -> None: ...
@@ -152,8 +154,9 @@ class _RealCondition:
     def __enter__(self) -> Any:
         return self._cond.__enter__()
 
-    def __exit__(self, *exc: object) -> None:
-        self._cond.__exit__(*exc)
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._cond.__exit__(exc_type, exc, tb)
 
     def _real(self, timeout_s: float | None) -> float | None:
         return None if timeout_s is None else max(timeout_s, 0.0) / self._scale
@@ -462,8 +465,9 @@ class _VirtualCondition:
     def __enter__(self) -> Any:
         return self._lock.__enter__()
 
-    def __exit__(self, *exc: object) -> None:
-        self._lock.__exit__(*exc)
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._lock.__exit__(exc_type, exc, tb)
 
     def _forget(self, task: _Task) -> None:
         try:
@@ -559,7 +563,9 @@ class _VirtualLock:
             if self._owner == me:
                 self._count += 1
                 return True
-            free = lambda: self._owner is None  # noqa: E731
+            def free() -> bool:
+                return self._owner is None
+
             if not blocking:
                 ok = free()
             else:

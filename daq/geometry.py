@@ -31,7 +31,8 @@ def wrap_deg_array(angle_deg: np.ndarray) -> np.ndarray:
 
     a = np.fmod(np.asarray(angle_deg, float), 360.0)
     a = np.where(a <= -180.0, a + 360.0, a)
-    return np.where(a > 180.0, a - 360.0, a)
+    out: np.ndarray = np.where(a > 180.0, a - 360.0, a)
+    return out
 
 
 @dataclass(frozen=True)

@@ -179,7 +179,8 @@ def _align(off: int, align: int) -> int:
 
 def _s8(raw: object) -> int:
     assert isinstance(raw, bytes)
-    return struct.unpack("<b", raw)[0]
+    value: int = struct.unpack("<b", raw)[0]
+    return value
 
 
 def _build(

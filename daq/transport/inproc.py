@@ -100,7 +100,9 @@ def serial_line(clock: Clock, name: str | None = None) -> tuple[str, LoopTranspo
 
 def listen(name: str | None, clock: Clock) -> InprocListener:
     """Register an endpoint (`name` None: a new unique one) on `clock`."""
-    return _register(name, "sim", InprocListener, clock)
+    listener = _register(name, "sim", InprocListener, clock)
+    assert isinstance(listener, InprocListener)
+    return listener
 
 
 def connect(name: str) -> Any:
