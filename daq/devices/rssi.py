@@ -13,6 +13,7 @@ with a one-line message naming the source and the reason.
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Iterable, Iterator, Protocol
@@ -118,7 +119,8 @@ def parse_spec(spec: str) -> tuple[str, str, dict[str, str]]:
     return kind, target, options
 
 
-def _option(options: dict[str, str], key: str, spec: str, cast: type, default: Any) -> Any:
+def spec_option(options: dict[str, str], key: str, spec: str, cast: type, default: Any) -> Any:
+    """Option `key` of a SPEC cast to `cast` (`default` when absent); a clear error if it is not."""
     if key not in options:
         return default
     try:
@@ -127,56 +129,52 @@ def _option(options: dict[str, str], key: str, spec: str, cast: type, default: A
         raise RssiSourceError(f"{spec}: option {key}={options[key]!r} is not a {cast.__name__}") from None
 
 
+def hz_option(spec: str, options: dict[str, str]) -> float:
+    """The polling rate `hz` (Hz, default 20), which must be positive."""
+    hz = float(spec_option(options, "hz", spec, float, 20.0))
+    if hz <= 0:
+        raise RssiSourceError(f"{spec}: hz must be > 0")
+    return hz
+
+
+def peer_option(options: dict[str, str]) -> str | None:
+    """The peer's MAC address (`peer`, or `ta` for the capture sources), lower-cased."""
+    peer = options.get("peer", options.get("ta"))
+    return peer.lower() if peer else None
+
+
+# SPEC kind -> ("module:function" opening it, its options); (spec, target, options, clock) ->
+# reader. Backends are imported by name when a SPEC of their kind is opened.
+READERS: dict[str, tuple[str, frozenset[str]]] = {
+    "iw": ("daq.devices.rssi_iw:open_spec", frozenset({"peer", "hz", "mode"})),
+    "nl80211": ("daq.devices.rssi_nl80211:open_spec", frozenset({"peer", "hz"})),
+    "procfs": ("daq.devices.rssi_procfs:open_spec", frozenset({"hz", "path"})),
+    "radiotap": ("daq.devices.rssi_radiotap:open_live_spec", frozenset({"ta", "port", "save"})),
+    "pcap": ("daq.devices.rssi_radiotap:open_pcap_spec", frozenset({"ta", "port"})),
+    "serial": ("daq.devices.rssi_serial:open_spec",
+               frozenset({"baud", "fmt", "n", "corr", "header"})),
+}
+
+
 def open_reader(spec: str, *, clock: Clock | None = None) -> RssiReader:
-    """Create (not yet opened) the reader a SPEC names."""
+    """Create (not yet opened) the reader a SPEC names (`READERS`)."""
     clock = clock or RealClock()
     kind, target, opt = parse_spec(spec)
-    allowed = {
-        "iw": {"peer", "hz", "mode"}, "nl80211": {"peer", "hz"}, "procfs": {"hz", "path"},
-        "radiotap": {"ta", "port", "save"}, "pcap": {"ta", "port"},
-        "serial": {"baud", "fmt", "n", "corr", "header"},
-    }
-    if kind not in allowed:
+    if kind not in READERS:
         if kind == "sim":
             raise RssiSourceError(f"{spec}: the simulated source is served by `daq rssi read` "
                                   "(daq.sim.rssi_sensor); open its pty with serial:")
         raise RssiSourceError(f"{spec}: unknown RSSI source kind {kind!r} "
-                              "(iw, nl80211, procfs, radiotap, pcap, serial, sim)")
-    unknown = set(opt) - allowed[kind]
+                              f"({', '.join(READERS)}, sim)")
+    target_fn, allowed = READERS[kind]
+    unknown = set(opt) - allowed
     if unknown:
         raise RssiSourceError(f"{spec}: unknown option(s) {sorted(unknown)} for {kind} "
-                              f"(allowed: {sorted(allowed[kind])})")
-    hz = _option(opt, "hz", spec, float, 20.0)
-    if hz <= 0:
-        raise RssiSourceError(f"{spec}: hz must be > 0")
-    peer = opt.get("peer", opt.get("ta"))
-    peer = peer.lower() if peer else None
-    if kind == "procfs":
-        from daq.devices.rssi_procfs import ProcWirelessReader
-
-        return ProcWirelessReader(spec, target, hz=hz, path=opt.get("path", "/proc/net/wireless"), clock=clock)
-    if kind == "iw":
-        from daq.devices.rssi_iw import IwTextReader
-
-        return IwTextReader(spec, target, mode=opt.get("mode", "station"), peer=peer, hz=hz, clock=clock)
-    if kind == "nl80211":
-        from daq.devices.rssi_nl80211 import Nl80211Reader
-
-        return Nl80211Reader(spec, target, peer=peer, hz=hz, clock=clock)
-    if kind in ("radiotap", "pcap"):
-        port = _option(opt, "port", spec, int, None)
-        if kind == "pcap":
-            from daq.devices.rssi_radiotap import PcapReader
-
-            return PcapReader(spec, target, ta=peer, port=port, clock=clock)
-        from daq.devices.rssi_radiotap import RadiotapLiveReader
-
-        return RadiotapLiveReader(spec, target, ta=peer, port=port, save=opt.get("save"), clock=clock)
-    from daq.devices.rssi_serial import SerialReader
-
-    return SerialReader(spec, target, fmt=opt.get("fmt", "line"), baud=_option(opt, "baud", spec, int, None),
-                        n_nodes=_option(opt, "n", spec, int, None), with_corr=opt.get("corr", "1") != "0",
-                        header=opt.get("header"), clock=clock)
+                              f"(allowed: {sorted(allowed)})")
+    module_name, _, function = target_fn.partition(":")
+    opener = getattr(importlib.import_module(module_name), function)
+    reader: RssiReader = opener(spec, target, opt, clock)
+    return reader
 
 
 # ---- aggregates ------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ import subprocess
 from typing import Callable
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times
+from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option
 from daq.devices.rssi_poll import PollReader
 from daq.protocols.iw_text import (
     PLAUSIBLE_DBM,
@@ -103,3 +103,9 @@ class IwTextReader(PollReader):
                 self._last_rx[st.mac] = st.rx_packets
             out.append(station_sample(st, t, self.source))
         return out
+
+
+def open_spec(spec: str, target: str, options: dict[str, str], clock: Clock) -> IwTextReader:
+    """`iw:IFACE[?peer=&hz=&mode=]` (registered in `daq.devices.rssi.READERS`)."""
+    return IwTextReader(spec, target, mode=options.get("mode", "station"),
+                        peer=peer_option(options), hz=hz_option(spec, options), clock=clock)

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times
+from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option
 from daq.devices.rssi_poll import PollReader
 
 Dumper = Callable[[], list[Any]]
@@ -106,3 +106,9 @@ class Nl80211Reader(PollReader):
                 tx_mac=f["mac"], rx_packets=rx, inactive_ms=f["inactive_ms"],
                 raw=bytes(msg.data[: msg.length]) if hasattr(msg, "data") and msg.data else repr(f)))
         return out
+
+
+def open_spec(spec: str, target: str, options: dict[str, str], clock: Clock) -> Nl80211Reader:
+    """`nl80211:IFACE[?peer=&hz=]` (registered in `daq.devices.rssi.READERS`)."""
+    return Nl80211Reader(spec, target, peer=peer_option(options), hz=hz_option(spec, options),
+                         clock=clock)

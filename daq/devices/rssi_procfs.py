@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times
+from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option
 from daq.devices.rssi_poll import PollReader
 from daq.protocols.procfs_wireless import ProcWirelessError, parse_proc_net_wireless
 
@@ -51,3 +51,9 @@ class ProcWirelessReader(PollReader):
             t_host_ns=host_ns, t_mono_ns=mono_ns, noise_dbm=row.noise_dbm, iface=self.iface,
             flags=row.warnings, raw=row.raw,
         )]
+
+
+def open_spec(spec: str, target: str, options: dict[str, str], clock: Clock) -> ProcWirelessReader:
+    """`procfs:IFACE[?hz=&path=]` (registered in `daq.devices.rssi.READERS`)."""
+    return ProcWirelessReader(spec, target, hz=hz_option(spec, options),
+                              path=options.get("path", "/proc/net/wireless"), clock=clock)

@@ -17,7 +17,14 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times, interface_info
+from daq.devices.rssi import (
+    RssiSample,
+    RssiSourceError,
+    host_times,
+    interface_info,
+    peer_option,
+    spec_option,
+)
 from daq.protocols.beacon import BeaconFormatError, decode_beacon, is_beacon
 from daq.protocols.pcap import (
     LINKTYPE_IEEE802_11_RADIOTAP,
@@ -242,3 +249,17 @@ class RadiotapLiveReader:
 
     def describe(self) -> dict[str, Any]:
         return {"backend": "radiotap", "pid": os.getpid(), **interface_info(self.iface), **self.filter.counts}
+
+
+def open_pcap_spec(spec: str, target: str, options: dict[str, str], clock: Clock) -> PcapReader:
+    """`pcap:FILE[?ta=&port=]` (registered in `daq.devices.rssi.READERS`)."""
+    return PcapReader(spec, target, ta=peer_option(options),
+                      port=spec_option(options, "port", spec, int, None), clock=clock)
+
+
+def open_live_spec(spec: str, target: str, options: dict[str, str],
+                   clock: Clock) -> RadiotapLiveReader:
+    """`radiotap:IFACE[?ta=&port=&save=]` (registered in `daq.devices.rssi.READERS`)."""
+    return RadiotapLiveReader(spec, target, ta=peer_option(options),
+                              port=spec_option(options, "port", spec, int, None),
+                              save=options.get("save"), clock=clock)

@@ -12,7 +12,7 @@ from collections import deque
 from typing import Any, Iterator
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times
+from daq.devices.rssi import RssiSample, RssiSourceError, host_times, spec_option
 from daq.protocols.rssi_serial import (
     MultiSpinDecoder,
     RssiLineDecoder,
@@ -179,3 +179,12 @@ def _channel_mhz(channel: int | None) -> int | None:
     if 32 <= channel <= 177:
         return 5000 + 5 * channel
     return None
+
+
+def open_spec(spec: str, target: str, options: dict[str, str], clock: Clock) -> SerialReader:
+    """`serial:DEVICE[?baud=&fmt=&n=&corr=&header=]` (registered in `daq.devices.rssi.READERS`)."""
+    return SerialReader(spec, target, fmt=options.get("fmt", "line"),
+                        baud=spec_option(options, "baud", spec, int, None),
+                        n_nodes=spec_option(options, "n", spec, int, None),
+                        with_corr=options.get("corr", "1") != "0",
+                        header=options.get("header"), clock=clock)

@@ -20,8 +20,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import minimize_scalar
 
-from daq.mapping import correlation
-from daq.mapping.correlation import ExpCorrelation
+from daq.mapping.correlation import DENSE_LIMIT_CELLS, ExpCorrelation
 from daq.mapping.grid import Grid
 
 LN_2PI = float(np.log(2.0 * np.pi))
@@ -67,7 +66,7 @@ class EvidenceModel:
         if self.y.size != self.psi.shape[0]:
             raise ValueError(f"ỹ has {self.y.size} entries but Ψ has {self.psi.shape[0]} rows")
         self._distance: np.ndarray | None = None
-        if self.cells.size <= correlation.DENSE_LIMIT_CELLS:
+        if self.cells.size <= DENSE_LIMIT_CELLS:
             xy = grid.cell_centres_m()[self.cells]
             diff = xy[:, None, :] - xy[None, :, :]
             self._distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))

@@ -15,6 +15,8 @@
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
 from pathlib import Path
 from urllib.parse import parse_qs
 
@@ -25,6 +27,7 @@ from daq.transport.recording import RecordingTransport
 from daq.transport.wirelog import WireChunk, WireLogError, read_wire_log
 
 __all__ = [
+    "TRANSPORTS",
     "LoopTransport",
     "RecordingTransport",
     "Transport",
@@ -81,42 +84,24 @@ def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
     raise TransportError(f"unknown transport URL {url!r}: {_URL_HELP}")
 
 
+# URL kind -> "module:function" opening it, (url, target, options) -> Transport; modules are
+# imported by name when a URL of their kind is opened (a serial port needs no socket code).
+TRANSPORTS: dict[str, str] = {
+    "serial": "daq.transport.serial:open_url",
+    "socket": "daq.transport.socket:open_url",
+    "loop": "daq.transport.loop:open_url",
+    "inproc": "daq.transport.inproc:open_url",
+    "replay": "daq.transport.replay:open_url",
+}
+
+
 def open_transport(url: str, *, record: str | Path | None = None) -> Transport:
     """Open the byte pipe a URL names; with `record`, log every chunk to that wire-log file."""
     kind, target, options = parse_url(url)
-    transport: Transport
-    if kind == "socket":
-        from daq.transport.socket import SocketTransport
-
-        host, sep, port_text = target.rpartition(":")
-        if not sep or not host or not port_text.isdigit():
-            raise TransportError(f"{url}: expected socket://host:port, e.g. socket://127.0.0.1:8101")
-        transport = SocketTransport(host.strip("[]"), int(port_text), url=url)
-    elif kind == "loop":
-        transport = LoopTransport(url)
-    elif kind == "inproc":
-        from daq.transport.inproc import connect
-
-        transport = connect(target)
-    elif kind == "replay":
-        from daq.transport.replay import ReplayTransport
-
-        try:
-            speed = float(options.get("speed", "1"))
-        except ValueError:
-            raise TransportError(f"{url}: speed must be a number, got {options['speed']!r}") from None
-        strict = options.get("strict", "0").lower() in ("1", "true", "yes")
-        try:
-            transport = ReplayTransport(target, speed=speed, strict=strict, url=url)
-        except WireLogError as exc:
-            raise TransportError(f"{url}: {exc}") from exc
-    else:
-        from daq.transport.serial import DEFAULT_BAUD, SerialTransport
-
-        baud_text = options.get("baud", str(DEFAULT_BAUD))
-        if not baud_text.isdigit() or int(baud_text) <= 0:
-            raise TransportError(f"{url}: baud must be a positive integer, got {baud_text!r}")
-        transport = SerialTransport(target, int(baud_text), url=url)
+    module_name, _, function = TRANSPORTS[kind].partition(":")
+    opener: Callable[[str, str, dict[str, str]], Transport] = getattr(
+        importlib.import_module(module_name), function)
+    transport = opener(url, target, options)
     if record is not None:
         transport = RecordingTransport(transport, record)
     return transport

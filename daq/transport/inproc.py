@@ -14,7 +14,7 @@ import threading
 from typing import Any
 
 from daq.clock import Clock
-from daq.transport.base import TransportError
+from daq.transport.base import Transport, TransportError
 from daq.transport.loop import LoopTransport
 
 _registry: dict[str, InprocListener] = {}
@@ -113,3 +113,9 @@ def connect(name: str) -> Any:
         raise TransportError(f"inproc://{name}: no simulated device of that name in this process "
                              f"(inproc:// reaches only devices simulated in the same process)")
     return listener.connect()
+
+
+def open_url(url: str, target: str, options: dict[str, str]) -> Transport:
+    """`inproc://NAME` (registered in `daq.transport.TRANSPORTS`)."""
+    transport: Transport = connect(target)
+    return transport

@@ -88,3 +88,8 @@ class LoopTransport:
                 if buf is self._tx:
                     buf.closed = True
                 buf.cond.notify_all()
+
+
+def open_url(url: str, target: str, options: dict[str, str]) -> LoopTransport:
+    """`loop://` (registered in `daq.transport.TRANSPORTS`)."""
+    return LoopTransport(url)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from daq.clock import Clock, RealClock
 from daq.transport.base import TransportClosed, TransportError
-from daq.transport.wirelog import C2R, R2C, read_wire_log
+from daq.transport.wirelog import C2R, R2C, WireLogError, read_wire_log
 
 # How far ahead in the recorded C2R sequence a write may match (commands the host skipped).
 _LOOKAHEAD = 4
@@ -116,3 +116,16 @@ class ReplayTransport:
     def close(self) -> None:
         self._closed = True
         self._wake.set()
+
+
+def open_url(url: str, target: str, options: dict[str, str]) -> ReplayTransport:
+    """`replay:FILE[?speed=1&strict=0]` (registered in `daq.transport.TRANSPORTS`)."""
+    try:
+        speed = float(options.get("speed", "1"))
+    except ValueError:
+        raise TransportError(f"{url}: speed must be a number, got {options['speed']!r}") from None
+    strict = options.get("strict", "0").lower() in ("1", "true", "yes")
+    try:
+        return ReplayTransport(target, speed=speed, strict=strict, url=url)
+    except WireLogError as exc:
+        raise TransportError(f"{url}: {exc}") from exc

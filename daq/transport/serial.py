@@ -55,3 +55,11 @@ class SerialTransport(FdTransport):
             self._port.close()
         except (pyserial.SerialException, OSError):
             pass
+
+
+def open_url(url: str, target: str, options: dict[str, str]) -> SerialTransport:
+    """A serial device path with `?baud=N` (registered in `daq.transport.TRANSPORTS`)."""
+    baud_text = options.get("baud", str(DEFAULT_BAUD))
+    if not baud_text.isdigit() or int(baud_text) <= 0:
+        raise TransportError(f"{url}: baud must be a positive integer, got {baud_text!r}")
+    return SerialTransport(target, int(baud_text), url=url)

@@ -99,3 +99,11 @@ class SocketTransport:
         except OSError:
             pass
         self._sock.close()
+
+
+def open_url(url: str, target: str, options: dict[str, str]) -> SocketTransport:
+    """`socket://host:port` (registered in `daq.transport.TRANSPORTS`)."""
+    host, sep, port_text = target.rpartition(":")
+    if not sep or not host or not port_text.isdigit():
+        raise TransportError(f"{url}: expected socket://host:port, e.g. socket://127.0.0.1:8101")
+    return SocketTransport(host.strip("[]"), int(port_text), url=url)
