@@ -17,10 +17,7 @@ Usage: python bench/connect.py [--trials 10] [--check]
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -28,8 +25,9 @@ import sys
 import time
 from pathlib import Path
 
+from benchlib import Bench, arguments
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results" / "connect.json"
 GOAL_CPU_S = 0.3
 DAQ = [sys.executable, "-m", "daq.cli"]
 
@@ -72,61 +70,39 @@ def series(argv: list[str], done: str, trials: int) -> dict[str, object]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--trials", type=int, default=10)
-    parser.add_argument("--check", action="store_true", help="exit 2 when a goal is missed")
-    args = parser.parse_args()
-    load0 = os.getloadavg()
-    print(f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} (1/5/15 min) "
-          f"on {os.cpu_count()} cores; {args.trials} trials each, medians")
+    args = arguments(__doc__, trials={"type": int, "default": 10}).parse_args()
+    bench = Bench("connect", args)
+    trials = 3 if args.quick else args.trials
     sim, url = start_simulator()
     host, port = url.removeprefix("socket://").rsplit(":", 1)
     try:
-        help_ = series([*DAQ, "--help"], "Commands:", args.trials)
-        info = series([*DAQ, "pioneer", "info", "--url", url], '"serial": "SIM"', args.trials)
+        help_ = series([*DAQ, "--help"], "Commands:", trials)
+        # -v: the driver logs "connected to ..." when its handshake is done (as ARIA prints
+        # "Connected to robot."); the check below also wants the JSON the command ends with
+        info = series([*DAQ, "-v", "pioneer", "info", "--url", url], "INFO daq.devices.pioneer: connected to", trials)
         aria_exe = Path(os.environ.get("ARIA_EXAMPLES_DIR", "/nonexistent")) / "simpleConnect"
-        aria = (series([str(aria_exe), "-rh", host, "-rrtp", port], "Connected to robot.",
-                       args.trials) if aria_exe.is_file() else None)
+        aria = (series([str(aria_exe), "-rh", host, "-rrtp", port], "Connected to robot.", trials)
+                if aria_exe.is_file() else None)
     finally:
         sim.terminate()
         sim.communicate(timeout=30)
-    rows: list[tuple[str, str, float, float]] = [
-        ("daq --help, CPU", f"<= {GOAL_CPU_S:g} s", float(help_["cpu_s"]), GOAL_CPU_S),
-        ("daq pioneer info, CPU", f"<= {GOAL_CPU_S:g} s", float(info["cpu_s"]), GOAL_CPU_S),
-    ]
+    bench.check("daq --help printed its commands every time", bool(help_["ok"]))
+    bench.check("daq pioneer info reached the robot every time", bool(info["ok"]))
+    bench.goal("daq --help", float(help_["cpu_s"]), GOAL_CPU_S, "CPU s", higher_is_better=False)
+    bench.goal("daq pioneer info", float(info["cpu_s"]), GOAL_CPU_S, "CPU s",
+               higher_is_better=False)
     if aria is not None:
-        rows.append(("pioneer info connected, wall", "<= ARIA", float(info["wall_s"]),
-                     float(aria["wall_s"])))
-    print(f"{'':<32}{'goal':>10}{'measured':>10}{'ratio':>8}")
-    missed = False
-    for name, goal, measured, limit in rows:
-        ratio = limit / measured if measured > 0 else float("inf")  # >= 1: goal met
-        missed |= ratio < 1.0
-        print(f"{name:<32}{goal:>10}{measured:>9.3f}s{ratio:>8.2f}")
-    print(f"  daq pioneer info: connected and printed in {float(info['wall_s']):.3f} s wall")
+        bench.check("ARIA simpleConnect connected every time", bool(aria["ok"]))
+        bench.goal("pioneer info connected", float(info["wall_s"]), float(aria["wall_s"]),
+                   "s wall", higher_is_better=False, peer=f"<= ARIA {float(aria['wall_s']):.3f}")
+    print(f"  {trials} trials each, medians; daq pioneer info: connected after "
+          f"{float(info['wall_s']):.3f} s wall (from the spawn)")
     if aria is None:
         print("  ARIA simpleConnect: not measured (set ARIA_EXAMPLES_DIR to the AriaCoda examples)")
     else:
         print(f"  ARIA simpleConnect: connected in {float(aria['wall_s']):.3f} s wall, "
               f"{float(aria['cpu_s']):.3f} s CPU (whole run)")
-    wrong = [name for name, s in (("help", help_), ("info", info), ("aria", aria))
-             if s is not None and not s["ok"]]
-    load1 = os.getloadavg()
-    print(f"  load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
-    if wrong:
-        print(f"  FAILED: {', '.join(wrong)} did not reach the robot in every trial")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
-        "machine": platform.platform(), "cpus": os.cpu_count(), "python": sys.version.split()[0],
-        "load_average_before": load0, "load_average_after": load1, "trials": args.trials,
-        "help": help_, "pioneer_info": info, "aria_simple_connect": aria,
-        "goal_cpu_s": GOAL_CPU_S, "identical": not wrong,
-    }, indent=2) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
-    if wrong:
-        return 1
-    return 2 if (args.check and missed) else 0
+    return bench.finish(help=help_, pioneer_info=info, aria_simple_connect=aria, trials=trials)
 
 
 if __name__ == "__main__":

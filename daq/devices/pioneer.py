@@ -205,6 +205,9 @@ class Pioneer(PioneerHandshake, PioneerMotions):
             raise
         self._session_ready = True
         now = self.clock.now()
+        ident = self.identity
+        log.info("connected to %s: %s %s %s", self._describe_link(),
+                 *(ident.robot_class, ident.subclass, ident.name) if ident else ("?", "?", "?"))
         self._hub.publish(LinkState, LinkState(now, True), now)
 
     def reconnect(self) -> None:
