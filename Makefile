@@ -34,7 +34,7 @@ test: $(STAMP) firmware
 test-all: $(STAMP) firmware
 	$(PY) -m pytest -q -m ''
 
-BENCHES := $(filter-out bench/benchlib.py,$(wildcard bench/*.py))
+BENCHES := $(filter-out bench/benchlib.py bench/summary.py,$(wildcard bench/*.py))
 
 # every benchmark checks its result: a wrong result fails `make bench` (exit 1)
 bench: $(STAMP)
