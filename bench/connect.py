@@ -1,18 +1,19 @@
 """Benchmark: start-up and connect time of a fresh process, ours beside ARIA's `simpleConnect`.
 
 Each trial starts a new process that connects to a simulated P3-AT over TCP (`daq sim pioneer`
-in its own process, real time) and measures, from the spawn to "connected": wall time and the
-process's CPU time. Ours: `daq pioneer info` (imports, ARIA's handshake, CONFIGpac, one SIP)
-and `daq --help`. ARIA's: the AriaCoda example `simpleConnect` (until it prints "Connected to
-robot."), when ARIA_EXAMPLES_DIR names the folder that holds it. The result is verified: every
-trial must reach the robot (`info` prints the simulator's serial SIM, ARIA prints its line).
+in its own process, real time) and measures, from the spawn, the wall time to two points of the
+handshake, and the process's CPU time:
+- SYNC2 answered: where ARIA prints "Connected to robot." (OPEN and CONFIG still to come); ours
+  logs "synced with";
+- handshake done (OPEN, CONFIG, limits, ENABLE as ARIA sends them, packet for packet): ARIA's
+  connector then prints "Connected to simulator, ..."; ours logs "connected to".
+Ours runs `daq -v pioneer info`; ARIA's, the AriaCoda example `simpleConnect` when
+ARIA_EXAMPLES_DIR names the folder that holds it. Checks: every trial reaches both points and
+`info` prints the simulator's serial SIM. Goals: `daq --help` and `daq pioneer info` take
+<= 0.3 s CPU each; with ARIA, each point is reached no later than ARIA reaches it (medians).
+Writes bench/results/connect.json; exit 1 on a failed check, 2 with --check on a missed goal.
 
-Goals: `daq --help` and `daq pioneer info` take <= 0.3 s CPU each; a fresh `daq pioneer info`
-is connected no later than ARIA's `simpleConnect` (median wall time; only with ARIA). Prints
-goal, measured and ratio, the load average; writes bench/results/connect.json; exit 1 on a
-wrong result, 2 with --check on a missed goal.
-
-Usage: python bench/connect.py [--trials 10] [--check]
+Usage: python bench/connect.py [--trials 10] [--check] [--quick]
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from benchlib import Bench, arguments
 
@@ -43,29 +45,32 @@ def start_simulator() -> tuple[subprocess.Popen[str], str]:
     return proc, url
 
 
-def trial(argv: list[str], done: str) -> dict[str, float | bool]:
-    """Run `argv`; wall time from spawn to the first output line containing `done` (or the
-    end), CPU time of the whole child (user + system)."""
+def trial(argv: list[str], marks: tuple[str, ...]) -> dict[str, Any]:
+    """Run `argv`; wall time from the spawn to the first output line holding each of `marks`
+    (None when it never came), and CPU time of the whole child (user + system)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None
-    reached_s = None
+    reached: list[float | None] = [None] * len(marks)
     for line in proc.stdout:
-        if reached_s is None and done in line:
-            reached_s = time.perf_counter() - t0
+        for k, mark in enumerate(marks):
+            if reached[k] is None and mark in line:
+                reached[k] = time.perf_counter() - t0
     proc.wait(timeout=60)
-    end_s = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall_s": reached_s if reached_s is not None else end_s, "cpu_s": cpu_s,
-            "ok": reached_s is not None and proc.returncode == 0}
+    return {"marks_s": reached, "cpu_s": cpu_s,
+            "ok": all(r is not None for r in reached) and proc.returncode == 0}
 
 
-def series(argv: list[str], done: str, trials: int) -> dict[str, object]:
-    runs = [trial(argv, done) for _ in range(trials)]
-    return {"argv": argv[-4:], "runs": runs, "ok": all(r["ok"] for r in runs),
-            "wall_s": statistics.median(float(r["wall_s"]) for r in runs),
+def series(argv: list[str], marks: tuple[str, ...] | str, trials: int) -> dict[str, Any]:
+    marks = (marks,) if isinstance(marks, str) else marks
+    runs = [trial(argv, marks) for _ in range(trials)]
+    ok = all(r["ok"] for r in runs)
+    return {"argv": argv[-4:], "runs": runs, "ok": ok,
+            "marks_s": [statistics.median(r["marks_s"][k] for r in runs) if ok else None
+                        for k in range(len(marks))],
             "cpu_s": statistics.median(float(r["cpu_s"]) for r in runs)}
 
 
@@ -76,13 +81,17 @@ def main() -> int:
     sim, url = start_simulator()
     host, port = url.removeprefix("socket://").rsplit(":", 1)
     try:
-        help_ = series([*DAQ, "--help"], "Commands:", trials)
-        # -v: the driver logs "connected to ..." when its handshake is done (as ARIA prints
-        # "Connected to robot."); the check below also wants the JSON the command ends with
-        info = series([*DAQ, "-v", "pioneer", "info", "--url", url], "INFO daq.devices.pioneer: connected to", trials)
+        help_ = series([*DAQ, "--help"], ("Commands:",), trials)
+        # -v: the driver logs "synced with" once SYNC2 is answered (where ARIA prints "Connected
+        # to robot.") and "connected to" when its whole handshake is done (where ARIA's connector
+        # goes on: "Connected to simulator, ..."); the JSON at the end is checked too
+        info = series([*DAQ, "-v", "pioneer", "info", "--url", url],
+                      ("INFO daq.devices.pioneer: synced with",
+                       "INFO daq.devices.pioneer: connected to", '"serial": "SIM"'), trials)
         aria_exe = Path(os.environ.get("ARIA_EXAMPLES_DIR", "/nonexistent")) / "simpleConnect"
-        aria = (series([str(aria_exe), "-rh", host, "-rrtp", port], "Connected to robot.", trials)
-                if aria_exe.is_file() else None)
+        aria = (series([str(aria_exe), "-rh", host, "-rrtp", port],
+                       ("Connected to robot.", "Connected to simulator", "Connected to simulator"),
+                       trials) if aria_exe.is_file() else None)
     finally:
         sim.terminate()
         sim.communicate(timeout=30)
@@ -91,17 +100,23 @@ def main() -> int:
     bench.goal("daq --help", float(help_["cpu_s"]), GOAL_CPU_S, "CPU s", higher_is_better=False)
     bench.goal("daq pioneer info", float(info["cpu_s"]), GOAL_CPU_S, "CPU s",
                higher_is_better=False)
+    synced_s, connected_s = (info["marks_s"][0], info["marks_s"][1])
     if aria is not None:
         bench.check("ARIA simpleConnect connected every time", bool(aria["ok"]))
-        bench.goal("pioneer info connected", float(info["wall_s"]), float(aria["wall_s"]),
-                   "s wall", higher_is_better=False, peer=f"<= ARIA {float(aria['wall_s']):.3f}")
-    print(f"  {trials} trials each, medians; daq pioneer info: connected after "
-          f"{float(info['wall_s']):.3f} s wall (from the spawn)")
+        if aria["ok"] and info["ok"]:
+            bench.goal("SYNC2 answered", synced_s, aria["marks_s"][0], "s wall",
+                       higher_is_better=False, peer=f"<= ARIA {aria['marks_s'][0]:.3f}")
+            bench.goal("handshake done", connected_s, aria["marks_s"][1], "s wall",
+                       higher_is_better=False, peer=f"<= ARIA {aria['marks_s'][1]:.3f}")
+    if info["ok"]:
+        print(f"  {trials} trials each, medians from the spawn: daq pioneer info synced after "
+              f"{synced_s:.3f} s, handshake done after {connected_s:.3f} s")
     if aria is None:
         print("  ARIA simpleConnect: not measured (set ARIA_EXAMPLES_DIR to the AriaCoda examples)")
-    else:
-        print(f"  ARIA simpleConnect: connected in {float(aria['wall_s']):.3f} s wall, "
-              f"{float(aria['cpu_s']):.3f} s CPU (whole run)")
+    elif aria["ok"]:
+        print(f"  ARIA simpleConnect: 'Connected to robot.' after {aria['marks_s'][0]:.3f} s, "
+              f"its connector done after {aria['marks_s'][1]:.3f} s; {float(aria['cpu_s']):.3f} s "
+              "CPU (whole run)")
     return bench.finish(help=help_, pioneer_info=info, aria_simple_connect=aria, trials=trials)
 
 

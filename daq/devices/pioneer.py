@@ -189,6 +189,9 @@ class Pioneer(PioneerHandshake, PioneerMotions):
         self._decoder.frames.reset()
         self.identity = self._sync()
         self._check_identity(self.identity)
+        # where ARIA logs "Connected to robot.": SYNC2 answered, OPEN and CONFIG still to come
+        log.info("synced with %s: %s %s %s", self._describe_link(), self.identity.robot_class,
+                 self.identity.subclass, self.identity.name)
         self._setup_after_sync()
         self._last_sip_s = self.clock.now()
         self._sip_warned = False
@@ -206,7 +209,7 @@ class Pioneer(PioneerHandshake, PioneerMotions):
         self._session_ready = True
         now = self.clock.now()
         ident = self.identity
-        log.info("connected to %s: %s %s %s", self._describe_link(),
+        log.info("connected to %s (handshake done): %s %s %s", self._describe_link(),
                  *(ident.robot_class, ident.subclass, ident.name) if ident else ("?", "?", "?"))
         self._hub.publish(LinkState, LinkState(now, True), now)
 
