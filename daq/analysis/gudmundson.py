@@ -9,6 +9,7 @@ ln ρ(h) over the first contiguous bins with ρ > `rho_min` (Xc = −1/slope).
 from __future__ import annotations
 
 import math
+import warnings as warnings_module
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +19,10 @@ from daq.analysis.errors import AnalysisError
 
 MAX_FINE_BLOCKS = 300
 PAIR_CHUNK = 512
+# Lags are binned as floor(h/bin + LAG_TOLERANCE): grid lags such as 0.6 m computed from
+# different coordinates (0.5999999…, 0.6000000…1) fall in one bin, not in two.
+LAG_TOLERANCE = 1e-6
+SAME_PLACE_M = 1e-9  # separations below this are lag 0 (repeated positions)
 
 
 @dataclass(frozen=True)
@@ -43,9 +48,10 @@ class GudmundsonFit:
     extent_m: float
     window_m: float | None
     block_m: float | None
-    h_m: np.ndarray = field(repr=False, compare=False)
-    rho: np.ndarray = field(repr=False, compare=False)
-    pairs: np.ndarray = field(repr=False, compare=False)
+    n_boot_failed: int = 0  # bootstrap resamples whose fit failed and were skipped
+    h_m: np.ndarray = field(repr=False, compare=False, default_factory=lambda: np.empty(0))
+    rho: np.ndarray = field(repr=False, compare=False, default_factory=lambda: np.empty(0))
+    pairs: np.ndarray = field(repr=False, compare=False, default_factory=lambda: np.empty(0))
     warnings: tuple[str, ...] = ()
 
     @property
@@ -75,6 +81,7 @@ class GudmundsonFit:
             "l_over_xc": self.route_length_m / self.xc_m if self.xc_m > 0 else None,
             "xc_over_window": (self.xc_m / self.window_m) if self.window_m else None,
             "block_m": self.block_m,
+            "n_boot_failed": self.n_boot_failed,
             "bins": {
                 "h_m": self.h_m.tolist(),
                 "rho": self.rho.tolist(),
@@ -175,9 +182,9 @@ def _pair_sums(
         dy = y[start:j_hi][None, :] - y[start:stop, None]
         h = np.sqrt(dx * dx + dy * dy)
         later = np.arange(start, j_hi)[None, :] > np.arange(start, stop)[:, None]
-        ii, jj = np.nonzero(later & (h > 0) & (h <= h_max_m))
+        ii, jj = np.nonzero(later & (h > SAME_PLACE_M) & (h <= h_max_m * (1 + LAG_TOLERANCE)))
         hv = h[ii, jj]
-        bins = np.minimum((hv / bin_m).astype(np.int64), n_bins - 1)
+        bins = np.minimum(np.floor(hv / bin_m + LAG_TOLERANCE).astype(np.int64), n_bins - 1)
         gi, gj = ii + start, jj + start
         index = (block[gi] * n_blocks + block[gj]) * n_bins + bins
         prod += np.bincount(index, r[gi] * r[gj], size)
@@ -199,8 +206,15 @@ def _log_fit(
         chosen.append(int(k))
     if len(chosen) < 2:
         return math.nan, math.nan, len(chosen)
-    slope, intercept = np.polyfit(h[chosen], np.log(rho[chosen]), 1)
-    if not slope < 0:
+    hx = h[chosen]
+    if not float(np.ptp(hx)) > 0:  # one lag in two bins: no slope
+        return math.nan, math.nan, len(chosen)
+    # Closed-form line fit (no polyfit conditioning warnings); exp guarded against overflow.
+    hc = hx - hx.mean()
+    ly = np.log(rho[chosen])
+    slope = float(hc @ (ly - ly.mean()) / (hc @ hc))
+    intercept = float(ly.mean() - slope * hx.mean())
+    if not (slope < 0 and math.isfinite(intercept) and intercept < 50.0):
         return math.nan, math.nan, len(chosen)
     return float(-1.0 / slope), float(math.exp(intercept)), len(chosen)
 
@@ -309,7 +323,16 @@ def fit_gudmundson_subset(
             f"{min_pairs} pairs ({int(pairs.sum())} pairs from {r.size} samples)"
         )
     xc, intercept, n_fit = _log_fit(h_mean, rho, pairs, min_pairs, rho_min)
+    spacing = float(np.nanmin(h_mean[pairs > 0])) if (pairs > 0).any() else math.nan
     if not math.isfinite(xc):
+        if window_m and spacing >= window_m:
+            raise AnalysisError(
+                f"{name}: grid spacing {spacing:.3g} m ≥ window {window_m:.3g} m: the smallest "
+                f"lag holds {n_fit} bin(s) with ρ > {rho_min}; Xc is not resolved by this grid")
+        if spacing > 2 * bin_m:
+            raise AnalysisError(
+                f"{name}: grid spacing {spacing:.3g} m: only {n_fit} lag bin(s) with ρ > "
+                f"{rho_min} and ≥ {min_pairs} pairs; Xc is not resolved by this grid")
         raise AnalysisError(
             f"{name}: the autocorrelation does not decay over bins with ρ > {rho_min} "
             f"({n_fit} usable bins); shadowing looks uncorrelated at {bin_m:g} m bins"
@@ -328,6 +351,9 @@ def fit_gudmundson_subset(
             f"record too small for Xc: the route covers an area {extent:.3g} m across "
             f"({extent / xc:.1f}·Xc < 50·Xc) however long it is; finite-record bias makes Xc low"
         )
+    if window_m and spacing >= window_m:
+        warnings.append(f"grid spacing {spacing:.3g} m ≥ window {window_m:.3g} m: each local "
+                        "mean holds one position")
     if window_m and xc / window_m < 1:
         warnings.append(
             f"Xc/W = {xc / window_m:.2f} < 1: Xc is not separable from the {window_m:.3g} m "
@@ -338,16 +364,21 @@ def fit_gudmundson_subset(
     ci: tuple[float, float] | None = None
     ci_method = "none"
     used_block: float | None = None
+    n_failed = 0
     if n_boot > 0 and fine_m is not None:
         used_block = max(5.0 * xc, 2.0) if block_m is None else float(block_m)
-        ci, n_coarse = _bootstrap(
+        ci, n_coarse, n_failed = _bootstrap(
             prod, count, h_sum, fine, codes, s, r, fine_m, used_block, n_boot, rng,
             min_pairs, rho_min,
         )
-        if ci is None:
+        if ci is None and n_coarse < 5:
             warnings.append(f"only {n_coarse} route blocks of {used_block:.3g} m: no Xc CI")
+        elif ci is None:
+            warnings.append(f"no Xc CI: the fit failed on {n_failed} of {n_boot} route-block "
+                            "resamples (the point estimate stands)")
         else:
-            ci_method = f"route-block bootstrap, {n_boot} resamples, B = {used_block:.3g} m"
+            ci_method = (f"route-block bootstrap, {n_boot} resamples, B = {used_block:.3g} m"
+                         + (f", {n_failed} failed resamples skipped" if n_failed else ""))
     return GudmundsonFit(
         xc_m=xc,
         ci=ci,
@@ -368,6 +399,7 @@ def fit_gudmundson_subset(
         extent_m=extent,
         window_m=window_m,
         block_m=used_block,
+        n_boot_failed=n_failed,
         h_m=h_mean,
         rho=rho,
         pairs=pairs,
@@ -380,15 +412,17 @@ def _exp_ls(
 ) -> tuple[float | None, float | None]:
     """A·exp(−h/Xc) by least squares weighted by pair count; None if it does not converge."""
     try:
-        popt, _ = optimize.curve_fit(
-            lambda hh, a, xc: a * np.exp(-hh / xc),
-            h,
-            rho,
-            p0=(max(min(float(rho[0]), 1.5), 0.05), min(xc0, 50 * h_max_m)),
-            sigma=1.0 / np.sqrt(pairs),
-            bounds=([0.0, 1e-3], [2.0, 100.0 * h_max_m]),
-            maxfev=5000,
-        )
+        with warnings_module.catch_warnings():
+            warnings_module.simplefilter("ignore", optimize.OptimizeWarning)
+            popt, _ = optimize.curve_fit(
+                lambda hh, a, xc: a * np.exp(-hh / xc),
+                h,
+                rho,
+                p0=(max(min(float(rho[0]), 1.5), 0.05), min(xc0, 50 * h_max_m)),
+                sigma=1.0 / np.sqrt(pairs),
+                bounds=([0.0, 1e-3], [2.0, 100.0 * h_max_m]),
+                maxfev=5000,
+            )
     except (RuntimeError, ValueError):
         return None, None
     return float(popt[1]), float(popt[0])
@@ -417,7 +451,9 @@ def _bootstrap(
     rng: np.random.Generator,
     min_pairs: int,
     rho_min: float,
-) -> tuple[tuple[float, float] | None, int]:
+) -> tuple[tuple[float, float] | None, int, int]:
+    """Percentile CI of Xc over route-block resamples, the number of coarse blocks, and the
+    number of resamples whose fit failed (skipped)."""
     n_fine = prod.shape[0]
     # Map each fine block to the coarse block of length block_m along its route.
     fine_route = np.zeros(n_fine, dtype=np.int64)
@@ -429,7 +465,7 @@ def _bootstrap(
     coarse = coarse.ravel()
     n_coarse = int(coarse.max()) + 1
     if n_coarse < 5:
-        return None, n_coarse
+        return None, n_coarse, 0
     prod_c = np.zeros((n_coarse, n_coarse, prod.shape[2]))
     count_c = np.zeros_like(prod_c)
     np.add.at(prod_c, (coarse[:, None], coarse[None, :]), prod)
@@ -446,11 +482,16 @@ def _bootstrap(
     variance = (c @ r2) / (c @ nb)
     estimates = []
     for k in range(n_boot):
-        rho = total[k] / np.maximum(pairs[k], 1) / variance[k]
-        xc, _, _ = _log_fit(h_mean, rho, pairs[k], min_pairs, rho_min)
+        try:
+            with np.errstate(all="ignore"):
+                rho = total[k] / np.maximum(pairs[k], 1) / variance[k]
+                xc, _, _ = _log_fit(h_mean, rho, pairs[k], min_pairs, rho_min)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            continue  # a failed resample is skipped and counted
         if math.isfinite(xc):
             estimates.append(xc)
+    failed = n_boot - len(estimates)
     if len(estimates) < n_boot // 2:
-        return None, n_coarse
+        return None, n_coarse, failed
     lo, hi = np.percentile(estimates, [2.5, 97.5])
-    return (float(lo), float(hi)), n_coarse
+    return (float(lo), float(hi)), n_coarse, failed

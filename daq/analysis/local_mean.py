@@ -23,6 +23,15 @@ class LocalMean:
     n_censored: np.ndarray  # censored samples inside each window
     average: str
     min_samples: int
+    n_positions: np.ndarray | None = None  # distinct route positions among each window's samples
+
+    @cached_property
+    def median_positions(self) -> float:
+        """Median over samples of the distinct positions in their window (NaN if not counted)."""
+        if self.n_positions is None:
+            return float("nan")
+        n = self.n_positions[np.isfinite(self.mean_db)]
+        return float(np.median(n)) if n.size else float("nan")
 
     @cached_property
     def _valid_n(self) -> np.ndarray:
@@ -60,6 +69,7 @@ class _Basis:
     cum_v: np.ndarray
     cum_n: np.ndarray
     cum_c: np.ndarray | None
+    cum_p: np.ndarray  # running count of valid samples at a new position (s above the last)
     average: str
 
 
@@ -94,7 +104,21 @@ def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored:
     cum_v = _cumulative(take(value), gs, starts)
     cum_n = _cumulative(take(valid).astype(np.int64), gs, starts)
     cum_c = _cumulative(take(c).astype(np.int64), gs, starts) if bool(c.any()) else None
-    return _Basis(ks, order, valid, starts, ends, shift, cum_v, cum_n, cum_c, average)
+    cum_p = _cumulative(_new_positions(ks, gs, take(valid)), gs, starts)
+    return _Basis(ks, order, valid, starts, ends, shift, cum_v, cum_n, cum_c, cum_p, average)
+
+
+def _new_positions(ks: np.ndarray, gs: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """1 at each valid sample whose route distance exceeds the previous valid sample's of its
+    group (or that starts the group), else 0: samples in (group, s) order. Samples at one place
+    are all inside a window or all outside, so a window's sum counts its distinct positions."""
+    idx = np.flatnonzero(valid)
+    flags = np.zeros(ks.size, np.int64)
+    if idx.size:
+        kv, gv = ks[idx], gs[idx]
+        new = np.r_[True, (gv[1:] != gv[:-1]) | (kv[1:] - kv[:-1] > 1e-9)]
+        flags[idx] = new
+    return flags
 
 
 def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) -> LocalMean:
@@ -109,12 +133,13 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
     lo += b.shift
     hi += b.shift
     count_sorted = b.cum_n[hi] - b.cum_n[lo]
+    positions_sorted = b.cum_p[hi] - b.cum_p[lo]
     with np.errstate(divide="ignore", invalid="ignore"):
         mean = (b.cum_v[hi] - b.cum_v[lo]) / count_sorted
         mean_db_sorted = 10.0 * np.log10(mean) if b.average == "linear" else mean
     n = ks.size
     if b.order is None:
-        mean_db, n_window = mean_db_sorted, count_sorted
+        mean_db, n_window, n_positions = mean_db_sorted, count_sorted, positions_sorted
         n_cens = b.cum_c[hi] - b.cum_c[lo] if b.cum_c is not None else np.zeros(n, np.int64)
     else:
         mean_db = np.empty(n)
@@ -122,6 +147,8 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
         n_cens = np.zeros(n, dtype=np.int64)
         mean_db[b.order] = mean_db_sorted
         n_window[b.order] = count_sorted
+        n_positions = np.empty(n, dtype=np.int64)
+        n_positions[b.order] = positions_sorted
         if b.cum_c is not None:
             n_cens[b.order] = b.cum_c[hi] - b.cum_c[lo]
     mean_db = np.where(b.valid, mean_db, np.nan)
@@ -133,6 +160,7 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
         n_censored=n_cens,
         average=b.average,
         min_samples=int(min_samples),
+        n_positions=n_positions,
     )
 
 

@@ -100,9 +100,12 @@ from daq.analysis.pipeline import (
     heading_bin_sums,
     heading_spread_from_bins,
     prepare_table,
+    reselect_dual,
     section_fits,
+    sparse_window_of,
     table_context,
 )
+from daq.analysis.sentinels import merge_not_heard, not_heard_warning
 from daq.analysis.shadowing import ShadowingFit, shadowing_from_parts
 
 ROWS_PER_TASK = 1_000_000
@@ -571,9 +574,13 @@ class _Rows:
         for w, lm in locals_.items():
             usable = self.usable(lm)
             values, counts = _value_counts(lm.n_window[np.isfinite(lm.mean_db)])
+            positions = lm.n_positions if lm.n_positions is not None else lm.n_window
+            p_values, p_counts = _value_counts(positions[np.isfinite(lm.mean_db)])
             shadow[w] = {"sums": LineSums.of(d, lm.mean_db, self.link, d0_m=c.d0_m,
                                              d_min_m=c.d_min_m),
                          "n_window": dict(zip(values.tolist(), counts.tolist(), strict=True)),
+                         "n_positions": dict(zip(p_values.tolist(), p_counts.tolist(),
+                                                 strict=True)),
                          "n_cens": int(np.count_nonzero(lm.n_censored[usable] > 0)),
                          "per_track": self.per_track(usable)}
         res["shadow"] = shadow
@@ -860,8 +867,10 @@ def analyze_dataset(
     links: set[int] = set()
     in_memory: dict[int, GroupResult] = {}
     streams = {t: _Stream(t, plan) for t in plan.streamed}
+    sentinels: list[dict[str, Any]] = []
 
     def consume1(res: dict[str, Any]) -> None:
+        sentinels.append(res["data"]["not_heard"])
         for key in ("n_rows_in", "n_duplicates_dropped", "n_bad_position_dropped",
                     "n_time_reversals", "n_censored", "n_lost", "n_rows"):
             counts[key] += int(res["data"][key])
@@ -877,7 +886,9 @@ def analyze_dataset(
         "n_bad_position_dropped": counts["n_bad_position_dropped"],
         "n_time_reversals": counts["n_time_reversals"],
         "carrier_mhz": plan.context.carrier_mhz, "wavelength_m": plan.lam,
-        "sensitivity_dbm": None, "n_censored": counts["n_censored"], "n_lost": counts["n_lost"],
+        "sensitivity_dbm": None, "sensitivity_inferred": False,
+        "not_heard": merge_not_heard(sentinels),
+        "n_censored": counts["n_censored"], "n_lost": counts["n_lost"],
         "loss_model": config.loss_model, "n_rows": counts["n_rows"], "n_routes": len(routes),
         "n_links": len(links)}
     if data["n_rows"] == 0:
@@ -894,6 +905,8 @@ def analyze_dataset(
     known = pd.DataFrame(columns=list(plan.context.columns))
     if not heights_known(known, config.tx_z_m, config.rx_z_m):
         warnings.append("antenna heights unknown (no tx_z_m/rx_z_m): planar distance used")
+    if (sentinel_note := not_heard_warning(data["not_heard"])) is not None:
+        warnings.append(sentinel_note)
     for st in streams.values():
         st.after1()
 
@@ -1021,7 +1034,24 @@ class _Stream:
                                                         c.fading_window_lambda})
         self.lines: dict[float, PathLossFit] = {}
         self.shadow_parts: dict[float, dict[str, Any]] = {}
+        self.sparse_fading: str | None = None
         for w in self.windows:
+            positions: dict[int, int] = defaultdict(int)
+            for p in p1:
+                for value, count in p["shadow"][w]["n_positions"].items():
+                    positions[int(value)] += int(count)
+            median_p = _window_counts(positions, c.min_samples)[0]
+            window = (float(w), w * self.plan.lam)
+            reason = sparse_window_of(median_p, *window, c, fading=False)
+            if w == c.fading_window_lambda:
+                self.sparse_fading = reason or sparse_window_of(median_p, *window, c, fading=True)
+                if self.sparse_fading:
+                    self.errors["fading"] = self.sparse_fading
+                    if self.sparse_fading != reason:
+                        self.warnings.append(self.sparse_fading)
+            if reason:
+                self.warnings.append(reason)
+                self.errors[f"shadowing[{w:g}λ]"] = reason
             sums = _merge_all([p["shadow"][w]["sums"] for p in p1])
             nw: dict[int, int] = defaultdict(int)
             for p in p1:
@@ -1040,7 +1070,7 @@ class _Stream:
                 except AnalysisError as exc:
                     raise AnalysisError(f"shadowing at {w:g}λ: {exc}") from exc
 
-            fit = _attempt(self.errors, f"shadowing[{w:g}λ]", line)
+            fit = None if reason else _attempt(self.errors, f"shadowing[{w:g}λ]", line)
             if fit is not None:
                 self.lines[w] = fit
         gof_shadow = {}
@@ -1279,6 +1309,9 @@ class _Stream:
 
     def _fading_after2(self, p2: list[dict[str, Any]]) -> None:
         c = self.config
+        if self.sparse_fading:
+            self.fading, self.fading_all = [], None
+            return
         lam = self.plan.lam
         half = lam / 2.0
         f1 = [p["fading"] for p in self.p1]
@@ -1375,6 +1408,8 @@ class _Stream:
             rss_single = single.sigma_db**2 * (n - 2)
             dual = _attempt(self.errors, "dual_slope", lambda: fit_dual_slope_sums(
                 sums, self.breaks, n, rss_single))
+            if dual is not None:
+                dual = reselect_dual(dual, self.gud)
         if dual is not None and dual.selected and c.n_boot > 0 and self.grid is not None:
             keys, (stats_b, stats_h) = _merge_blocks([piece["dual_blocks"] for piece in p3
                                                       if "dual_blocks" in piece])

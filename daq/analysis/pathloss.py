@@ -33,6 +33,37 @@ class DualSlopeFit:
     selected: bool
     break_ci_m: tuple[float, float] | None = None
     note: str | None = None
+    n: int | None = None  # samples behind the fit
+    rss_db2: float | None = None  # residual sums of squares (dB²): dual, single slope
+    rss_single_db2: float | None = None
+    n_eff: float | None = None  # effective samples behind the selection (None: n, independent)
+    criterion: str = "BIC on n samples (independent residuals assumed)"
+    plausible: bool = True
+
+    @property
+    def selection_note(self) -> str:
+        return f"{self.criterion}; {'selected' if self.selected else 'not selected'}"
+
+
+def select_dual_slope(fit: DualSlopeFit, n_eff: float | None, *, how: str = "",
+                      bic_margin: float = 10.0) -> DualSlopeFit:
+    """The dual-slope selection redone with a BIC on `n_eff` effective samples (spatially
+    correlated residuals carry less information than their count):
+    BIC = n_eff ln(RSS/n) + k ln n_eff, k = 3 single / 5 dual; selected if it drops by more than
+    `bic_margin` and both slopes are plausible. `n_eff` None: not selected (unknown)."""
+    if fit.n is None or fit.rss_db2 is None or fit.rss_single_db2 is None:
+        return fit
+    n = fit.n
+    if n_eff is None or not math.isfinite(n_eff) or n_eff <= 1:
+        return replace(fit, selected=False, n_eff=None,
+                       criterion="not selected: effective sample size unknown (no Xc)")
+    ne = float(min(n_eff, n))
+    bic_single = ne * math.log(fit.rss_single_db2 / n) + 3 * math.log(ne)
+    bic_dual = ne * math.log(fit.rss_db2 / n) + 5 * math.log(ne)
+    return replace(fit, bic=bic_dual, bic_single=bic_single, n_eff=ne,
+                   selected=bool(bic_single - bic_dual > bic_margin) and fit.plausible,
+                   criterion=f"BIC on n_eff = {ne:.0f} effective samples{how} "
+                             f"(margin {bic_margin:g})")
 
 
 @dataclass(frozen=True)
@@ -619,6 +650,10 @@ def fit_dual_slope_sums(sums: np.ndarray, breaks: np.ndarray, n: int, rss_single
         bic=bic_dual,
         bic_single=bic_single,
         selected=bool(bic_single - bic_dual > bic_margin) and plausible,
+        n=int(n),
+        rss_db2=float(rss),
+        rss_single_db2=float(rss_single),
+        plausible=bool(plausible),
         note=None if plausible else (
             f"not selected: slopes η1 = {eta1:.2f}, η2 = {eta2:.2f} outside "
             f"[{ETA_PLAUSIBLE[0]:g}, {ETA_PLAUSIBLE[1]:g}] (a fit to the scatter, not a break)"

@@ -31,7 +31,9 @@ from daq.analysis.pathloss import (
     fit_path_loss,
     fit_path_loss_tobit,
     route_blocks,
+    select_dual_slope,
 )
+from daq.analysis.sentinels import not_heard
 from daq.analysis.shadowing import ShadowingFit, fit_shadowing
 
 REQUIRED = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
@@ -72,8 +74,40 @@ class AnalysisConfig:
     tx_z_m: float | None = None
     rx_z_m: float | None = None
     by: tuple[str, ...] = ()
+    not_heard_dbm: tuple[float, ...] = ()  # RSSI values that mean "not heard" (sentinels)
+    rssi_floor_dbm: float = -150.0  # values below are sentinels, not power
+    detect_sentinels: bool = True  # an implausible spike at the table minimum is a sentinel
+    pool_chains: bool = False  # True: also fit all receive chains pooled (one β per link)
+    min_positions: int = 2  # median distinct positions per window below which σ_W is not given
+    min_fading_positions: int = 10  # same for the fading window (independent positions, λ/2)
 
     def __post_init__(self) -> None:
+        checks = [
+            (self.n_boot >= 0, f"n_boot must be >= 0, got {self.n_boot}"),
+            (self.xc_boot >= 0, f"xc_boot must be >= 0, got {self.xc_boot}"),
+            (self.gof_boot >= 0, f"gof_boot must be >= 0, got {self.gof_boot}"),
+            (math.isfinite(self.d_min_m) and self.d_min_m >= 0,
+             f"d_min_m must be a distance >= 0 m, got {self.d_min_m}"),
+            (math.isfinite(self.d0_m) and self.d0_m > 0, f"d0_m must be > 0 m, got {self.d0_m}"),
+            (self.carrier_mhz is None or (math.isfinite(self.carrier_mhz)
+                                          and self.carrier_mhz > 0),
+             f"carrier_mhz must be > 0 MHz, got {self.carrier_mhz}"),
+            (math.isfinite(self.fading_window_lambda) and self.fading_window_lambda > 0,
+             f"fading_window_lambda must be > 0, got {self.fading_window_lambda}"),
+            (math.isfinite(self.xc_window_lambda) and self.xc_window_lambda > 0,
+             f"xc_window_lambda must be > 0, got {self.xc_window_lambda}"),
+            (math.isfinite(self.bin_m) and self.bin_m > 0, f"bin_m must be > 0 m, got {self.bin_m}"),
+            (self.block_m is None or (math.isfinite(self.block_m) and self.block_m > 0),
+             f"block_m must be > 0 m, got {self.block_m}"),
+            (self.min_samples >= 1, f"min_samples must be >= 1, got {self.min_samples}"),
+            (self.sensitivity_dbm is None or math.isfinite(self.sensitivity_dbm),
+             f"sensitivity_dbm must be finite, got {self.sensitivity_dbm}"),
+            (all(math.isfinite(v) for v in self.not_heard_dbm),
+             f"not_heard_dbm must be finite, got {self.not_heard_dbm}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
         if self.censoring not in ("none", "tobit"):
             raise ValueError(f"censoring must be 'none' or 'tobit', got {self.censoring!r}")
         if self.loss_model not in ("missing", "censored"):
@@ -391,20 +425,19 @@ def prepare_table(
     frame["distance_m"] = link_distance_m(frame, tx_z_m=config.tx_z_m, rx_z_m=config.rx_z_m)
     frame["route_s_m"] = _route_s(frame)
     rssi = frame["rssi_dbm"].to_numpy(dtype=float)
-    censored = np.zeros(len(frame), dtype=bool)
-    sensitivity = None
-    if config.censoring == "tobit":
-        sensitivity = config.sensitivity_dbm
-        if sensitivity is None and np.isfinite(rssi).any():
-            sensitivity = float(np.nanmin(rssi))
-            warnings.append(f"receiver sensitivity inferred from the data: {sensitivity:.1f} dBm")
-        if sensitivity is not None:
-            censored = np.isfinite(rssi) & (rssi <= sensitivity)
-            if config.loss_model == "censored":
-                censored |= ~np.isfinite(rssi)
+    sentinel = not_heard(rssi, named_dbm=config.not_heard_dbm, floor_dbm=config.rssi_floor_dbm,
+                         detect_spike=config.detect_sentinels)
+    if sentinel.n:
+        rssi = np.where(sentinel.mask, np.nan, rssi)
+        warnings.append(sentinel.warning() or "")
+    censored, sensitivity, note = censoring_of(rssi, sentinel.mask, config)
+    if note:
+        warnings.append(note)
     frame["censored"] = censored
     frame["power_db"] = np.where(censored, np.nan, rssi)
     data["sensitivity_dbm"] = sensitivity
+    data["sensitivity_inferred"] = bool(note)
+    data["not_heard"] = sentinel.to_dict()
     data["n_censored"] = int(censored.sum())
     data["n_lost"] = int(np.count_nonzero(~np.isfinite(rssi)))
     data["loss_model"] = config.loss_model
@@ -412,6 +445,41 @@ def prepare_table(
     data["n_routes"] = int(np.unique(frame["_route"]).size) if len(frame) else 0
     data["n_links"] = int(np.unique(frame["_link"]).size) if len(frame) else 0
     return frame, data, warnings, names
+
+
+def censoring_of(rssi_dbm: np.ndarray, not_heard_mask: np.ndarray, config: AnalysisConfig
+                 ) -> tuple[np.ndarray, float | None, str | None]:
+    """Censored rows, the sensitivity (dBm) and, when it was inferred, a note saying so.
+
+    `rssi_dbm` holds NaN for lost and not-heard rows. With tobit, not-heard rows are censored
+    (below sensitivity by definition), lost rows only with `loss_model="censored"`. A given
+    sensitivity censors real samples at or below it; an inferred one is the lowest real sample
+    and censors none of them (a sample is not below itself).
+    """
+    n = rssi_dbm.size
+    real = np.isfinite(rssi_dbm)
+    if config.censoring != "tobit":
+        return np.zeros(n, bool), None, None
+    if not real.any():
+        raise AnalysisError("censoring tobit: no real RSSI sample (all lost or 'not heard')")
+    note = None
+    sensitivity = config.sensitivity_dbm
+    if sensitivity is None:
+        sensitivity = float(np.min(rssi_dbm[real]))
+        note = (f"receiver sensitivity inferred from the data: {sensitivity:.1f} dBm, the lowest "
+                "real sample (sentinels excluded)")
+        censored = np.zeros(n, bool)
+    else:
+        highest = float(np.max(rssi_dbm[real]))
+        if sensitivity >= highest:
+            raise AnalysisError(
+                f"sensitivity {sensitivity:g} dBm is at or above every real sample (highest "
+                f"{highest:g} dBm): nothing would be left to fit")
+        censored = real & (rssi_dbm <= sensitivity)
+    censored = censored | np.asarray(not_heard_mask, bool)
+    if config.loss_model == "censored":
+        censored |= ~real
+    return censored, float(sensitivity), note
 
 
 def _route_s(frame: pd.DataFrame) -> np.ndarray:
@@ -547,6 +615,20 @@ def analyze_group(
             )
             if lm is not None:
                 locals_[w] = lm
+    sparse_fading = None
+    for w in windows:
+        if w in locals_:
+            reason = sparse_window(locals_[w], config, fading=False)
+            if w == config.fading_window_lambda:
+                sparse_fading = reason or sparse_window(locals_[w], config, fading=True)
+                if sparse_fading:
+                    errors["fading"] = sparse_fading
+                    if sparse_fading != reason:
+                        warnings.append(sparse_fading)
+            if reason:
+                warnings.append(reason)
+                errors[f"shadowing[{w:g}λ]"] = reason
+                del locals_[w]
     shadowing: list[ShadowingFit] = []
     shadow_by_w: dict[float, ShadowingFit] = {}
     for w in windows:
@@ -605,6 +687,8 @@ def analyze_group(
             replace(sh, warnings=sh.warnings + (f"Xc/W = {gud.xc_m / sh.window_m:.2f}",))
             for sh in shadowing
         ]
+    if dual is not None:
+        dual = reselect_dual(dual, gud)
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
     if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
@@ -619,8 +703,8 @@ def analyze_group(
     fading_all: FadingFit | None = None
     lm_f = locals_.get(config.fading_window_lambda)
     if lm_f is None:
-        errors["fading"] = f"no local mean at {config.fading_window_lambda:g}λ"
-    else:
+        errors.setdefault("fading", f"no local mean at {config.fading_window_lambda:g}λ")
+    elif not sparse_fading:
         fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
 
     antennas: tuple[AntennaFit, ...] = ()
@@ -654,6 +738,51 @@ def analyze_group(
         frame=_figure_frame(frame, locals_),
         names=names,
     )
+
+
+def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None) -> DualSlopeFit:
+    """Dual-slope selection on the effective sample size of the shadowing residuals: for an
+    exponential autocovariance a record of length L holds about L/(2·Xc) + 1 independent
+    samples (capped at n). Without Xc the dual slope is not selected."""
+    if gud is None or not gud.xc_m > 0:
+        return select_dual_slope(dual, None)
+    n_eff = gud.route_length_m / (2.0 * gud.xc_m) + 1.0
+    return select_dual_slope(dual, n_eff, how=f" (L/(2·Xc) + 1, Xc = {gud.xc_m:.3g} m)")
+
+
+def sparse_window(lm: LocalMean, config: AnalysisConfig, *, fading: bool) -> str | None:
+    """Why a window holds too few distinct positions for σ_W (`fading`: too few independent
+    positions, λ/2 apart, for m), or None when it holds enough."""
+    return sparse_window_of(lm.median_positions, lm.window_lambda, lm.window_m, config,
+                            fading=fading)
+
+
+def sparse_window_of(median_positions: float, window_lambda: float, window_m: float,
+                     config: AnalysisConfig, *, fading: bool) -> str | None:
+    """`sparse_window` from the median of distinct positions per window."""
+    positions = median_positions
+    if not math.isfinite(positions):
+        return None
+    if not fading and positions < config.min_positions:
+        return (f"window {window_lambda:g}λ ({window_m:.3g} m) holds a median of "
+                f"{positions:g} distinct position(s) (< {config.min_positions}): the sampling is "
+                "too sparse for a local mean; no σ/m for this window")
+    independent = min(positions, 2.0 * window_lambda + 1.0)
+    if fading and independent < config.min_fading_positions:
+        return (f"fading window {window_lambda:g}λ ({window_m:.3g} m) holds a median of "
+                f"{independent:g} independent position(s) (< {config.min_fading_positions}): the "
+                "local mean absorbs the fading; no m for this window")
+    return None
+
+
+def independent_positions(s: np.ndarray, codes: np.ndarray, spacing_m: float) -> int:
+    """Occupied cells of `spacing_m` (λ/2) along each route: the independent fading samples a
+    set of positions holds (standing still or dense sampling adds none)."""
+    if s.size == 0:
+        return 0
+    cell = np.floor(np.asarray(s, float) / spacing_m).astype(np.int64)
+    key = np.asarray(codes, np.int64) * (int(cell.max()) + 1) + cell
+    return int(np.unique(key).size)
 
 
 def _figure_frame(frame: pd.DataFrame, locals_: dict[float, LocalMean]) -> pd.DataFrame:
@@ -739,10 +868,12 @@ def section_fits(
             small += 1
             continue
         length = float(s_ok[b - 1] - s_ok[a])
+        cells = independent_positions(s_ok[a:b], np.zeros(b - a, np.int64), half)
+        n_eff = max(min(length / half, float(cells)), 1.0)
         fit = _attempt(
             errors, f"fading[section {label(k)}]",
-            lambda a=a, b=b, length=length, k=k: fit_fading(
-                values[a:b], section=f"section {label(k)}", n_eff=max(length / half, 1.0),
+            lambda a=a, b=b, n_eff=n_eff, k=k: fit_fading(
+                values[a:b], section=f"section {label(k)}", n_eff=n_eff,
                 window_lambda=window_lambda, start_s_m=float(s_ok[a]),
                 end_s_m=float(s_ok[b - 1]),
             ),
@@ -769,11 +900,12 @@ def _fading(
         errors.setdefault("fading", f"no stationary section holds {config.min_section_samples} "
                           "samples")
     route_length = total_route_length_m(s, stream)
+    cells = independent_positions(s[ok], stream[ok], half)
     n_ok = int(ok.sum())
     n_boot = config.gof_boot if n_ok <= config.gof_boot_max_n else 0
     fading_all = _attempt(
         errors, "fading_all",
-        lambda: fit_fading(pn[ok], section="all", n_eff=max(route_length / half, 1.0),
+        lambda: fit_fading(pn[ok], section="all", n_eff=max(min(route_length / half, cells), 1.0),
                            window_lambda=lm.window_lambda, n_boot=n_boot, seed=config.seed),
     )
     if fading_all is not None and n_boot == 0 and config.gof_boot > 0:

@@ -1,7 +1,8 @@
 """The measurement table: one row per RSSI sample, the interface between acquisition and analysis.
 
 Required columns (SI units in the names): `t_s` (seconds), `rx_x_m`, `rx_y_m`, `tx_x_m`, `tx_y_m`
-(metres, floor-plan frame) and `rssi_dbm` (dBm; NaN = packet lost / no signal field). Optional
+(metres, floor-plan frame) and `rssi_dbm` (dBm; NaN = packet lost / no signal field; a value below
+`RSSI_FLOOR_DBM` is a "not heard" sentinel). Optional
 columns have fixed dtypes (`OPTIONAL_COLUMNS`); any other column is kept as it is.
 
 Files: `.csv`, `.parquet` (also `.pq`), or a run directory / `journal.jsonl` (the journal is
@@ -56,8 +57,13 @@ METADATA_KEY = b"daq"
 
 # Columns that must be finite in every row (a sample without a time or position is unusable).
 _FINITE_COLUMNS = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
-# Physically plausible received power; anything outside is a unit or parsing mistake.
-RSSI_RANGE_DBM = (-200.0, 60.0)
+# Received power below this is not physical: such a value is a "not heard" sentinel (public
+# datasets ship −100, −200, −255, −999), kept in the table and never fitted as power by the
+# analysis (`daq.analysis.sentinels`).
+RSSI_FLOOR_DBM = -150.0
+# Accepted values: sentinels down to the lower bound; anything outside is a unit or parsing
+# mistake (centi-dBm, mW).
+RSSI_RANGE_DBM = (-1000.0, 60.0)
 
 _CSV_SUFFIXES = {".csv"}
 _PARQUET_SUFFIXES = {".parquet", ".pq"}

@@ -101,19 +101,19 @@ def test_tiny_table_reports_every_failed_fit() -> None:
     result = analyze_table(_small().iloc[:2], AnalysisConfig(**FAST))
     errors = result.pooled.errors
     assert "only 2 usable samples" in errors["path_loss"]
-    assert "gudmundson" in errors and "fading_all" in errors
+    assert "gudmundson" in errors and "distinct position" in errors["fading"]
     assert result.to_dict()["errors"] == errors
 
 
 def test_single_distance_keeps_the_fading_fit() -> None:
     rng = np.random.default_rng(0)
     n = 2000
+    angle = np.arange(n) * 0.02 / 5.0  # 2 cm steps on a circle of 5 m around the TX
     table = pd.DataFrame({
-        "t_s": np.arange(n) * 0.1, "rx_x_m": 5.0 + 0.01 * np.sin(np.arange(n)),
-        "rx_y_m": np.zeros(n), "tx_x_m": 0.0, "tx_y_m": 0.0, "tx_z_m": 0.0, "rx_z_m": 0.0,
-        "rssi_dbm": -60 + 10 * np.log10(rng.gamma(1.3, 1 / 1.3, n)),
+        "t_s": np.arange(n) * 0.1, "rx_x_m": 5.0 * np.cos(angle),
+        "rx_y_m": 5.0 * np.sin(angle), "tx_x_m": 0.0, "tx_y_m": 0.0, "tx_z_m": 0.0,
+        "rx_z_m": 0.0, "rssi_dbm": -60 + 10 * np.log10(rng.gamma(1.3, 1 / 1.3, n)),
     })
-    table["rx_x_m"] = 5.0  # parked: one distance
     result = analyze_table(table, AnalysisConfig(**FAST, windows_lambda=(10.0,)))
     assert "single distance" in result.pooled.errors["path_loss"]
     assert "shadowing[10λ]" in result.pooled.errors
@@ -121,14 +121,11 @@ def test_single_distance_keeps_the_fading_fit() -> None:
     assert result.pooled.fading_all.m == pytest.approx(1.3, rel=0.15)
 
 
-def test_all_censored_names_the_tobit_fit() -> None:
+def test_sensitivity_at_or_above_every_sample_is_a_clear_error() -> None:
     table = _small()
-    table["rssi_dbm"] = -100.0  # a sentinel at the floor
-    result = analyze_table(table, AnalysisConfig(**FAST, censoring="tobit",
-                                                 sensitivity_dbm=-100.0))
-    assert "all" in result.pooled.errors["path_loss"] and "censored" in result.pooled.errors[
-        "path_loss"]
-    assert result.data["n_censored"] == len(table)
+    table["rssi_dbm"] = -100.0
+    with pytest.raises(AnalysisError, match="at or above every real sample"):
+        analyze_table(table, AnalysisConfig(**FAST, censoring="tobit", sensitivity_dbm=-100.0))
 
 
 def test_tobit_through_the_pipeline_uses_the_sensitivity() -> None:
