@@ -8,7 +8,7 @@ p = 10^((P − P̄_W)/10) is power normalised by the local mean (dimensionless).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy import optimize, special, stats
@@ -232,6 +232,10 @@ class FadingFit:
     start_s_m: float | None = None
     end_s_m: float | None = None
     warnings: tuple[str, ...] = ()
+    m_leakage_corrected: float | None = None  # m̂ corrected for window leakage and normalisation
+    m_leakage_ci: tuple[float, float] | None = None
+    leakage_var_db2: float | None = None  # within-window shadowing variance removed (dB²)
+    m_ci_method: str = "profile likelihood of the gamma shape with n_eff samples"
 
     @property
     def preferred(self) -> str:
@@ -241,6 +245,7 @@ class FadingFit:
         out = asdict(self)
         out["warnings"] = list(self.warnings)
         out["m_ci"] = list(self.m_ci) if self.m_ci else None
+        out["m_leakage_ci"] = list(self.m_leakage_ci) if self.m_leakage_ci else None
         out["preferred"] = self.preferred
         return out
 
@@ -341,6 +346,60 @@ def fading_from_parts(
         end_s_m=end_s_m,
         warnings=tuple(warnings),
     )
+
+
+DB2_TO_LN2 = (math.log(10.0) / 10.0) ** 2
+
+
+def window_leakage_var_db2(sigma_db: float, xc_m: float, window_m: float) -> float:
+    """Variance (dB²) of exponentially correlated shadowing (σ², Xc) about its running mean over
+    a centred window of W metres: σ² (1 − 2c + ρ̄), with c = (2/a)(1 − e^(−a/2)) the mean
+    correlation of the centre with the window and ρ̄ = 2(a − 1 + e^(−a))/a² that of two window
+    points, a = W/Xc."""
+    a = window_m / xc_m
+    if not (a > 0 and math.isfinite(a)):
+        return math.nan
+    c = (2.0 / a) * (1.0 - math.exp(-a / 2.0))
+    rho_bar = 2.0 * (a - 1.0 + math.exp(-a)) / (a * a)
+    return sigma_db * sigma_db * max(1.0 - 2.0 * c + rho_bar, 0.0)
+
+
+def leakage_corrected_m(fit: FadingFit, *, sigma_w_db: float, xc_m: float, window_m: float,
+                        n_window: float, level: float = 0.95) -> FadingFit:
+    """m̂ with the two biases of local-mean normalisation removed from Δ = ln m − ψ(m):
+
+    - shadowing left inside the window (lognormal, variance v) adds v/2 in natural-log units;
+      v from `window_leakage_var_db2` with σ² = σ_W²/ρ̄ (σ_W of the local means at this window)
+      and the fitted Xc;
+    - dividing by a mean of N independent fading samples (N = `n_window`) removes about
+      1/(2 m N).
+    The CI is the profile likelihood of the corrected Δ with the fit's n_eff."""
+    if not (fit.m > 0 and sigma_w_db > 0 and xc_m > 0 and window_m > 0 and n_window > 1):
+        return fit
+    a = window_m / xc_m
+    rho_bar = 2.0 * (a - 1.0 + math.exp(-a)) / (a * a)
+    delta_obs = math.log(fit.m) - float(special.digamma(fit.m))
+    m = fit.m
+    delta = delta_obs
+    v_db2 = math.nan
+    for _ in range(20):
+        # σ_W² holds the fading noise of the local mean too: (10/ln 10)² / (m N) dB².
+        noise_db2 = 1.0 / (DB2_TO_LN2 * m * n_window)
+        sigma2 = max(sigma_w_db * sigma_w_db - noise_db2, 0.0) / rho_bar
+        v_db2 = window_leakage_var_db2(math.sqrt(sigma2), xc_m, window_m)
+        delta = delta_obs - 0.5 * v_db2 * DB2_TO_LN2 + 1.0 / (2.0 * m * n_window)
+        if not delta > 0:
+            return fit
+        m_new = _gamma_shape_scalar(delta)
+        if abs(m_new - m) < 1e-10 * m:
+            m = m_new
+            break
+        m = m_new
+    return replace(fit, m_leakage_corrected=m, leakage_var_db2=v_db2,
+                   m_leakage_ci=nakagami_m_profile_ci(m, delta, fit.n_eff, level),
+                   m_ci_method=(f"{fit.m_ci_method}; leakage-corrected m̂: Δ less v/2 "
+                                f"(v = {v_db2:.2f} dB² of shadowing inside {window_m:.3g} m, "
+                                f"Xc = {xc_m:.3g} m) plus 1/(2 m N), N = {n_window:.0f}"))
 
 
 _BOOT_CHUNK_VALUES = 2_000_000

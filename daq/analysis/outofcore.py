@@ -96,6 +96,7 @@ from daq.analysis.pipeline import (
     _attempt,
     _version,
     analyze_group,
+    correct_fading,
     fading_inputs,
     heading_bin_sums,
     heading_spread_from_bins,
@@ -855,7 +856,8 @@ def analyze_dataset(
     the same path); without one, one after another in this process (same results, bounded
     memory, no parallelism).
     """
-    config = config or AnalysisConfig()
+    # Groups are links (and `by`); antennas and channels are pooled, as `pool_chains` says.
+    config = replace(config or AnalysisConfig(), pool_chains=True)
     plan, units, provenance = plan_dataset(root, config, rows_per_task=rows_per_task,
                                            client=client)
     shipped: Any = plan
@@ -890,7 +892,8 @@ def analyze_dataset(
         "not_heard": merge_not_heard(sentinels),
         "n_censored": counts["n_censored"], "n_lost": counts["n_lost"],
         "loss_model": config.loss_model, "n_rows": counts["n_rows"], "n_routes": len(routes),
-        "n_links": len(links)}
+        "n_links": len(links), "n_receive_chains": max(len(links), 1),
+        "pooled_over_chains": len(links) > 1}
     if data["n_rows"] == 0:
         raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
     warnings: list[str] = []
@@ -1035,6 +1038,7 @@ class _Stream:
         self.lines: dict[float, PathLossFit] = {}
         self.shadow_parts: dict[float, dict[str, Any]] = {}
         self.sparse_fading: str | None = None
+        self.skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
         for w in self.windows:
             positions: dict[int, int] = defaultdict(int)
             for p in p1:
@@ -1045,13 +1049,11 @@ class _Stream:
             reason = sparse_window_of(median_p, *window, c, fading=False)
             if w == c.fading_window_lambda:
                 self.sparse_fading = reason or sparse_window_of(median_p, *window, c, fading=True)
-                if self.sparse_fading:
-                    self.errors["fading"] = self.sparse_fading
-                    if self.sparse_fading != reason:
-                        self.warnings.append(self.sparse_fading)
+                if self.sparse_fading and self.sparse_fading != reason:
+                    self.warnings.append(self.sparse_fading)
             if reason:
                 self.warnings.append(reason)
-                self.errors[f"shadowing[{w:g}λ]"] = reason
+                self.skipped[f"shadowing[{w:g}λ]"] = reason
             sums = _merge_all([p["shadow"][w]["sums"] for p in p1])
             nw: dict[int, int] = defaultdict(int)
             for p in p1:
@@ -1258,8 +1260,8 @@ class _Stream:
                     window_m=c.xc_window_lambda * self.plan.lam, n_boot=c.xc_boot)
 
             if c.xc_window_lambda not in self.shadowing_all:
-                reason = self.errors.get(f"shadowing[{c.xc_window_lambda:g}λ]",
-                                         "no shadowing fit")
+                key = f"shadowing[{c.xc_window_lambda:g}λ]"
+                reason = self.errors.get(key) or self.skipped.get(key, "no shadowing fit")
                 self.errors["gudmundson"] = (f"gudmundson needs the {c.xc_window_lambda:g}λ "
                                              f"shadowing: {reason}")
             else:
@@ -1453,7 +1455,10 @@ class _Stream:
         return GroupResult(
             label=label, n_rows=int(self.n_rows), path_loss=pl, dual_slope=dual,
             shadowing=tuple(self.shadowing), gudmundson=self.gud, fading=tuple(self.fading),
-            fading_all=self.fading_all, antennas=tuple(antennas), errors=dict(self.errors),
+            fading_all=correct_fading(self.fading_all,
+                                      self.shadowing_all.get(c.fading_window_lambda), self.gud,
+                                      c),
+            antennas=tuple(antennas), errors=dict(self.errors),
             warnings=tuple(self.warnings), wavelength_m=self.plan.lam, frame=frame,
             names=dict(self.names))
 

@@ -112,6 +112,9 @@ class PathLossFit:
         out = asdict(self)
         out.pop("device_index", None)
         out["ci"] = {k: list(v) for k, v in self.ci.items()}
+        if "beta_db" in out["ci"]:
+            out["ci"]["beta_dbm"] = out["ci"]["beta_db"]
+        out["beta_dbm"] = self.beta_db  # dBm; `beta_db` is kept one release (deprecated)
         out["d_range_m"] = list(self.d_range_m)
         out["warnings"] = list(self.warnings)
         return out

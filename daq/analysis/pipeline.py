@@ -13,7 +13,12 @@ import pandas as pd
 
 from daq.analysis.antennas import AntennaFit, compare_antennas
 from daq.analysis.errors import AnalysisError
-from daq.analysis.fading import FadingFit, fit_fading, stationary_sections
+from daq.analysis.fading import (
+    FadingFit,
+    fit_fading,
+    leakage_corrected_m,
+    stationary_sections,
+)
 from daq.analysis.geometry import (
     heights_known,
     link_distance_m,
@@ -166,6 +171,7 @@ class AnalysisResult:
     config: AnalysisConfig
     data: dict[str, Any]
     provenance: dict[str, Any]
+    truth: dict[str, Any] | None = None  # a simulated run's channel parameters
 
     def to_dict(self) -> dict[str, Any]:
         out = self.pooled.to_dict()
@@ -174,7 +180,53 @@ class AnalysisResult:
         out["config"] = asdict(self.config)
         out["data"] = dict(self.data)
         out["provenance"] = dict(self.provenance)
+        out["truth"] = dict(self.truth) if self.truth else None
+        if self.truth:
+            out["truth_comparison"] = truth_rows(self.pooled, self.truth, self.config)
+            for doc, g in zip(out["groups"], self.groups, strict=True):
+                doc["truth_comparison"] = truth_rows(g, self.truth, self.config)
+        out["deprecations"] = {
+            "beta_db": "path_loss.beta_db (and ci.beta_db) hold dBm and are renamed beta_dbm; "
+                       "the old key is kept for one release"}
         return json_safe(out)
+
+
+def truth_rows(g: GroupResult, truth: dict[str, Any], config: AnalysisConfig
+               ) -> list[dict[str, Any]]:
+    """Each estimate beside the simulator's truth: parameter, truth, estimate, its 95 % CI and
+    whether the CI covers the truth (None without a CI)."""
+    rows: list[dict[str, Any]] = []
+
+    def add(name: str, estimate: float | None, ci: Sequence[float] | None,
+            what: str) -> None:
+        true = truth.get(name)
+        if true is None or estimate is None:
+            return
+        covered = None if not ci else bool(ci[0] <= true <= ci[1])
+        rows.append({"parameter": name, "truth": true, "estimate": estimate,
+                     "ci": list(ci) if ci else None, "covered": covered, "estimate_of": what})
+
+    pl = g.path_loss
+    if pl is not None:
+        add("beta_dbm", pl.beta_db, pl.ci.get("beta_db"), f"path loss ({pl.method})")
+        add("eta", pl.eta, pl.ci.get("eta"), f"path loss ({pl.method})")
+    sh = [x for x in g.shadowing if x.window_lambda == config.xc_window_lambda]
+    if sh:
+        add("sigma_db", sh[0].sigma_db, None, f"σ_W at {sh[0].window_lambda:g}λ")
+    if g.gudmundson is not None:
+        add("xc_m", g.gudmundson.xc_m, g.gudmundson.ci, "log-fit")
+    f = g.fading_all
+    if f is not None:
+        if f.m_leakage_corrected is not None:
+            add("nakagami_m", f.m_leakage_corrected, f.m_leakage_ci, "leakage-corrected m̂")
+        else:
+            add("nakagami_m", f.m, f.m_ci, "m̂ (MLE)")
+    if g.dual_slope is not None and "dual_slope" in truth:
+        rows.append({"parameter": "dual_slope", "truth": bool(truth["dual_slope"]),
+                     "estimate": bool(g.dual_slope.selected), "ci": None,
+                     "covered": bool(g.dual_slope.selected) == bool(truth["dual_slope"]),
+                     "estimate_of": "selected"})
+    return rows
 
 
 def json_safe(value: Any) -> Any:
@@ -234,6 +286,8 @@ def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
 # Label columns that are codes in the prepared frame: code key -> column.
 LABEL_COLUMNS = (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
                  ("_antenna", "antenna"), ("_run", "run"))
+# Columns naming a receive chain besides the link: fits never mix them unless asked.
+CHAIN_COLUMNS = ("antenna", "channel_mhz")
 # Columns constant along a track (the rows of one route, link and run, ordered by time).
 TRACK_COLUMNS = ("route", "tx_id", "rx_id", "run")
 
@@ -600,34 +654,34 @@ def analyze_group(
                                                     config.fading_window_lambda})
     with np.errstate(invalid="ignore"):
         linear = np.power(10.0, p / 10.0)
+    chain_stream = _chain_stream(frame, stream)
     try:  # every window at once (shared sort and sums); one by one only to name a failure
         locals_.update(local_means(
-            s, p, windows_lambda=windows, wavelength_m=lam, groups=stream, censored=cens,
+            s, p, windows_lambda=windows, wavelength_m=lam, groups=chain_stream, censored=cens,
             min_samples=config.min_samples, linear=linear))
     except (AnalysisError, ValueError):
         for w in windows:
             lm = _attempt(
                 errors, f"local_mean[{w:g}λ]",
                 lambda w=w: local_mean(
-                    s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
+                    s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream, censored=cens,
                     min_samples=config.min_samples, linear=linear,
                 ),
             )
             if lm is not None:
                 locals_[w] = lm
     sparse_fading = None
+    skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
     for w in windows:
         if w in locals_:
             reason = sparse_window(locals_[w], config, fading=False)
             if w == config.fading_window_lambda:
                 sparse_fading = reason or sparse_window(locals_[w], config, fading=True)
-                if sparse_fading:
-                    errors["fading"] = sparse_fading
-                    if sparse_fading != reason:
-                        warnings.append(sparse_fading)
+                if sparse_fading and sparse_fading != reason:
+                    warnings.append(sparse_fading)
             if reason:
                 warnings.append(reason)
-                errors[f"shadowing[{w:g}λ]"] = reason
+                skipped[f"shadowing[{w:g}λ]"] = reason
                 del locals_[w]
     shadowing: list[ShadowingFit] = []
     shadow_by_w: dict[float, ShadowingFit] = {}
@@ -647,7 +701,8 @@ def analyze_group(
     def gudmundson() -> GudmundsonFit:
         sh = shadow_by_w.get(config.xc_window_lambda)
         if sh is None:
-            reason = errors.get(f"shadowing[{config.xc_window_lambda:g}λ]", "no shadowing fit")
+            key = f"shadowing[{config.xc_window_lambda:g}λ]"
+            reason = errors.get(key) or skipped.get(key, "no shadowing fit")
             raise AnalysisError(
                 f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}"
             )
@@ -707,6 +762,8 @@ def analyze_group(
     elif not sparse_fading:
         fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
 
+    fading_all = correct_fading(fading_all, shadow_by_w.get(config.fading_window_lambda), gud,
+                                config)
     antennas: tuple[AntennaFit, ...] = ()
     antenna_names = names.get("_antenna", ("all",))
     if antenna_names == ("all",):
@@ -738,6 +795,34 @@ def analyze_group(
         frame=_figure_frame(frame, locals_),
         names=names,
     )
+
+
+def correct_fading(fit: FadingFit | None, shadow: ShadowingFit | None,
+                   gud: GudmundsonFit | None, config: AnalysisConfig) -> FadingFit | None:
+    """The all-samples fading fit with its leakage-corrected m̂ (see `leakage_corrected_m`),
+    when the shadowing at the fading window and Xc are known; N is the window's independent
+    samples, min(median N_W, 2·w + 1) for w wavelengths."""
+    if fit is None or shadow is None or gud is None:
+        return fit
+    n_window = min(shadow.median_n_window, 2.0 * config.fading_window_lambda + 1.0)
+    return leakage_corrected_m(fit, sigma_w_db=shadow.sigma_db, xc_m=gud.xc_m,
+                               window_m=shadow.window_m, n_window=n_window)
+
+
+def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
+    """Track codes split further by antenna and channel, so a local mean never averages two
+    receive chains (interleaved antennas or channels on one route); codes keep track order."""
+    parts = [frame["_antenna"].to_numpy()] if "_antenna" in frame else []
+    if "channel_mhz" in frame:
+        parts.append(pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0])
+    parts = [q for q in parts if q.size and q.min() != q.max()]
+    if not parts:
+        return stream
+    key = np.asarray(stream, np.int64)
+    for q in parts:
+        q = np.asarray(q, np.int64) - int(q.min())
+        key = key * (int(q.max()) + 1) + q
+    return pd.factorize(key, sort=True)[0].astype(np.int64)
 
 
 def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None) -> DualSlopeFit:
@@ -839,6 +924,9 @@ def fading_inputs(
     change = stream.astype(np.int64)
     antenna = frame["_antenna"].to_numpy()
     change = change * (int(antenna.max(initial=0)) + 1) + antenna
+    if "channel_mhz" in frame:
+        channel = pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0]
+        change = change * (int(channel.max(initial=0)) + 1) + channel
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
                                    max_heading_change_deg=config.max_heading_change_deg)
@@ -919,23 +1007,42 @@ def analyze_table(
     *,
     provenance: dict[str, Any] | None = None,
 ) -> AnalysisResult:
-    """Every fit on a measurement table: pooled over all rows, and per group.
+    """Every fit on a measurement table, per receive chain and per group.
 
-    Groups are the distinct values of `config.by` columns, and always distinct links
-    (`tx_id`, `rx_id`) when there is more than one. Fit failures land in `errors`.
+    Groups are the distinct values of `config.by` columns and, by default, of the receive chain:
+    link (`tx_id`, `rx_id`), `antenna` and `channel_mhz`, each when it takes more than one value.
+    The top-level (pooled) result fits all rows together when they form one chain or when
+    `config.pool_chains` asks for it (groups are then `by` and links only, as pooled data have
+    one β per link); otherwise it holds no fits and says why. Fit failures land in `errors`.
     """
     config = config or AnalysisConfig()
-    frame, data, warnings, names = prepare_table(df, config)
+    chain_by = () if config.pool_chains else tuple(
+        c for c in CHAIN_COLUMNS if c in df.columns and c not in config.by
+        and pd.Series(df[c]).nunique(dropna=False) > 1)
+    prep_config = replace(config, by=config.by + chain_by) if chain_by else config
+    frame, data, warnings, names = prepare_table(df, prep_config)
     lam = float(data["wavelength_m"])
     if len(frame) == 0:
         raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
     sensitivity = data.get("sensitivity_dbm")
-    pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
-                           sensitivity_dbm=sensitivity)
-    pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
-    keys = [f"_by_{c}" for c in config.by]
+    keys = [f"_by_{c}" for c in config.by + chain_by]
     if len(names["_link"]) > 1 and not set(config.by) & set(LINK_COLUMNS):
         keys.append("_link")
+    chains = [k for k in keys if k == "_link" or k[len("_by_"):] in CHAIN_COLUMNS]
+    n_chains = int(frame.groupby(chains).ngroups) if chains else 1
+    data["n_receive_chains"] = n_chains
+    data["pooled_over_chains"] = bool(config.pool_chains and n_chains > 1)
+    if n_chains > 1 and not config.pool_chains:
+        columns = ", ".join(sorted({"tx_id/rx_id" if k == "_link" else k[len("_by_"):]
+                                    for k in chains}))
+        reason = (f"not pooled: {n_chains} receive chains ({columns}) differ in gain and fading; "
+                  "see the per-chain groups, or pass --pool-antennas to pool them")
+        pooled = unfitted_group(frame, lam, {"pooled": "not pooled"}, names, reason,
+                                tuple(warnings))
+    else:
+        pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
+                               sensitivity_dbm=sensitivity)
+        pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
     groups: list[GroupResult] = []
     if keys:
         for values, sub in frame.groupby(keys, sort=True):
@@ -960,6 +1067,16 @@ def analyze_table(
             prov.setdefault(key, sorted(str(v) for v in pd.unique(df[column].dropna())))
     return AnalysisResult(pooled=pooled, groups=tuple(groups), config=config, data=data,
                           provenance=prov)
+
+
+def unfitted_group(frame: pd.DataFrame, lam: float, label: dict[str, str],
+                   names: dict[str, tuple[str, ...]], reason: str,
+                   warnings: tuple[str, ...] = ()) -> GroupResult:
+    """A result with no fits: `reason` says why (e.g. chains not pooled)."""
+    return GroupResult(label=label, n_rows=int(len(frame)), path_loss=None, dual_slope=None,
+                       shadowing=(), gudmundson=None, fading=(), fading_all=None, antennas=(),
+                       errors={"pooled": reason}, warnings=warnings + (reason,),
+                       wavelength_m=lam, frame=_figure_frame(frame, {}), names=names)
 
 
 def _version() -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,11 @@ def _provenance(path: Path) -> dict[str, Any]:
         from daq.store.journal import journal_path
 
         runs = []
+        starts = []
         runs_root = journal_path(path).parent.parent
         for journal in run_chain(path):
             start, stop = journal.start, journal.stop or {}
+            starts.append(start)
             campaign = start.get("campaign")
             runs.append({
                 "uid": journal.uid,
@@ -43,6 +46,7 @@ def _provenance(path: Path) -> dict[str, Any]:
                 "journal_sha256": _sha256(journal_path(runs_root / journal.uid)),
             })
         prov["runs"] = runs
+        prov["start_documents"] = starts
     else:
         prov["sha256"] = _sha256(path)
     return prov
@@ -94,23 +98,39 @@ def _summary(result: AnalysisResult) -> str:
               help="Write the self-contained HTML report here.")
 @click.option("--by", "by", multiple=True, help="Also fit per value of these columns (comma "
               "separated or repeated), e.g. --by campaign,route.")
-@click.option("--window-lambda", "windows", multiple=True, type=float,
+@click.option("--window-lambda", "windows", multiple=True,
+              type=click.FloatRange(min=0, min_open=True),
               help="Local-mean windows in wavelengths (repeatable; default 0.4, 1, 10).")
-@click.option("--d-min-m", type=float, default=1.0, show_default=True,
+@click.option("--fading-window-lambda", type=click.FloatRange(min=0, min_open=True),
+              default=10.0, show_default=True,
+              help="Local-mean window (wavelengths) that normalises power for Nakagami m.")
+@click.option("--carrier-mhz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Carrier frequency (MHz) for λ; default the channel_mhz column, else 2400 "
+              "MHz with a warning.")
+@click.option("--d-min-m", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Exclude samples closer than this 3-D distance (m).")
+@click.option("--not-heard-dbm", "not_heard", multiple=True, type=float,
+              help="An RSSI value that means 'not heard' (repeatable), e.g. -200: such samples "
+              "are lost (censored with tobit), never power. Values below -150 dBm and a spike "
+              "at the table minimum are detected anyway.")
+@click.option("--pool-antennas", is_flag=True, default=False,
+              help="Also fit all receive chains (antennas, channels, links) pooled; by default "
+              "each chain is fitted on its own.")
+@click.option("--allow-partial", is_flag=True, default=False,
+              help="Exit 0 even when some fits could not be made (they are listed).")
 @click.option("--censoring", type=click.Choice(["none", "tobit"]), default="none",
               show_default=True, help="Fit samples at the receiver floor as censored (Tobit).")
 @click.option("--sensitivity-dbm", type=float, help="Receiver floor for --censoring tobit "
               "(default: inferred from the data, and the report says so).")
 @click.option("--loss-model", type=click.Choice(["missing", "censored"]), default="missing",
               show_default=True, help="Whether lost packets count as below sensitivity.")
-@click.option("--n-boot", type=int, default=1000, show_default=True,
+@click.option("--n-boot", type=click.IntRange(min=0), default=1000, show_default=True,
               help="Route-block bootstrap resamples for path-loss CIs.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of every bootstrap and random subset.")
 @click.option("--floor-plan", "floor_plan_path", type=click.Path(exists=True, path_type=Path),
               help="Floor-plan YAML to draw under the power map.")
-@click.option("--figure-groups", type=int, default=6, show_default=True,
+@click.option("--figure-groups", type=click.IntRange(min=0), default=6, show_default=True,
               help="Draw figures for this many groups (the pooled data always).")
 @click.option("--workers", metavar="N", type=click.IntRange(min=1), default=None,
               help="DATASET only: a local Dask cluster of N single-threaded worker processes "
@@ -123,7 +143,9 @@ def _summary(result: AnalysisResult) -> str:
               "1,000,000).")
 def analyze(
     input_path: Path, json_out: Path | None, report_out: Path | None, by: tuple[str, ...],
-    windows: tuple[float, ...], d_min_m: float, censoring: str, sensitivity_dbm: float | None,
+    windows: tuple[float, ...], fading_window_lambda: float, carrier_mhz: float | None,
+    d_min_m: float, not_heard: tuple[float, ...], pool_antennas: bool, allow_partial: bool,
+    censoring: str, sensitivity_dbm: float | None,
     loss_model: str, n_boot: int, seed: int, floor_plan_path: Path | None, figure_groups: int,
     workers: int | None, scheduler: str | None, rows_per_task: int | None,
 ) -> None:
@@ -154,21 +176,34 @@ def analyze(
             raise click.ClickException(str(exc)) from exc
         except Exception as exc:  # a journal that cannot be read: say which file and why
             raise click.ClickException(f"{input_path}: cannot read: {exc}") from exc
+    if sensitivity_dbm is not None and censoring != "tobit":
+        raise click.BadParameter("--sensitivity-dbm applies to --censoring tobit",
+                                 param_hint="--sensitivity-dbm")
+    if table is not None and carrier_mhz is None and "channel_mhz" not in table.columns:
+        click.echo("warning: no --carrier-mhz and no channel_mhz column: λ from 2400 MHz",
+                   err=True)
     try:
         config = AnalysisConfig(
             windows_lambda=tuple(windows) or AnalysisConfig.windows_lambda,
+            fading_window_lambda=fading_window_lambda, carrier_mhz=carrier_mhz,
             d_min_m=d_min_m, censoring=censoring, sensitivity_dbm=sensitivity_dbm,
             loss_model=loss_model, n_boot=n_boot, seed=seed, by=tuple(by),
+            not_heard_dbm=tuple(not_heard), pool_chains=pool_antennas or dataset,
         )
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
+    provenance = _provenance(input_path) if table is not None else {}
+    starts = provenance.pop("start_documents", [])
     try:
         if table is not None:
-            result = analyze_table(table, config, provenance=_provenance(input_path))
+            result = analyze_table(table, config, provenance=provenance)
         else:
             result = _analyze_dataset(input_path, config, scheduler, workers, rows_per_task)
     except AnalysisError as exc:
         raise click.ClickException(f"{input_path}: {exc}") from exc
+    truth = simulator_truth(starts)
+    if truth:
+        result = replace(result, truth=truth)
     plan = None
     if floor_plan_path is not None:
         from daq.floorplan import FloorPlan
@@ -185,3 +220,53 @@ def analyze(
     for label, path in (("json", json_out), ("report", report_out)):
         if path is not None:
             click.echo(f"{label}: {path}", err=True)
+    failed = failed_fits(result)
+    if failed and not allow_partial:
+        raise click.ClickException(
+            f"{len(failed)} fit(s) could not be made ({', '.join(failed[:4])}"
+            + (", ..." if len(failed) > 4 else "") + "); the results written hold the others; "
+            "pass --allow-partial to accept this")
+
+
+def failed_fits(result: AnalysisResult) -> list[str]:
+    """Names ('group: fit') of the fits that failed, the pooled result skipped when chains
+    were not pooled on purpose."""
+    out = []
+    for name, g in [("pooled", result.pooled)] + [
+            (", ".join(f"{k}={v}" for k, v in grp.label.items()), grp) for grp in result.groups]:
+        out += [f"{name}: {k}" for k, v in g.errors.items()
+                if k != "pooled" and "is fitted per link" not in v]
+    return out
+
+
+def simulator_truth(starts: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The channel model's parameters of a simulated run, from its start document (the
+    campaign's `sim.channel`, with the model's defaults for what it does not set)."""
+    sims = [s for s in starts if s.get("sim")]
+    if not sims:
+        return None
+    import yaml
+
+    from daq.sim.channel import ChannelConfigError, ChannelParams
+
+    start = sims[-1]
+    try:
+        doc = yaml.safe_load(start.get("campaign_yaml") or "") or {}
+        channel = (doc.get("sim") or {}).get("channel") if isinstance(doc, dict) else None
+        params = ChannelParams.from_mapping(channel, source=f"run {start.get('uid')}")
+    except (yaml.YAMLError, ChannelConfigError, AttributeError) as exc:
+        return {"error": f"simulator parameters unreadable: {exc}"}
+    shadowing = params.shadowing_mode != "none"
+    return {
+        "source": f"start document of simulated run {start.get('uid')} (seed {start.get('seed')})",
+        "beta_dbm": params.beta_dbm + params.card_offset_db,
+        "eta": params.eta,
+        "sigma_db": params.shadowing_sigma_db if shadowing else 0.0,
+        "xc_m": params.shadowing_xc_m if shadowing else None,
+        "nakagami_m": params.nakagami_m,
+        "carrier_mhz": params.carrier_mhz,
+        "sensitivity_dbm": params.sensitivity_dbm,
+        "dual_slope": False,
+        "note": "β is the model's β plus the card offset (0 dBi antennas at boresight); "
+                "obstacles and antenna patterns lower the received power further",
+    }

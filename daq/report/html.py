@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from daq.analysis.fit_quality import MSE_CDF_DEFINITION, NMSE_DEFINITION
-from daq.analysis.pipeline import AnalysisResult, GroupResult
+from daq.analysis.pipeline import AnalysisResult, GroupResult, truth_rows
 from daq.report.figures import FIGURES
 
 STYLE = """
@@ -78,7 +78,8 @@ def _path_loss_rows(groups: Sequence[tuple[str, GroupResult]]) -> list[list[obje
         dual = g.dual_slope
         dual_text = (f"η1={dual.eta1:.2f}, η2={dual.eta2:.2f}, d_b={dual.break_m:.1f} m"
                      + (f" {_ci(dual.break_ci_m, 1)}" if dual.break_ci_m else "")
-                     + (" (selected)" if dual.selected else "")
+                     + (" (selected)" if dual.selected else " (not selected)")
+                     + f"; {dual.criterion}"
                      + (f"; {dual.note}" if dual.note else "")) if dual else "–"
         rows.append([
             name, pl.method, pl.beta_db, _ci(pl.ci.get("beta_db")), pl.eta, _ci(pl.ci.get("eta")),
@@ -141,10 +142,12 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     out.append("<h3>Small-scale fading</h3>")
     fits = ([g.fading_all] if g.fading_all else []) + list(g.fading)
     out.append(_table(
-        ["section", "W (λ)", "n", "n_eff", "m̂", "m̂ 95% CI", "m̂_bc", "m̂_INV", "K̂", "K clipped",
+        ["section", "W (λ)", "n", "n_eff", "m̂", "m̂ 95% CI", "m̂ leakage-corr.", "its 95% CI",
+         "m̂_bc", "m̂_INV", "K̂", "K clipped",
          "LL Nakagami", "LL lognormal", "KS Nak.", "KS logn.", "p_boot Nak.", "p_boot logn.",
          "NMSE_pdf Nak.", "MSE_cdf Nak."],
-        [[f.section, f.window_lambda, f.n, f.n_eff, f.m, _ci(f.m_ci), f.m_corrected, f.m_inv,
+        [[f.section, f.window_lambda, f.n, f.n_eff, f.m, _ci(f.m_ci), f.m_leakage_corrected,
+          _ci(f.m_leakage_ci), f.m_corrected, f.m_inv,
           f.k_rice,
           f.k_clipped, f.loglik_nakagami, f.loglik_lognormal, f.ks_nakagami, f.ks_lognormal,
           f.p_boot_nakagami, f.p_boot_lognormal, f.nmse_pdf_nakagami, f.mse_cdf_nakagami]
@@ -154,7 +157,11 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
         out.append(f"<p class=note>{len(fits) - 40} more sections in the JSON file.</p>")
     out.append(f"<p class=note>{_esc(NMSE_DEFINITION)}; {_esc(MSE_CDF_DEFINITION)}; "
                "KS D = sup|F̂−F|; p_boot: parametric bootstrap of D with refitted parameters. "
-               "m̂ CI: profile likelihood of the gamma shape with n_eff samples. "
+               "m̂ CI: profile likelihood of the gamma shape with n_eff samples (n_eff from "
+               "occupied λ/2 cells of the route). Leakage-corrected m̂ (all samples): Δ = ln m − "
+               "ψ(m) less half the shadowing variance left inside the window (from σ_W and Xc) "
+               "plus 1/(2mN) for the normalisation by N independent samples; its CI is the "
+               "profile likelihood of the corrected Δ. "
                "m̂_bc = (n−3)/n·m̂ + 2/(3n) with n = n_eff = min(n, section length/(λ/2)). "
                "RSSI quantisation to 1 dB hardly matters and is not corrected.</p>")
     out.append("<h3>Antennas</h3>")
@@ -183,6 +190,24 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     return "\n".join(out)
 
 
+def _truth_section(result: AnalysisResult) -> str:
+    """Each estimate beside the simulator's truth (pooled and per group)."""
+    truth = result.truth or {}
+    rows = []
+    for name, g in [("pooled", result.pooled)] + [
+            (", ".join(f"{k}={v}" for k, v in grp.label.items()), grp) for grp in result.groups]:
+        for row in truth_rows(g, truth, result.config):
+            covered = row["covered"]
+            rows.append([name, row["parameter"], row["truth"], row["estimate"],
+                         _ci(row["ci"], 3) if row["ci"] else "–",
+                         "–" if covered is None else ("yes" if covered else "no"),
+                         row["estimate_of"]])
+    note = _esc(truth.get("source", "")) + ". " + _esc(truth.get("note", ""))
+    return ("<h2>Simulator truth beside the estimates</h2>" + _table(
+        ["group", "parameter", "truth", "estimate", "95% CI", "CI covers truth", "estimate of"],
+        rows) + f"<p class=note>{note}</p>")
+
+
 def render_figures(g: GroupResult, floor_plan: Any | None = None) -> dict[str, str]:
     """Base64 PNG per figure key; a figure that cannot be drawn is recorded under '!key'."""
     out: dict[str, str] = {}
@@ -208,6 +233,8 @@ def render_html(result: AnalysisResult, *, floor_plan: Any | None = None,
     header_rows += [[k, json.dumps(v) if not isinstance(v, str) else v]
                     for k, v in result.data.items()]
     parts.append("<h2>Data and provenance</h2>" + _table(["item", "value"], header_rows))
+    if result.truth:
+        parts.append(_truth_section(result))
     cfg = asdict(result.config)
     parts.append("<h2>Analysis configuration</h2>" + _table(
         ["setting", "value"], [[k, json.dumps(v)] for k, v in cfg.items()]))

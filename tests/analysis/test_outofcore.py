@@ -23,7 +23,7 @@ from daq.analysis.pipeline import AnalysisConfig, analyze_table
 from daq.cli import main
 from daq.store.dataset import export_dataset, read_dataset, write_partition
 
-FAST = dict(n_boot=200, xc_boot=50, gof_boot=20)
+FAST = dict(n_boot=200, xc_boot=50, gof_boot=20, pool_chains=True)
 # The exponential least-squares Xc is a bounded two-parameter fit whose objective is nearly flat
 # along a ridge: it amplifies last-digit differences of its inputs to ~1e-8.
 LOOSE = {"xc_exp_ls_m", "amplitude_exp_ls"}

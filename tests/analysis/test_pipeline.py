@@ -101,7 +101,8 @@ def test_tiny_table_reports_every_failed_fit() -> None:
     result = analyze_table(_small().iloc[:2], AnalysisConfig(**FAST))
     errors = result.pooled.errors
     assert "only 2 usable samples" in errors["path_loss"]
-    assert "gudmundson" in errors and "distinct position" in errors["fading"]
+    assert "distinct position" in errors["gudmundson"]
+    assert any("distinct position" in w for w in result.pooled.warnings)
     assert result.to_dict()["errors"] == errors
 
 
@@ -179,7 +180,7 @@ def test_groups_by_route_and_link() -> None:
 
 def test_kolakowski_reference_recipe_through_the_pipeline(kolakowski: pd.DataFrame) -> None:
     config = AnalysisConfig(d_min_m=0.0, windows_lambda=(10.0,), n_boot=200, xc_boot=0,
-                            gof_boot=0, h_max_m=3.0)
+                            gof_boot=0, h_max_m=3.0, pool_chains=True)
     result = analyze_table(kolakowski, config)
     bands = {"1": (1.515, 7.70, 6.27), "2": (2.536, 6.35, 4.88), "3": (1.841, 5.06, 3.50),
              "4": (2.227, 7.36, 5.84), "5": (3.124, 6.04, 4.72), "6": (2.036, 6.83, 5.39)}

@@ -20,7 +20,7 @@ from daq.store.documents import (
 )
 from daq.store.journal import JournalWriter
 
-FAST = ["--n-boot", "50"]
+FAST = ["--n-boot", "50", "--pool-antennas"]
 
 
 def _run(args: list[str]) -> object:
@@ -103,6 +103,6 @@ def test_bad_options_and_columns_are_named(tmp_path: Path, survey_table: pd.Data
     csv = tmp_path / "t.csv"
     survey_table.iloc[:200].to_csv(csv, index=False)
     result = _run([str(csv), "--window-lambda", "-1"])
-    assert result.exit_code != 0 and "windows_lambda must be positive" in result.output
+    assert result.exit_code != 0 and "--window-lambda" in result.output
     result = _run([str(csv), "--by", "floor"])
     assert result.exit_code != 0 and "no such column" in result.output

@@ -14,7 +14,7 @@ from daq.floorplan import FloorPlan
 from daq.report import render_figures, render_html, write_report
 from daq.report.figures import FIGURES
 
-FAST = AnalysisConfig(n_boot=100, xc_boot=50, gof_boot=20)
+FAST = AnalysisConfig(n_boot=100, xc_boot=50, gof_boot=20, pool_chains=True)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -53,7 +53,7 @@ def test_a_figure_that_cannot_be_drawn_is_named(survey_table: pd.DataFrame) -> N
 
 
 def test_write_report_writes_json_and_html(tmp_path: Path, survey_table: pd.DataFrame) -> None:
-    result = analyze_table(survey_table.iloc[::3], AnalysisConfig(n_boot=50, xc_boot=0,
+    result = analyze_table(survey_table.iloc[::3], AnalysisConfig(n_boot=50, xc_boot=0, pool_chains=True,
                                                                   gof_boot=0, by=("route",)))
     write_report(result, tmp_path / "out" / "r.html", tmp_path / "out" / "r.json",
                  figure_groups=1)
@@ -68,7 +68,7 @@ def test_write_report_writes_json_and_html(tmp_path: Path, survey_table: pd.Data
 
 
 def test_kolakowski_report_renders_every_figure_type(kolakowski: pd.DataFrame) -> None:
-    config = AnalysisConfig(d_min_m=0.0, n_boot=50, xc_boot=0, gof_boot=0)
+    config = AnalysisConfig(d_min_m=0.0, n_boot=50, xc_boot=0, gof_boot=0, pool_chains=True)
     result = analyze_table(kolakowski[kolakowski["tx_id"] == "1"], config)
     images = _images(render_html(result))
     assert len(images) == len(FIGURES)
