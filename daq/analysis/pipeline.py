@@ -743,7 +743,7 @@ def analyze_group(
             for sh in shadowing
         ]
     if dual is not None:
-        dual = reselect_dual(dual, gud)
+        dual = reselect_dual(dual, gud, pl.sigma_db if pl is not None else None)
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
     if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
@@ -825,14 +825,22 @@ def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
     return pd.factorize(key, sort=True)[0].astype(np.int64)
 
 
-def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None) -> DualSlopeFit:
-    """Dual-slope selection on the effective sample size of the shadowing residuals: for an
-    exponential autocovariance a record of length L holds about L/(2·Xc) + 1 independent
-    samples (capped at n). Without Xc the dual slope is not selected."""
-    if gud is None or not gud.xc_m > 0:
+def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None,
+                  sigma_raw_db: float | None = None) -> DualSlopeFit:
+    """Dual-slope selection on the effective sample size of the residuals. Residual variance is
+    shadowing (share f of σ_raw², exponentially correlated: L/(2·Xc) + 1 independent values over
+    a record of length L) plus fading (independent). A smooth regressor sees the variance
+    inflated by τ = f·n/n_s + (1 − f), so n_eff = n/τ. Without Xc the dual slope is not selected."""
+    if gud is None or not gud.xc_m > 0 or dual.n is None:
         return select_dual_slope(dual, None)
-    n_eff = gud.route_length_m / (2.0 * gud.xc_m) + 1.0
-    return select_dual_slope(dual, n_eff, how=f" (L/(2·Xc) + 1, Xc = {gud.xc_m:.3g} m)")
+    n_s = gud.route_length_m / (2.0 * gud.xc_m) + 1.0
+    share = 1.0
+    if sigma_raw_db and sigma_raw_db > 0:
+        share = min(max(gud.variance_db2 / sigma_raw_db**2, 0.0), 1.0)
+    tau = share * dual.n / n_s + (1.0 - share)
+    return select_dual_slope(dual, dual.n / tau, how=(
+        f" (n/τ, τ = f·n/n_s + 1 − f, f = {share:.2f} shadowing share, n_s = L/(2·Xc) + 1 = "
+        f"{n_s:.0f}, Xc = {gud.xc_m:.3g} m)"))
 
 
 def sparse_window(lm: LocalMean, config: AnalysisConfig, *, fading: bool) -> str | None:

@@ -18,7 +18,7 @@ SPIKE_MIN_COUNT = 5
 SPIKE_MIN_FRACTION = 0.005
 SPIKE_GAP_DB = 10.0  # a minimum this far below the next value is not the tail of a distribution
 SPIKE_NEIGHBOUR_DB = 3.0
-SPIKE_RATIO = 4.0  # times the mean count per distinct value within SPIKE_NEIGHBOUR_DB above
+SPIKE_RATIO = 2.0  # times the mean count per distinct value within SPIKE_NEIGHBOUR_DB above
 
 
 @dataclass(frozen=True)
