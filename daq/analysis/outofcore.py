@@ -1412,7 +1412,8 @@ class _Stream:
                 sums, self.breaks, n, rss_single))
             if dual is not None:
                 dual = reselect_dual(dual, self.gud,
-                                     self.pl.sigma_db if self.pl is not None else None)
+                                     self.pl.sigma_db if self.pl is not None else None,
+                                     self.errors.get("gudmundson"))
         if dual is not None and dual.selected and c.n_boot > 0 and self.grid is not None:
             keys, (stats_b, stats_h) = _merge_blocks([piece["dual_blocks"] for piece in p3
                                                       if "dual_blocks" in piece])

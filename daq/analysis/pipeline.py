@@ -743,7 +743,8 @@ def analyze_group(
             for sh in shadowing
         ]
     if dual is not None:
-        dual = reselect_dual(dual, gud, pl.sigma_db if pl is not None else None)
+        dual = reselect_dual(dual, gud, pl.sigma_db if pl is not None else None,
+                             errors.get("gudmundson"))
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
     if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
@@ -825,18 +826,30 @@ def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
     return pd.factorize(key, sort=True)[0].astype(np.int64)
 
 
+UNCORRELATED = "the autocorrelation does not decay"  # in the error of an Xc fit on white data
+
+
 def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None,
-                  sigma_raw_db: float | None = None) -> DualSlopeFit:
+                  sigma_raw_db: float | None = None, xc_error: str | None = None
+                  ) -> DualSlopeFit:
     """Dual-slope selection on the effective sample size of the residuals. Residual variance is
     shadowing (share f of σ_raw², exponentially correlated: L/(2·Xc) + 1 independent values over
     a record of length L) plus fading (independent). A smooth regressor sees the variance
-    inflated by τ = f·n/n_s + (1 − f), so n_eff = n/τ. Without Xc the dual slope is not selected."""
+    inflated by τ = f·n/n_s + (1 − f), so n_eff = n/τ (f counts the local-mean residual
+    variance less the part the dual slope explains). Without Xc the dual slope is not selected
+    (unless the Xc fit found the residuals uncorrelated: then n)."""
+    if (gud is None or not gud.xc_m > 0) and dual.n is not None and UNCORRELATED in (
+            xc_error or ""):
+        return select_dual_slope(dual, float(dual.n), how=" (residuals uncorrelated: n)")
     if gud is None or not gud.xc_m > 0 or dual.n is None:
         return select_dual_slope(dual, None)
     n_s = gud.route_length_m / (2.0 * gud.xc_m) + 1.0
     share = 1.0
     if sigma_raw_db and sigma_raw_db > 0:
-        share = min(max(gud.variance_db2 / sigma_raw_db**2, 0.0), 1.0)
+        # The single slope's misfit of a real break is smooth: it sits in the local-mean
+        # residuals as if it were shadowing. Its variance is what the dual slope removes.
+        misfit = max((dual.rss_single_db2 or 0.0) - (dual.rss_db2 or 0.0), 0.0) / dual.n
+        share = min(max((gud.variance_db2 - misfit) / sigma_raw_db**2, 0.0), 1.0)
     tau = share * dual.n / n_s + (1.0 - share)
     return select_dual_slope(dual, dual.n / tau, how=(
         f" (n/τ, τ = f·n/n_s + 1 − f, f = {share:.2f} shadowing share, n_s = L/(2·Xc) + 1 = "

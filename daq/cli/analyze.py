@@ -85,6 +85,8 @@ def _summary(result: AnalysisResult) -> str:
             head += f"; Xc = {g.gudmundson.xc_m:.2f} m"
         if g.fading_all is not None:
             head += f"; m = {g.fading_all.m:.2f}"
+            if g.fading_all.m_leakage_corrected is not None:
+                head += f" (leakage-corrected {g.fading_all.m_leakage_corrected:.2f})"
         lines.append(head)
         lines.extend(f"  could not fit {k}: {v}" for k, v in g.errors.items())
     return "\n".join(lines)

@@ -113,6 +113,15 @@ def test_a_true_break_is_found() -> None:
     assert dual.eta1 == pytest.approx(2.0, abs=0.3) and dual.eta2 == pytest.approx(4.0, abs=0.3)
 
 
+def test_uncorrelated_residuals_count_every_sample() -> None:
+    white = analyze_table(line_route(8, length_m=60.0, spacing_m=0.05, xc_m=1e-4),
+                          AnalysisConfig(**FAST)).pooled
+    # White shadowing: the 10λ running mean makes an Xc of about W/2, but its share of the
+    # residual variance is small, so most samples count.
+    assert white.dual_slope.n_eff > white.dual_slope.n / 4 and not white.dual_slope.selected
+
+
+
 @pytest.mark.slow
 def test_single_slope_chosen_in_95_percent_of_seeds() -> None:
     chosen = [not analyze_table(line_route(1000 + k, length_m=150.0, spacing_m=0.02),
@@ -193,7 +202,7 @@ def test_leakage_variance_closed_form_matches_simulation() -> None:
     rho = np.exp(-step / xc)
     e = rng.normal(0, np.sqrt(1 - rho * rho), 400_000)
     x = lfilter([1.0], [1.0, -rho], e)
-    k = int(round(w / step))
+    k = round(w / step)
     running = np.convolve(x, np.ones(k + 1) / (k + 1), mode="valid")
     centre = x[k // 2: k // 2 + running.size]
     assert np.var(centre - running) == pytest.approx(window_leakage_var_db2(1.0, xc, w),
@@ -252,3 +261,40 @@ def test_cli_failed_fit_exits_non_zero_unless_partial(tmp_path: Path) -> None:
     assert doc["path_loss"]["beta_dbm"] == doc["path_loss"]["beta_db"]
     assert "beta_db" in doc["deprecations"]
     assert doc["config"]["carrier_mhz"] == 2437.0
+
+
+# 8. simulator truth --------------------------------------------------------------------------
+
+def test_truth_of_a_simulated_run_sits_beside_the_estimates() -> None:
+    from dataclasses import replace
+
+    from daq.cli.analyze import simulator_truth
+
+    start = {"uid": "u1", "sim": True, "seed": 4, "campaign_yaml":
+             "sim:\n  channel:\n    eta: 3.0\n    beta_dbm: -40\n"
+             "    shadowing: {sigma_db: 4.0, xc_m: 2.0}\n    fading: {nakagami_m: 1.3}\n"}
+    truth = simulator_truth([start])
+    assert truth is not None and truth["eta"] == 3.0 and truth["nakagami_m"] == 1.3
+    assert simulator_truth([{**start, "sim": False}]) is None
+    result = analyze_table(line_route(9, length_m=100.0), AnalysisConfig(
+        n_boot=100, xc_boot=0, gof_boot=0))
+    doc = replace(result, truth=truth).to_dict()
+    rows = {r["parameter"]: r for r in doc["truth_comparison"]}
+    assert {"beta_dbm", "eta", "sigma_db", "xc_m", "nakagami_m", "dual_slope"} <= set(rows)
+    assert rows["eta"]["truth"] == 3.0 and rows["eta"]["estimate"] == pytest.approx(
+        result.pooled.path_loss.eta)
+    assert rows["nakagami_m"]["estimate"] == result.pooled.fading_all.m_leakage_corrected
+
+
+def test_analyze_a_simulated_run_shows_its_truth(sim_runs: list[Path], tmp_path: Path) -> None:
+    out, html = tmp_path / "r.json", tmp_path / "r.html"
+    result = CliRunner().invoke(main, ["analyze", str(sim_runs[0]), "--n-boot", "100",
+                                       "--allow-partial", "--json", str(out),
+                                       "--report", str(html)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert doc["truth"]["eta"] is not None and "seed 4" in doc["truth"]["source"]
+    comparison = doc["truth_comparison"] or [row for g in doc["groups"]
+                                             for row in g["truth_comparison"]]
+    assert {"eta", "beta_dbm"} <= {row["parameter"] for row in comparison}
+    assert "Simulator truth beside the estimates" in html.read_text()
