@@ -365,7 +365,10 @@ def window_leakage_var_db2(sigma_db: float, xc_m: float, window_m: float) -> flo
 
 
 def leakage_corrected_m(fit: FadingFit, *, sigma_w_db: float, xc_m: float, window_m: float,
-                        n_window: float, level: float = 0.95) -> FadingFit:
+                        n_window: float, level: float = 0.95,
+                        block_sums: np.ndarray | None = None, block_m: float = 0.0,
+                        n_boot: int = 0, seed: int = 0, route_length_m: float = 0.0,
+                        xc_ci: tuple[float, float] | None = None) -> FadingFit:
     """m̂ with the two biases of local-mean normalisation removed from Δ = ln m − ψ(m):
 
     - shadowing left inside the window (lognormal, variance v) adds v/2 in natural-log units;
@@ -373,7 +376,10 @@ def leakage_corrected_m(fit: FadingFit, *, sigma_w_db: float, xc_m: float, windo
       and the fitted Xc;
     - dividing by a mean of N independent fading samples (N = `n_window`) removes about
       1/(2 m N).
-    The CI is the profile likelihood of the corrected Δ with the fit's n_eff."""
+    The CI is a route-block bootstrap of Δ (per-block sums from `fading_block_sums`, blocks of
+    `block_m`), corrected on every resample: the leakage and the normalisation are correlated
+    over a window, which the profile likelihood of the corrected Δ with n_eff (the fallback
+    without blocks) does not see."""
     if not (fit.m > 0 and sigma_w_db > 0 and xc_m > 0 and window_m > 0 and n_window > 1):
         return fit
     a = window_m / xc_m
@@ -395,11 +401,66 @@ def leakage_corrected_m(fit: FadingFit, *, sigma_w_db: float, xc_m: float, windo
             m = m_new
             break
         m = m_new
-    return replace(fit, m_leakage_corrected=m, leakage_var_db2=v_db2,
-                   m_leakage_ci=nakagami_m_profile_ci(m, delta, fit.n_eff, level),
-                   m_ci_method=(f"{fit.m_ci_method}; leakage-corrected m̂: Δ less v/2 "
-                                f"(v = {v_db2:.2f} dB² of shadowing inside {window_m:.3g} m, "
-                                f"Xc = {xc_m:.3g} m) plus 1/(2 m N), N = {n_window:.0f}"))
+    method = (f"{fit.m_ci_method}; leakage-corrected m̂: Δ less v/2 (v = {v_db2:.2f} dB² of "
+              f"shadowing inside {window_m:.3g} m, Xc = {xc_m:.3g} m) plus 1/(2 m N), "
+              f"N = {n_window:.0f}")
+    ci = nakagami_m_profile_ci(m, delta, fit.n_eff, level)
+    if block_sums is not None and n_boot > 0 and block_sums.shape[0] >= 5:
+        boot = _block_bootstrap_m(block_sums, v_db2, n_window, m, n_boot, seed, level)
+        if boot is not None:
+            ci = boot
+            method += (f"; its CI: route-block bootstrap of Δ, {block_sums.shape[0]} blocks of "
+                       f"{block_m:.3g} m, {n_boot} resamples, percentile")
+    if ci is not None and route_length_m > 0:
+        # v is estimated too: σ_W² from about n_s = L/(2·Xc) + 1 independent values (relative
+        # variance 2/n_s) and Xc (its CI, else the same relative error); widen in quadrature.
+        n_s = route_length_m / (2.0 * xc_m) + 1.0
+        se_xc = (xc_ci[1] - xc_ci[0]) / 3.92 if xc_ci else xc_m * math.sqrt(2.0 / n_s)
+        dv_dxc = (window_leakage_var_db2(math.sqrt(sigma2), xc_m * 1.01, window_m)
+                  - window_leakage_var_db2(math.sqrt(sigma2), xc_m * 0.99, window_m)) / (
+                      0.02 * xc_m)
+        var_v = v_db2 * v_db2 * 2.0 / n_s + (dv_dxc * se_xc) ** 2
+        dm_ddelta = 1.0 / (1.0 / m - float(special.polygamma(1, m)))
+        sd = abs(dm_ddelta) * 0.5 * DB2_TO_LN2 * math.sqrt(var_v)
+        z = float(stats.norm.ppf(0.5 + level / 2.0))
+        ci = (m - math.hypot(m - ci[0], z * sd), m + math.hypot(ci[1] - m, z * sd))
+        method += (f"; widened for the estimated v (σ_W from n_s = {n_s:.0f}, Xc ± "
+                   f"{se_xc:.2g} m): ± {z * sd:.3f}")
+    return replace(fit, m_leakage_corrected=m, leakage_var_db2=v_db2, m_leakage_ci=ci,
+                   m_ci_method=method)
+
+
+def fading_block_sums(power: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """Per route block (codes 0..k−1): [n, Σp, Σ ln p] of normalised power, for the m bootstrap."""
+    b = np.asarray(blocks, np.int64)
+    k = int(b.max()) + 1 if b.size else 0
+    p = np.asarray(power, float)
+    return np.stack([np.bincount(b, minlength=k).astype(float), np.bincount(b, p, k),
+                     np.bincount(b, np.log(p), k)], axis=1)
+
+
+def _block_bootstrap_m(block_sums: np.ndarray, v_db2: float, n_window: float, m0: float,
+                       n_boot: int, seed: int, level: float) -> tuple[float, float] | None:
+    """Percentile CI of the leakage-corrected m over route-block resamples of (n, Σp, Σ ln p)."""
+    rng = np.random.default_rng(seed)
+    nb = block_sums.shape[0]
+    counts = np.zeros((n_boot, nb))
+    draws = rng.integers(0, nb, size=(n_boot, nb))
+    np.add.at(counts, (np.repeat(np.arange(n_boot), nb), draws.ravel()), 1.0)
+    n, sp, slp = (counts @ block_sums).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta_obs = np.log(sp / n) - slp / n
+    m = np.full(n_boot, m0)
+    good = np.isfinite(delta_obs) & (delta_obs > 0)
+    for _ in range(8):
+        delta = delta_obs - 0.5 * v_db2 * DB2_TO_LN2 + 1.0 / (2.0 * m * n_window)
+        good &= delta > 0
+        m = np.where(good, gamma_shape_from_delta(np.where(good, delta, 1.0)), m)
+    if np.count_nonzero(good) < n_boot // 2:
+        return None
+    alpha = 100 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(m[good], [alpha, 100 - alpha])
+    return float(lo), float(hi)
 
 
 _BOOT_CHUNK_VALUES = 2_000_000

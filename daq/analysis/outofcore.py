@@ -57,6 +57,7 @@ from daq.analysis.errors import AnalysisError
 from daq.analysis.fading import (
     FadingFit,
     _gamma_shape_scalar,
+    fading_block_sums,
     fading_from_parts,
 )
 from daq.analysis.fit_quality import MAX_GOF_SAMPLES
@@ -742,6 +743,11 @@ class _Rows:
                 ant[a] = _block_sums(key_t[sel], key_k[sel],
                                      lambda b, n, xa=xa, pa=pa: line_block_sums(xa, pa, b, n))
             out["antenna_blocks"] = ant
+        if params.get("fading"):
+            pn, okf, _ = fading_inputs(f, self.locals()[c.fading_window_lambda], self.stream, c)
+            pf = pn[okf]
+            out["fading_blocks"] = _block_sums(self.stream[okf], k[okf],
+                                               lambda b, n: fading_block_sums(pf, b))
         if params.get("breaks") is not None:
             out["dual"] = dual_slope_sums(np.log10(d[kept]), pk, params["breaks"])
         if params.get("grid") is not None:
@@ -1307,7 +1313,8 @@ class _Stream:
         self._fading_after2(p2)
         self.params3 = {"block_m": self.block_m, "pl": self.pl is not None and c.n_boot > 0,
                         "antennas": sorted(self.antenna_fits) if c.n_boot > 0 else [],
-                        "breaks": self.breaks, "grid": self.grid}
+                        "breaks": self.breaks, "grid": self.grid,
+                        "fading": self.fading_all is not None and c.n_boot > 0}
 
     def _fading_after2(self, p2: list[dict[str, Any]]) -> None:
         c = self.config
@@ -1459,10 +1466,17 @@ class _Stream:
             shadowing=tuple(self.shadowing), gudmundson=self.gud, fading=tuple(self.fading),
             fading_all=correct_fading(self.fading_all,
                                       self.shadowing_all.get(c.fading_window_lambda), self.gud,
-                                      c),
+                                      c, self._fading_blocks(), self.block_m),
             antennas=tuple(antennas), errors=dict(self.errors),
             warnings=tuple(self.warnings), wavelength_m=self.plan.lam, frame=frame,
             names=dict(self.names))
+
+    def _fading_blocks(self) -> np.ndarray | None:
+        pieces = [piece["fading_blocks"] for piece in self.p3 if "fading_blocks" in piece]
+        if not pieces:
+            return None
+        _, stats = _merge_blocks(pieces)
+        return stats
 
     def _block_devices(self, keys: np.ndarray) -> np.ndarray:
         links = np.array([link for _, link, _ in self.plan.context.tracks], dtype=np.int64)

@@ -15,6 +15,7 @@ from daq.analysis.antennas import AntennaFit, compare_antennas
 from daq.analysis.errors import AnalysisError
 from daq.analysis.fading import (
     FadingFit,
+    fading_block_sums,
     fit_fading,
     leakage_corrected_m,
     stationary_sections,
@@ -763,8 +764,13 @@ def analyze_group(
     elif not sparse_fading:
         fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
 
+    fading_blocks = None
+    if fading_all is not None and lm_f is not None and config.n_boot > 0:
+        pn_all, ok_all, _ = fading_inputs(frame, lm_f, stream, config)
+        fading_blocks = fading_block_sums(pn_all[ok_all], route_blocks(
+            stream[ok_all], s[ok_all], block_m))
     fading_all = correct_fading(fading_all, shadow_by_w.get(config.fading_window_lambda), gud,
-                                config)
+                                config, fading_blocks, block_m)
     antennas: tuple[AntennaFit, ...] = ()
     antenna_names = names.get("_antenna", ("all",))
     if antenna_names == ("all",):
@@ -799,15 +805,21 @@ def analyze_group(
 
 
 def correct_fading(fit: FadingFit | None, shadow: ShadowingFit | None,
-                   gud: GudmundsonFit | None, config: AnalysisConfig) -> FadingFit | None:
+                   gud: GudmundsonFit | None, config: AnalysisConfig,
+                   block_sums: np.ndarray | None = None, block_m: float = 0.0
+                   ) -> FadingFit | None:
     """The all-samples fading fit with its leakage-corrected m̂ (see `leakage_corrected_m`),
     when the shadowing at the fading window and Xc are known; N is the window's independent
-    samples, min(median N_W, 2·w + 1) for w wavelengths."""
+    samples, min(median N_W, 2·w + 1) for w wavelengths. `block_sums` (route blocks of
+    `block_m`, `fading_block_sums`) give its CI by bootstrap."""
     if fit is None or shadow is None or gud is None:
         return fit
     n_window = min(shadow.median_n_window, 2.0 * config.fading_window_lambda + 1.0)
     return leakage_corrected_m(fit, sigma_w_db=shadow.sigma_db, xc_m=gud.xc_m,
-                               window_m=shadow.window_m, n_window=n_window)
+                               window_m=shadow.window_m, n_window=n_window,
+                               block_sums=block_sums, block_m=block_m,
+                               n_boot=min(config.n_boot, 1000), seed=config.seed,
+                               route_length_m=gud.route_length_m, xc_ci=gud.ci)
 
 
 def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:

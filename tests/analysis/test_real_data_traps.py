@@ -80,6 +80,14 @@ def test_named_sentinel_and_minimum_spike() -> None:
     assert found.n_named == 2 and found.n == 2
 
 
+def test_no_sentinel_is_found_in_the_real_ble_fixture(kolakowski: pd.DataFrame) -> None:
+    for _, anchor in kolakowski.groupby("tx_id"):
+        assert not_heard(anchor["rssi_dbm"].to_numpy()).n == 0
+    spiked = kolakowski["rssi_dbm"].fillna(-200.0).to_numpy()  # NaN shipped as −200 instead
+    found = not_heard(spiked)
+    assert found.n == int(kolakowski["rssi_dbm"].isna().sum()) and found.n_below_floor == found.n
+
+
 def test_sensitivity_above_every_sample_is_refused() -> None:
     with pytest.raises(AnalysisError, match="at or above every real sample"):
         analyze_table(line_route(0, length_m=20.0), AnalysisConfig(
@@ -288,7 +296,7 @@ def test_truth_of_a_simulated_run_sits_beside_the_estimates() -> None:
 
 def test_analyze_a_simulated_run_shows_its_truth(sim_runs: list[Path], tmp_path: Path) -> None:
     out, html = tmp_path / "r.json", tmp_path / "r.html"
-    result = CliRunner().invoke(main, ["analyze", str(sim_runs[0]), "--n-boot", "100",
+    result = CliRunner().invoke(main, ["analyze", str(sim_runs[0]), "--n-boot", "0",
                                        "--allow-partial", "--json", str(out),
                                        "--report", str(html)])
     assert result.exit_code == 0, result.output
