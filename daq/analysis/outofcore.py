@@ -95,12 +95,14 @@ from daq.analysis.pipeline import (
     GroupResult,
     TableContext,
     _attempt,
+    _chain_stream,
     _version,
     analyze_group,
     correct_fading,
     fading_inputs,
     heading_bin_sums,
     heading_spread_from_bins,
+    independent_positions,
     prepare_table,
     reselect_dual,
     section_fits,
@@ -513,8 +515,8 @@ class _Rows:
                 linear = np.power(10.0, self.p / 10.0)
             self._locals = local_means(
                 self.s, self.p, windows_lambda=self.windows, wavelength_m=self.plan.lam,
-                groups=self.stream, censored=self.cens, min_samples=self.config.min_samples,
-                linear=linear)
+                groups=_chain_stream(self.frame, self.stream), censored=self.cens,
+                min_samples=self.config.min_samples, linear=linear)
         return self._locals
 
     def per_track(self, mask: np.ndarray) -> np.ndarray:
@@ -634,6 +636,7 @@ class _Rows:
             "sum_p": float(v.sum()), "sum_log_p": float(np.log(v).sum()),
             "sum_p2": float((v * v).sum()), "sum_rr": float(rr.sum()),
             "lr": _moments(lr), "p": _moments(v), "sum_lr": float(lr.sum()),
+            "cells": independent_positions(self.s[okf], self.stream[okf], self.plan.lam / 2.0),
             "s_lo": np.minimum.reduceat(self.s, self.starts) if self.s.size else np.zeros(0),
             "s_hi": np.maximum.reduceat(self.s, self.starts) if self.s.size else np.zeros(0),
         }
@@ -1393,7 +1396,8 @@ class _Stream:
             var = pm[2] / n
             m_inv = float(pm[1]) ** 2 / var if var > 0 else math.inf
             return fading_from_parts(
-                section="all", n=n, n_eff=max(route_length / half, 1.0),
+                section="all", n=n, n_eff=max(min(route_length / half,
+                                                  float(sum(x["cells"] for x in f1))), 1.0),
                 window_lambda=c.fading_window_lambda, delta=delta, m=m, omega=omega, mu=mu, s=s,
                 loglik_nakagami=ll_n, loglik_lognormal=ll_l, r_gof=np.concatenate(gof),
                 k_rice=k_rice, k_clipped=clipped, m_inv=m_inv, n_boot=n_boot, seed=c.seed)

@@ -210,3 +210,20 @@ def test_analyze_cli_on_a_dataset(dataset: Path, tmp_path: Path) -> None:
     read_dataset(dataset).head(100).to_csv(table, index=False)
     misuse = runner.invoke(main, ["analyze", str(table), "--workers", "2"])
     assert misuse.exit_code != 0 and "apply to a DATASET input" in misuse.output
+
+
+def test_interleaved_antennas_and_sparse_windows_out_of_core(tmp_path: Path) -> None:
+    """Antennas alternating within a track (local means never mix them) and a 0.4λ window too
+    sparse for σ: streamed results equal the in-memory ones."""
+    rng = np.random.default_rng(21)
+    root = tmp_path / "ds"
+    for run in ("a", "b"):
+        table = survey(rng, run, routes=2, per_route=2000, spacing=0.04)
+        table["antenna"] = np.where(np.arange(len(table)) % 2 == 0, "omni", "dir")
+        table.loc[table["antenna"] == "dir", "rssi_dbm"] -= 6.0
+        write_partition(root, "gamma", run, table)
+    config = AnalysisConfig(**FAST)
+    reference = analyze_table(read_dataset(root), config)
+    assert any("distinct position" in w for w in reference.pooled.warnings)
+    assert all(s.window_lambda != 0.4 for s in reference.pooled.shadowing)
+    assert_same(reference, analyze_dataset(root, config, rows_per_task=2_000))
