@@ -114,7 +114,7 @@ def _group_section(name: str, g: GroupResult, figures: dict[str, str], lam: floa
     xc = g.gudmundson.xc_m if g.gudmundson else None
     out.append(_table(
         ["window (λ)", "W (m)", "σ_W (dB)", "η refit", "median N_W", "min N_W",
-         f"N_W below min", "Xc/W", "KS", "NMSE_pdf", "MSE_cdf"],
+         "N_W below min", "Xc/W", "KS", "NMSE_pdf", "MSE_cdf"],
         [[sh.window_lambda, sh.window_m, sh.sigma_db, sh.eta, sh.median_n_window,
           sh.min_n_window, f"{sh.fraction_below_min_samples:.0%}",
           (xc / sh.window_m) if xc else None, sh.ks_normal, sh.nmse_pdf_normal,
