@@ -57,6 +57,7 @@ from daq.analysis.errors import AnalysisError
 from daq.analysis.fading import (
     FadingFit,
     _gamma_shape_scalar,
+    fading_block_sums,
     fading_from_parts,
 )
 from daq.analysis.fit_quality import MAX_GOF_SAMPLES
@@ -94,15 +95,21 @@ from daq.analysis.pipeline import (
     GroupResult,
     TableContext,
     _attempt,
+    _chain_stream,
     _version,
     analyze_group,
+    correct_fading,
     fading_inputs,
     heading_bin_sums,
     heading_spread_from_bins,
+    independent_positions,
     prepare_table,
+    reselect_dual,
     section_fits,
+    sparse_window_of,
     table_context,
 )
+from daq.analysis.sentinels import merge_not_heard, not_heard_warning
 from daq.analysis.shadowing import ShadowingFit, shadowing_from_parts
 
 ROWS_PER_TASK = 1_000_000
@@ -508,8 +515,8 @@ class _Rows:
                 linear = np.power(10.0, self.p / 10.0)
             self._locals = local_means(
                 self.s, self.p, windows_lambda=self.windows, wavelength_m=self.plan.lam,
-                groups=self.stream, censored=self.cens, min_samples=self.config.min_samples,
-                linear=linear)
+                groups=_chain_stream(self.frame, self.stream), censored=self.cens,
+                min_samples=self.config.min_samples, linear=linear)
         return self._locals
 
     def per_track(self, mask: np.ndarray) -> np.ndarray:
@@ -571,9 +578,13 @@ class _Rows:
         for w, lm in locals_.items():
             usable = self.usable(lm)
             values, counts = _value_counts(lm.n_window[np.isfinite(lm.mean_db)])
+            positions = lm.n_positions if lm.n_positions is not None else lm.n_window
+            p_values, p_counts = _value_counts(positions[np.isfinite(lm.mean_db)])
             shadow[w] = {"sums": LineSums.of(d, lm.mean_db, self.link, d0_m=c.d0_m,
                                              d_min_m=c.d_min_m),
                          "n_window": dict(zip(values.tolist(), counts.tolist(), strict=True)),
+                         "n_positions": dict(zip(p_values.tolist(), p_counts.tolist(),
+                                                 strict=True)),
                          "n_cens": int(np.count_nonzero(lm.n_censored[usable] > 0)),
                          "per_track": self.per_track(usable)}
         res["shadow"] = shadow
@@ -625,6 +636,7 @@ class _Rows:
             "sum_p": float(v.sum()), "sum_log_p": float(np.log(v).sum()),
             "sum_p2": float((v * v).sum()), "sum_rr": float(rr.sum()),
             "lr": _moments(lr), "p": _moments(v), "sum_lr": float(lr.sum()),
+            "cells": independent_positions(self.s[okf], self.stream[okf], self.plan.lam / 2.0),
             "s_lo": np.minimum.reduceat(self.s, self.starts) if self.s.size else np.zeros(0),
             "s_hi": np.maximum.reduceat(self.s, self.starts) if self.s.size else np.zeros(0),
         }
@@ -734,6 +746,11 @@ class _Rows:
                 ant[a] = _block_sums(key_t[sel], key_k[sel],
                                      lambda b, n, xa=xa, pa=pa: line_block_sums(xa, pa, b, n))
             out["antenna_blocks"] = ant
+        if params.get("fading"):
+            pn, okf, _ = fading_inputs(f, self.locals()[c.fading_window_lambda], self.stream, c)
+            pf = pn[okf]
+            out["fading_blocks"] = _block_sums(self.stream[okf], k[okf],
+                                               lambda b, n: fading_block_sums(pf, b))
         if params.get("breaks") is not None:
             out["dual"] = dual_slope_sums(np.log10(d[kept]), pk, params["breaks"])
         if params.get("grid") is not None:
@@ -848,7 +865,8 @@ def analyze_dataset(
     the same path); without one, one after another in this process (same results, bounded
     memory, no parallelism).
     """
-    config = config or AnalysisConfig()
+    # Groups are links (and `by`); antennas and channels are pooled, as `pool_chains` says.
+    config = replace(config or AnalysisConfig(), pool_chains=True)
     plan, units, provenance = plan_dataset(root, config, rows_per_task=rows_per_task,
                                            client=client)
     shipped: Any = plan
@@ -860,8 +878,10 @@ def analyze_dataset(
     links: set[int] = set()
     in_memory: dict[int, GroupResult] = {}
     streams = {t: _Stream(t, plan) for t in plan.streamed}
+    sentinels: list[dict[str, Any]] = []
 
     def consume1(res: dict[str, Any]) -> None:
+        sentinels.append(res["data"]["not_heard"])
         for key in ("n_rows_in", "n_duplicates_dropped", "n_bad_position_dropped",
                     "n_time_reversals", "n_censored", "n_lost", "n_rows"):
             counts[key] += int(res["data"][key])
@@ -877,9 +897,12 @@ def analyze_dataset(
         "n_bad_position_dropped": counts["n_bad_position_dropped"],
         "n_time_reversals": counts["n_time_reversals"],
         "carrier_mhz": plan.context.carrier_mhz, "wavelength_m": plan.lam,
-        "sensitivity_dbm": None, "n_censored": counts["n_censored"], "n_lost": counts["n_lost"],
+        "sensitivity_dbm": None, "sensitivity_inferred": False,
+        "not_heard": merge_not_heard(sentinels),
+        "n_censored": counts["n_censored"], "n_lost": counts["n_lost"],
         "loss_model": config.loss_model, "n_rows": counts["n_rows"], "n_routes": len(routes),
-        "n_links": len(links)}
+        "n_links": len(links), "n_receive_chains": max(len(links), 1),
+        "pooled_over_chains": len(links) > 1}
     if data["n_rows"] == 0:
         raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
     warnings: list[str] = []
@@ -894,6 +917,8 @@ def analyze_dataset(
     known = pd.DataFrame(columns=list(plan.context.columns))
     if not heights_known(known, config.tx_z_m, config.rx_z_m):
         warnings.append("antenna heights unknown (no tx_z_m/rx_z_m): planar distance used")
+    if (sentinel_note := not_heard_warning(data["not_heard"])) is not None:
+        warnings.append(sentinel_note)
     for st in streams.values():
         st.after1()
 
@@ -1021,7 +1046,23 @@ class _Stream:
                                                         c.fading_window_lambda})
         self.lines: dict[float, PathLossFit] = {}
         self.shadow_parts: dict[float, dict[str, Any]] = {}
+        self.sparse_fading: str | None = None
+        self.skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
         for w in self.windows:
+            positions: dict[int, int] = defaultdict(int)
+            for p in p1:
+                for value, count in p["shadow"][w]["n_positions"].items():
+                    positions[int(value)] += int(count)
+            median_p = _window_counts(positions, c.min_samples)[0]
+            window = (float(w), w * self.plan.lam)
+            reason = sparse_window_of(median_p, *window, c, fading=False)
+            if w == c.fading_window_lambda:
+                self.sparse_fading = reason or sparse_window_of(median_p, *window, c, fading=True)
+                if self.sparse_fading and self.sparse_fading != reason:
+                    self.warnings.append(self.sparse_fading)
+            if reason:
+                self.warnings.append(reason)
+                self.skipped[f"shadowing[{w:g}λ]"] = reason
             sums = _merge_all([p["shadow"][w]["sums"] for p in p1])
             nw: dict[int, int] = defaultdict(int)
             for p in p1:
@@ -1040,7 +1081,7 @@ class _Stream:
                 except AnalysisError as exc:
                     raise AnalysisError(f"shadowing at {w:g}λ: {exc}") from exc
 
-            fit = _attempt(self.errors, f"shadowing[{w:g}λ]", line)
+            fit = None if reason else _attempt(self.errors, f"shadowing[{w:g}λ]", line)
             if fit is not None:
                 self.lines[w] = fit
         gof_shadow = {}
@@ -1228,8 +1269,8 @@ class _Stream:
                     window_m=c.xc_window_lambda * self.plan.lam, n_boot=c.xc_boot)
 
             if c.xc_window_lambda not in self.shadowing_all:
-                reason = self.errors.get(f"shadowing[{c.xc_window_lambda:g}λ]",
-                                         "no shadowing fit")
+                key = f"shadowing[{c.xc_window_lambda:g}λ]"
+                reason = self.errors.get(key) or self.skipped.get(key, "no shadowing fit")
                 self.errors["gudmundson"] = (f"gudmundson needs the {c.xc_window_lambda:g}λ "
                                              f"shadowing: {reason}")
             else:
@@ -1275,10 +1316,14 @@ class _Stream:
         self._fading_after2(p2)
         self.params3 = {"block_m": self.block_m, "pl": self.pl is not None and c.n_boot > 0,
                         "antennas": sorted(self.antenna_fits) if c.n_boot > 0 else [],
-                        "breaks": self.breaks, "grid": self.grid}
+                        "breaks": self.breaks, "grid": self.grid,
+                        "fading": self.fading_all is not None and c.n_boot > 0}
 
     def _fading_after2(self, p2: list[dict[str, Any]]) -> None:
         c = self.config
+        if self.sparse_fading:
+            self.fading, self.fading_all = [], None
+            return
         lam = self.plan.lam
         half = lam / 2.0
         f1 = [p["fading"] for p in self.p1]
@@ -1351,7 +1396,8 @@ class _Stream:
             var = pm[2] / n
             m_inv = float(pm[1]) ** 2 / var if var > 0 else math.inf
             return fading_from_parts(
-                section="all", n=n, n_eff=max(route_length / half, 1.0),
+                section="all", n=n, n_eff=max(min(route_length / half,
+                                                  float(sum(x["cells"] for x in f1))), 1.0),
                 window_lambda=c.fading_window_lambda, delta=delta, m=m, omega=omega, mu=mu, s=s,
                 loglik_nakagami=ll_n, loglik_lognormal=ll_l, r_gof=np.concatenate(gof),
                 k_rice=k_rice, k_clipped=clipped, m_inv=m_inv, n_boot=n_boot, seed=c.seed)
@@ -1375,6 +1421,10 @@ class _Stream:
             rss_single = single.sigma_db**2 * (n - 2)
             dual = _attempt(self.errors, "dual_slope", lambda: fit_dual_slope_sums(
                 sums, self.breaks, n, rss_single))
+            if dual is not None:
+                dual = reselect_dual(dual, self.gud,
+                                     self.pl.sigma_db if self.pl is not None else None,
+                                     self.errors.get("gudmundson"))
         if dual is not None and dual.selected and c.n_boot > 0 and self.grid is not None:
             keys, (stats_b, stats_h) = _merge_blocks([piece["dual_blocks"] for piece in p3
                                                       if "dual_blocks" in piece])
@@ -1418,9 +1468,19 @@ class _Stream:
         return GroupResult(
             label=label, n_rows=int(self.n_rows), path_loss=pl, dual_slope=dual,
             shadowing=tuple(self.shadowing), gudmundson=self.gud, fading=tuple(self.fading),
-            fading_all=self.fading_all, antennas=tuple(antennas), errors=dict(self.errors),
+            fading_all=correct_fading(self.fading_all,
+                                      self.shadowing_all.get(c.fading_window_lambda), self.gud,
+                                      c, self._fading_blocks(), self.block_m),
+            antennas=tuple(antennas), errors=dict(self.errors),
             warnings=tuple(self.warnings), wavelength_m=self.plan.lam, frame=frame,
             names=dict(self.names))
+
+    def _fading_blocks(self) -> np.ndarray | None:
+        pieces = [piece["fading_blocks"] for piece in self.p3 if "fading_blocks" in piece]
+        if not pieces:
+            return None
+        _, stats = _merge_blocks(pieces)
+        return stats
 
     def _block_devices(self, keys: np.ndarray) -> np.ndarray:
         links = np.array([link for _, link, _ in self.plan.context.tracks], dtype=np.int64)

@@ -13,7 +13,13 @@ import pandas as pd
 
 from daq.analysis.antennas import AntennaFit, compare_antennas
 from daq.analysis.errors import AnalysisError
-from daq.analysis.fading import FadingFit, fit_fading, stationary_sections
+from daq.analysis.fading import (
+    FadingFit,
+    fading_block_sums,
+    fit_fading,
+    leakage_corrected_m,
+    stationary_sections,
+)
 from daq.analysis.geometry import (
     heights_known,
     link_distance_m,
@@ -31,7 +37,9 @@ from daq.analysis.pathloss import (
     fit_path_loss,
     fit_path_loss_tobit,
     route_blocks,
+    select_dual_slope,
 )
+from daq.analysis.sentinels import not_heard
 from daq.analysis.shadowing import ShadowingFit, fit_shadowing
 
 REQUIRED = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
@@ -72,8 +80,40 @@ class AnalysisConfig:
     tx_z_m: float | None = None
     rx_z_m: float | None = None
     by: tuple[str, ...] = ()
+    not_heard_dbm: tuple[float, ...] = ()  # RSSI values that mean "not heard" (sentinels)
+    rssi_floor_dbm: float = -150.0  # values below are sentinels, not power
+    detect_sentinels: bool = True  # an implausible spike at the table minimum is a sentinel
+    pool_chains: bool = False  # True: also fit all receive chains pooled (one β per link)
+    min_positions: int = 2  # median distinct positions per window below which σ_W is not given
+    min_fading_positions: int = 10  # same for the fading window (independent positions, λ/2)
 
     def __post_init__(self) -> None:
+        checks = [
+            (self.n_boot >= 0, f"n_boot must be >= 0, got {self.n_boot}"),
+            (self.xc_boot >= 0, f"xc_boot must be >= 0, got {self.xc_boot}"),
+            (self.gof_boot >= 0, f"gof_boot must be >= 0, got {self.gof_boot}"),
+            (math.isfinite(self.d_min_m) and self.d_min_m >= 0,
+             f"d_min_m must be a distance >= 0 m, got {self.d_min_m}"),
+            (math.isfinite(self.d0_m) and self.d0_m > 0, f"d0_m must be > 0 m, got {self.d0_m}"),
+            (self.carrier_mhz is None or (math.isfinite(self.carrier_mhz)
+                                          and self.carrier_mhz > 0),
+             f"carrier_mhz must be > 0 MHz, got {self.carrier_mhz}"),
+            (math.isfinite(self.fading_window_lambda) and self.fading_window_lambda > 0,
+             f"fading_window_lambda must be > 0, got {self.fading_window_lambda}"),
+            (math.isfinite(self.xc_window_lambda) and self.xc_window_lambda > 0,
+             f"xc_window_lambda must be > 0, got {self.xc_window_lambda}"),
+            (math.isfinite(self.bin_m) and self.bin_m > 0, f"bin_m must be > 0 m, got {self.bin_m}"),
+            (self.block_m is None or (math.isfinite(self.block_m) and self.block_m > 0),
+             f"block_m must be > 0 m, got {self.block_m}"),
+            (self.min_samples >= 1, f"min_samples must be >= 1, got {self.min_samples}"),
+            (self.sensitivity_dbm is None or math.isfinite(self.sensitivity_dbm),
+             f"sensitivity_dbm must be finite, got {self.sensitivity_dbm}"),
+            (all(math.isfinite(v) for v in self.not_heard_dbm),
+             f"not_heard_dbm must be finite, got {self.not_heard_dbm}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
         if self.censoring not in ("none", "tobit"):
             raise ValueError(f"censoring must be 'none' or 'tobit', got {self.censoring!r}")
         if self.loss_model not in ("missing", "censored"):
@@ -132,6 +172,7 @@ class AnalysisResult:
     config: AnalysisConfig
     data: dict[str, Any]
     provenance: dict[str, Any]
+    truth: dict[str, Any] | None = None  # a simulated run's channel parameters
 
     def to_dict(self) -> dict[str, Any]:
         out = self.pooled.to_dict()
@@ -140,7 +181,53 @@ class AnalysisResult:
         out["config"] = asdict(self.config)
         out["data"] = dict(self.data)
         out["provenance"] = dict(self.provenance)
+        out["truth"] = dict(self.truth) if self.truth else None
+        if self.truth:
+            out["truth_comparison"] = truth_rows(self.pooled, self.truth, self.config)
+            for doc, g in zip(out["groups"], self.groups, strict=True):
+                doc["truth_comparison"] = truth_rows(g, self.truth, self.config)
+        out["deprecations"] = {
+            "beta_db": "path_loss.beta_db (and ci.beta_db) hold dBm and are renamed beta_dbm; "
+                       "the old key is kept for one release"}
         return json_safe(out)
+
+
+def truth_rows(g: GroupResult, truth: dict[str, Any], config: AnalysisConfig
+               ) -> list[dict[str, Any]]:
+    """Each estimate beside the simulator's truth: parameter, truth, estimate, its 95 % CI and
+    whether the CI covers the truth (None without a CI)."""
+    rows: list[dict[str, Any]] = []
+
+    def add(name: str, estimate: float | None, ci: Sequence[float] | None,
+            what: str) -> None:
+        true = truth.get(name)
+        if true is None or estimate is None:
+            return
+        covered = None if not ci else bool(ci[0] <= true <= ci[1])
+        rows.append({"parameter": name, "truth": true, "estimate": estimate,
+                     "ci": list(ci) if ci else None, "covered": covered, "estimate_of": what})
+
+    pl = g.path_loss
+    if pl is not None:
+        add("beta_dbm", pl.beta_db, pl.ci.get("beta_db"), f"path loss ({pl.method})")
+        add("eta", pl.eta, pl.ci.get("eta"), f"path loss ({pl.method})")
+    sh = [x for x in g.shadowing if x.window_lambda == config.xc_window_lambda]
+    if sh:
+        add("sigma_db", sh[0].sigma_db, None, f"σ_W at {sh[0].window_lambda:g}λ")
+    if g.gudmundson is not None:
+        add("xc_m", g.gudmundson.xc_m, g.gudmundson.ci, "log-fit")
+    f = g.fading_all
+    if f is not None:
+        if f.m_leakage_corrected is not None:
+            add("nakagami_m", f.m_leakage_corrected, f.m_leakage_ci, "leakage-corrected m̂")
+        else:
+            add("nakagami_m", f.m, f.m_ci, "m̂ (MLE)")
+    if g.dual_slope is not None and "dual_slope" in truth:
+        rows.append({"parameter": "dual_slope", "truth": bool(truth["dual_slope"]),
+                     "estimate": bool(g.dual_slope.selected), "ci": None,
+                     "covered": bool(g.dual_slope.selected) == bool(truth["dual_slope"]),
+                     "estimate_of": "selected"})
+    return rows
 
 
 def json_safe(value: Any) -> Any:
@@ -200,6 +287,8 @@ def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
 # Label columns that are codes in the prepared frame: code key -> column.
 LABEL_COLUMNS = (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
                  ("_antenna", "antenna"), ("_run", "run"))
+# Columns naming a receive chain besides the link: fits never mix them unless asked.
+CHAIN_COLUMNS = ("antenna", "channel_mhz")
 # Columns constant along a track (the rows of one route, link and run, ordered by time).
 TRACK_COLUMNS = ("route", "tx_id", "rx_id", "run")
 
@@ -391,20 +480,19 @@ def prepare_table(
     frame["distance_m"] = link_distance_m(frame, tx_z_m=config.tx_z_m, rx_z_m=config.rx_z_m)
     frame["route_s_m"] = _route_s(frame)
     rssi = frame["rssi_dbm"].to_numpy(dtype=float)
-    censored = np.zeros(len(frame), dtype=bool)
-    sensitivity = None
-    if config.censoring == "tobit":
-        sensitivity = config.sensitivity_dbm
-        if sensitivity is None and np.isfinite(rssi).any():
-            sensitivity = float(np.nanmin(rssi))
-            warnings.append(f"receiver sensitivity inferred from the data: {sensitivity:.1f} dBm")
-        if sensitivity is not None:
-            censored = np.isfinite(rssi) & (rssi <= sensitivity)
-            if config.loss_model == "censored":
-                censored |= ~np.isfinite(rssi)
+    sentinel = not_heard(rssi, named_dbm=config.not_heard_dbm, floor_dbm=config.rssi_floor_dbm,
+                         detect_spike=config.detect_sentinels)
+    if sentinel.n:
+        rssi = np.where(sentinel.mask, np.nan, rssi)
+        warnings.append(sentinel.warning() or "")
+    censored, sensitivity, note = censoring_of(rssi, sentinel.mask, config)
+    if note:
+        warnings.append(note)
     frame["censored"] = censored
     frame["power_db"] = np.where(censored, np.nan, rssi)
     data["sensitivity_dbm"] = sensitivity
+    data["sensitivity_inferred"] = bool(note)
+    data["not_heard"] = sentinel.to_dict()
     data["n_censored"] = int(censored.sum())
     data["n_lost"] = int(np.count_nonzero(~np.isfinite(rssi)))
     data["loss_model"] = config.loss_model
@@ -412,6 +500,41 @@ def prepare_table(
     data["n_routes"] = int(np.unique(frame["_route"]).size) if len(frame) else 0
     data["n_links"] = int(np.unique(frame["_link"]).size) if len(frame) else 0
     return frame, data, warnings, names
+
+
+def censoring_of(rssi_dbm: np.ndarray, not_heard_mask: np.ndarray, config: AnalysisConfig
+                 ) -> tuple[np.ndarray, float | None, str | None]:
+    """Censored rows, the sensitivity (dBm) and, when it was inferred, a note saying so.
+
+    `rssi_dbm` holds NaN for lost and not-heard rows. With tobit, not-heard rows are censored
+    (below sensitivity by definition), lost rows only with `loss_model="censored"`. A given
+    sensitivity censors real samples at or below it; an inferred one is the lowest real sample
+    and censors none of them (a sample is not below itself).
+    """
+    n = rssi_dbm.size
+    real = np.isfinite(rssi_dbm)
+    if config.censoring != "tobit":
+        return np.zeros(n, bool), None, None
+    if not real.any():
+        raise AnalysisError("censoring tobit: no real RSSI sample (all lost or 'not heard')")
+    note = None
+    sensitivity = config.sensitivity_dbm
+    if sensitivity is None:
+        sensitivity = float(np.min(rssi_dbm[real]))
+        note = (f"receiver sensitivity inferred from the data: {sensitivity:.1f} dBm, the lowest "
+                "real sample (sentinels excluded)")
+        censored = np.zeros(n, bool)
+    else:
+        highest = float(np.max(rssi_dbm[real]))
+        if sensitivity >= highest:
+            raise AnalysisError(
+                f"sensitivity {sensitivity:g} dBm is at or above every real sample (highest "
+                f"{highest:g} dBm): nothing would be left to fit")
+        censored = real & (rssi_dbm <= sensitivity)
+    censored = censored | np.asarray(not_heard_mask, bool)
+    if config.loss_model == "censored":
+        censored |= ~real
+    return censored, float(sensitivity), note
 
 
 def _route_s(frame: pd.DataFrame) -> np.ndarray:
@@ -532,21 +655,35 @@ def analyze_group(
                                                     config.fading_window_lambda})
     with np.errstate(invalid="ignore"):
         linear = np.power(10.0, p / 10.0)
+    chain_stream = _chain_stream(frame, stream)
     try:  # every window at once (shared sort and sums); one by one only to name a failure
         locals_.update(local_means(
-            s, p, windows_lambda=windows, wavelength_m=lam, groups=stream, censored=cens,
+            s, p, windows_lambda=windows, wavelength_m=lam, groups=chain_stream, censored=cens,
             min_samples=config.min_samples, linear=linear))
     except (AnalysisError, ValueError):
         for w in windows:
             lm = _attempt(
                 errors, f"local_mean[{w:g}λ]",
                 lambda w=w: local_mean(
-                    s, p, window_lambda=w, wavelength_m=lam, groups=stream, censored=cens,
+                    s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream, censored=cens,
                     min_samples=config.min_samples, linear=linear,
                 ),
             )
             if lm is not None:
                 locals_[w] = lm
+    sparse_fading = None
+    skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
+    for w in windows:
+        if w in locals_:
+            reason = sparse_window(locals_[w], config, fading=False)
+            if w == config.fading_window_lambda:
+                sparse_fading = reason or sparse_window(locals_[w], config, fading=True)
+                if sparse_fading and sparse_fading != reason:
+                    warnings.append(sparse_fading)
+            if reason:
+                warnings.append(reason)
+                skipped[f"shadowing[{w:g}λ]"] = reason
+                del locals_[w]
     shadowing: list[ShadowingFit] = []
     shadow_by_w: dict[float, ShadowingFit] = {}
     for w in windows:
@@ -565,7 +702,8 @@ def analyze_group(
     def gudmundson() -> GudmundsonFit:
         sh = shadow_by_w.get(config.xc_window_lambda)
         if sh is None:
-            reason = errors.get(f"shadowing[{config.xc_window_lambda:g}λ]", "no shadowing fit")
+            key = f"shadowing[{config.xc_window_lambda:g}λ]"
+            reason = errors.get(key) or skipped.get(key, "no shadowing fit")
             raise AnalysisError(
                 f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}"
             )
@@ -605,6 +743,9 @@ def analyze_group(
             replace(sh, warnings=sh.warnings + (f"Xc/W = {gud.xc_m / sh.window_m:.2f}",))
             for sh in shadowing
         ]
+    if dual is not None:
+        dual = reselect_dual(dual, gud, pl.sigma_db if pl is not None else None,
+                             errors.get("gudmundson"))
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
     if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
@@ -619,10 +760,17 @@ def analyze_group(
     fading_all: FadingFit | None = None
     lm_f = locals_.get(config.fading_window_lambda)
     if lm_f is None:
-        errors["fading"] = f"no local mean at {config.fading_window_lambda:g}λ"
-    else:
+        errors.setdefault("fading", f"no local mean at {config.fading_window_lambda:g}λ")
+    elif not sparse_fading:
         fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
 
+    fading_blocks = None
+    if fading_all is not None and lm_f is not None and config.n_boot > 0:
+        pn_all, ok_all, _ = fading_inputs(frame, lm_f, stream, config)
+        fading_blocks = fading_block_sums(pn_all[ok_all], route_blocks(
+            stream[ok_all], s[ok_all], block_m))
+    fading_all = correct_fading(fading_all, shadow_by_w.get(config.fading_window_lambda), gud,
+                                config, fading_blocks, block_m)
     antennas: tuple[AntennaFit, ...] = ()
     antenna_names = names.get("_antenna", ("all",))
     if antenna_names == ("all",):
@@ -654,6 +802,105 @@ def analyze_group(
         frame=_figure_frame(frame, locals_),
         names=names,
     )
+
+
+def correct_fading(fit: FadingFit | None, shadow: ShadowingFit | None,
+                   gud: GudmundsonFit | None, config: AnalysisConfig,
+                   block_sums: np.ndarray | None = None, block_m: float = 0.0
+                   ) -> FadingFit | None:
+    """The all-samples fading fit with its leakage-corrected m̂ (see `leakage_corrected_m`),
+    when the shadowing at the fading window and Xc are known; N is the window's independent
+    samples, min(median N_W, 2·w + 1) for w wavelengths. `block_sums` (route blocks of
+    `block_m`, `fading_block_sums`) give its CI by bootstrap."""
+    if fit is None or shadow is None or gud is None:
+        return fit
+    n_window = min(shadow.median_n_window, 2.0 * config.fading_window_lambda + 1.0)
+    return leakage_corrected_m(fit, sigma_w_db=shadow.sigma_db, xc_m=gud.xc_m,
+                               window_m=shadow.window_m, n_window=n_window,
+                               block_sums=block_sums, block_m=block_m,
+                               n_boot=min(config.n_boot, 1000), seed=config.seed,
+                               route_length_m=gud.route_length_m, xc_ci=gud.ci)
+
+
+def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
+    """Track codes split further by antenna and channel, so a local mean never averages two
+    receive chains (interleaved antennas or channels on one route); codes keep track order."""
+    parts = [frame["_antenna"].to_numpy()] if "_antenna" in frame else []
+    if "channel_mhz" in frame:
+        parts.append(pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0])
+    parts = [q for q in parts if q.size and q.min() != q.max()]
+    if not parts:
+        return stream
+    key = np.asarray(stream, np.int64)
+    for q in parts:
+        q = np.asarray(q, np.int64) - int(q.min())
+        key = key * (int(q.max()) + 1) + q
+    return pd.factorize(key, sort=True)[0].astype(np.int64)
+
+
+UNCORRELATED = "the autocorrelation does not decay"  # in the error of an Xc fit on white data
+
+
+def reselect_dual(dual: DualSlopeFit, gud: GudmundsonFit | None,
+                  sigma_raw_db: float | None = None, xc_error: str | None = None
+                  ) -> DualSlopeFit:
+    """Dual-slope selection on the effective sample size of the residuals. Residual variance is
+    shadowing (share f of σ_raw², exponentially correlated: L/(2·Xc) + 1 independent values over
+    a record of length L) plus fading (independent). A smooth regressor sees the variance
+    inflated by τ = f·n/n_s + (1 − f), so n_eff = n/τ (f counts the local-mean residual
+    variance less the part the dual slope explains). Without Xc the dual slope is not selected
+    (unless the Xc fit found the residuals uncorrelated: then n)."""
+    if (gud is None or not gud.xc_m > 0) and dual.n is not None and UNCORRELATED in (
+            xc_error or ""):
+        return select_dual_slope(dual, float(dual.n), how=" (residuals uncorrelated: n)")
+    if gud is None or not gud.xc_m > 0 or dual.n is None:
+        return select_dual_slope(dual, None)
+    n_s = gud.route_length_m / (2.0 * gud.xc_m) + 1.0
+    share = 1.0
+    if sigma_raw_db and sigma_raw_db > 0:
+        # The single slope's misfit of a real break is smooth: it sits in the local-mean
+        # residuals as if it were shadowing. Its variance is what the dual slope removes.
+        misfit = max((dual.rss_single_db2 or 0.0) - (dual.rss_db2 or 0.0), 0.0) / dual.n
+        share = min(max((gud.variance_db2 - misfit) / sigma_raw_db**2, 0.0), 1.0)
+    tau = share * dual.n / n_s + (1.0 - share)
+    return select_dual_slope(dual, dual.n / tau, how=(
+        f" (n/τ, τ = f·n/n_s + 1 − f, f = {share:.2f} shadowing share, n_s = L/(2·Xc) + 1 = "
+        f"{n_s:.0f}, Xc = {gud.xc_m:.3g} m)"))
+
+
+def sparse_window(lm: LocalMean, config: AnalysisConfig, *, fading: bool) -> str | None:
+    """Why a window holds too few distinct positions for σ_W (`fading`: too few independent
+    positions, λ/2 apart, for m), or None when it holds enough."""
+    return sparse_window_of(lm.median_positions, lm.window_lambda, lm.window_m, config,
+                            fading=fading)
+
+
+def sparse_window_of(median_positions: float, window_lambda: float, window_m: float,
+                     config: AnalysisConfig, *, fading: bool) -> str | None:
+    """`sparse_window` from the median of distinct positions per window."""
+    positions = median_positions
+    if not math.isfinite(positions):
+        return None
+    if not fading and positions < config.min_positions:
+        return (f"window {window_lambda:g}λ ({window_m:.3g} m) holds a median of "
+                f"{positions:g} distinct position(s) (< {config.min_positions}): the sampling is "
+                "too sparse for a local mean; no σ/m for this window")
+    independent = min(positions, 2.0 * window_lambda + 1.0)
+    if fading and independent < config.min_fading_positions:
+        return (f"fading window {window_lambda:g}λ ({window_m:.3g} m) holds a median of "
+                f"{independent:g} independent position(s) (< {config.min_fading_positions}): the "
+                "local mean absorbs the fading; no m for this window")
+    return None
+
+
+def independent_positions(s: np.ndarray, codes: np.ndarray, spacing_m: float) -> int:
+    """Occupied cells of `spacing_m` (λ/2) along each route: the independent fading samples a
+    set of positions holds (standing still or dense sampling adds none)."""
+    if s.size == 0:
+        return 0
+    cell = np.floor(np.asarray(s, float) / spacing_m).astype(np.int64)
+    key = np.asarray(codes, np.int64) * (int(cell.max()) + 1) + cell
+    return int(np.unique(key).size)
 
 
 def _figure_frame(frame: pd.DataFrame, locals_: dict[float, LocalMean]) -> pd.DataFrame:
@@ -710,6 +957,9 @@ def fading_inputs(
     change = stream.astype(np.int64)
     antenna = frame["_antenna"].to_numpy()
     change = change * (int(antenna.max(initial=0)) + 1) + antenna
+    if "channel_mhz" in frame:
+        channel = pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0]
+        change = change * (int(channel.max(initial=0)) + 1) + channel
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
                                    max_heading_change_deg=config.max_heading_change_deg)
@@ -739,10 +989,12 @@ def section_fits(
             small += 1
             continue
         length = float(s_ok[b - 1] - s_ok[a])
+        cells = independent_positions(s_ok[a:b], np.zeros(b - a, np.int64), half)
+        n_eff = max(min(length / half, float(cells)), 1.0)
         fit = _attempt(
             errors, f"fading[section {label(k)}]",
-            lambda a=a, b=b, length=length, k=k: fit_fading(
-                values[a:b], section=f"section {label(k)}", n_eff=max(length / half, 1.0),
+            lambda a=a, b=b, n_eff=n_eff, k=k: fit_fading(
+                values[a:b], section=f"section {label(k)}", n_eff=n_eff,
                 window_lambda=window_lambda, start_s_m=float(s_ok[a]),
                 end_s_m=float(s_ok[b - 1]),
             ),
@@ -769,11 +1021,12 @@ def _fading(
         errors.setdefault("fading", f"no stationary section holds {config.min_section_samples} "
                           "samples")
     route_length = total_route_length_m(s, stream)
+    cells = independent_positions(s[ok], stream[ok], half)
     n_ok = int(ok.sum())
     n_boot = config.gof_boot if n_ok <= config.gof_boot_max_n else 0
     fading_all = _attempt(
         errors, "fading_all",
-        lambda: fit_fading(pn[ok], section="all", n_eff=max(route_length / half, 1.0),
+        lambda: fit_fading(pn[ok], section="all", n_eff=max(min(route_length / half, cells), 1.0),
                            window_lambda=lm.window_lambda, n_boot=n_boot, seed=config.seed),
     )
     if fading_all is not None and n_boot == 0 and config.gof_boot > 0:
@@ -787,23 +1040,42 @@ def analyze_table(
     *,
     provenance: dict[str, Any] | None = None,
 ) -> AnalysisResult:
-    """Every fit on a measurement table: pooled over all rows, and per group.
+    """Every fit on a measurement table, per receive chain and per group.
 
-    Groups are the distinct values of `config.by` columns, and always distinct links
-    (`tx_id`, `rx_id`) when there is more than one. Fit failures land in `errors`.
+    Groups are the distinct values of `config.by` columns and, by default, of the receive chain:
+    link (`tx_id`, `rx_id`), `antenna` and `channel_mhz`, each when it takes more than one value.
+    The top-level (pooled) result fits all rows together when they form one chain or when
+    `config.pool_chains` asks for it (groups are then `by` and links only, as pooled data have
+    one β per link); otherwise it holds no fits and says why. Fit failures land in `errors`.
     """
     config = config or AnalysisConfig()
-    frame, data, warnings, names = prepare_table(df, config)
+    chain_by = () if config.pool_chains else tuple(
+        c for c in CHAIN_COLUMNS if c in df.columns and c not in config.by
+        and pd.Series(df[c]).nunique(dropna=False) > 1)
+    prep_config = replace(config, by=config.by + chain_by) if chain_by else config
+    frame, data, warnings, names = prepare_table(df, prep_config)
     lam = float(data["wavelength_m"])
     if len(frame) == 0:
         raise AnalysisError("measurement table is empty after cleaning: no fit can be made")
     sensitivity = data.get("sensitivity_dbm")
-    pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
-                           sensitivity_dbm=sensitivity)
-    pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
-    keys = [f"_by_{c}" for c in config.by]
+    keys = [f"_by_{c}" for c in config.by + chain_by]
     if len(names["_link"]) > 1 and not set(config.by) & set(LINK_COLUMNS):
         keys.append("_link")
+    chains = [k for k in keys if k == "_link" or k[len("_by_"):] in CHAIN_COLUMNS]
+    n_chains = int(frame.groupby(chains).ngroups) if chains else 1
+    data["n_receive_chains"] = n_chains
+    data["pooled_over_chains"] = bool(config.pool_chains and n_chains > 1)
+    if n_chains > 1 and not config.pool_chains:
+        columns = ", ".join(sorted({"tx_id/rx_id" if k == "_link" else k[len("_by_"):]
+                                    for k in chains}))
+        reason = (f"not pooled: {n_chains} receive chains ({columns}) differ in gain and fading; "
+                  "see the per-chain groups, or pass --pool-antennas to pool them")
+        pooled = unfitted_group(frame, lam, {"pooled": "not pooled"}, names, reason,
+                                tuple(warnings))
+    else:
+        pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
+                               sensitivity_dbm=sensitivity)
+        pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
     groups: list[GroupResult] = []
     if keys:
         for values, sub in frame.groupby(keys, sort=True):
@@ -828,6 +1100,16 @@ def analyze_table(
             prov.setdefault(key, sorted(str(v) for v in pd.unique(df[column].dropna())))
     return AnalysisResult(pooled=pooled, groups=tuple(groups), config=config, data=data,
                           provenance=prov)
+
+
+def unfitted_group(frame: pd.DataFrame, lam: float, label: dict[str, str],
+                   names: dict[str, tuple[str, ...]], reason: str,
+                   warnings: tuple[str, ...] = ()) -> GroupResult:
+    """A result with no fits: `reason` says why (e.g. chains not pooled)."""
+    return GroupResult(label=label, n_rows=int(len(frame)), path_loss=None, dual_slope=None,
+                       shadowing=(), gudmundson=None, fading=(), fading_all=None, antennas=(),
+                       errors={"pooled": reason}, warnings=warnings + (reason,),
+                       wavelength_m=lam, frame=_figure_frame(frame, {}), names=names)
 
 
 def _version() -> str:
