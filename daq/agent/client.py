@@ -3,7 +3,11 @@
 Link timing (heartbeats, retransmissions, the link timeout) is in real seconds; command
 deadlines and sample stamps are on the run's clock. It sends a signed HEARTBEAT at 2 Hz (the agent's watchdog stops the robot when they stop),
 retransmits a COMMAND_LONG until it is acknowledged, follows IN_PROGRESS acknowledgements to the
-final result, and accepts telemetry only when the agent signed it with the shared key.
+final result, and accepts telemetry only when the agent signed it with the shared key on its
+own stream: link id = the robot's system id, source system = the robot. The robot's system id is
+given (`system_id=`, or `?system_id=N` in the URL) or pinned from the first authentic heartbeat;
+a frame relayed from another robot's agent is then rejected (`wrong_stream`), and the client signs
+its own frames on that robot's link id, which the agent checks in turn.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import Any, Callable
 from daq.agent.dialect import load_dialect
 from daq.agent.link import LinkAddress, LinkError, MavLink
 from daq.agent.server import INT16_NONE, NO_VALUE, UINT32_NONE, Signer
-from daq.agent.signing import SignatureVerifier, Verdict
+from daq.agent.signing import SignatureVerifier, Verdict, frame_stream, robot_link_id
 from daq.campaign.robot import RssiSample
 from daq.clock import Clock, RealClock
 from daq.errors import DeviceError
@@ -48,17 +52,22 @@ class AgentClient:
     """Drive the robot behind an agent at `url` (`mavlink+udp://host:port` or `mavlink+tcp://host:port`)."""
 
     def __init__(self, url: str, key: bytes, *, system_id: int = 255, clock: Clock | None = None,
-                 link_timeout_s: float = 3.0) -> None:
+                 link_timeout_s: float = 3.0, robot_system_id: int | None = None) -> None:
         self.url = url
         self.dialect = load_dialect()
         self.clock = clock or RealClock()
         self.link_timeout_s = link_timeout_s
-        self.link = MavLink(self.dialect, LinkAddress.parse(url), server=False)
+        if robot_system_id is None:
+            robot_system_id = _url_system_id(url)
+        self.link = MavLink(self.dialect, LinkAddress.parse(url.partition("?")[0]), server=False)
         self.signer = Signer(self.dialect, key, system_id=system_id,
                              component_id=self.dialect.MAV_COMP_ID_MISSIONPLANNER)
-        self.verifier = SignatureVerifier(key)
+        self.expected_system = robot_system_id
+        self.verifier = SignatureVerifier(key, accept=self._on_robot_stream)
         self.counts: Counter[str] = Counter()
         self.target_system: int | None = None
+        if robot_system_id is not None:
+            self._pin(robot_system_id)
         self._pose: tuple[float, float, float] | None = None
         self._pose_t_s = 0.0
         self._battery_v: float | None = None
@@ -78,6 +87,17 @@ class AgentClient:
         ]
         for thread in self._threads:
             thread.start()
+
+    # ---- stream identity -------------------------------------------------------------------
+    def _on_robot_stream(self, link_id: int, source_system: int) -> bool:
+        expected = self.expected_system
+        if expected is None:  # not pinned yet: any robot, but on its own link
+            return 1 <= source_system <= 254 and link_id == robot_link_id(source_system)
+        return source_system == expected and link_id == robot_link_id(expected)
+
+    def _pin(self, system_id: int) -> None:
+        self.expected_system = system_id
+        self.signer.mav.signing.link_id = robot_link_id(system_id)
 
     # ---- state -----------------------------------------------------------------------------
     def wait_connected(self, timeout_s: float = 5.0) -> None:
@@ -226,6 +246,8 @@ class AgentClient:
                 if verdict is not Verdict.OK:
                     self.counts[f"rejected_{verdict.value}"] += 1
                     continue
+                if self.expected_system is None:
+                    self._pin(frame_stream(message.get_msgbuf())[1])
                 self._on_message(message)
 
     def _on_message(self, m: Any) -> None:
@@ -290,3 +312,16 @@ class AgentClient:
         self.close()
 
 
+
+
+def _url_system_id(url: str) -> int | None:
+    """The robot's system id from a `...?system_id=N` agent URL, if it names one."""
+    from urllib.parse import parse_qs, urlsplit
+
+    values = parse_qs(urlsplit(url).query).get("system_id")
+    if not values:
+        return None
+    try:
+        return robot_link_id(int(values[-1]))
+    except ValueError:
+        raise AgentError(f"{url}: system_id must be a MAVLink system id 1-254") from None

@@ -96,7 +96,7 @@ class AgentLauncher:
             raise DeviceNotResponding(f"robot {robot.name}: its agent did not start: "
                                       f"{line or log_path.read_text().strip()[-500:]}")
         scheme, host, port = line.removeprefix("listening on ").split(":")
-        return f"mavlink+{scheme}://{host}:{port}", key
+        return f"mavlink+{scheme}://{host}:{port}?system_id={system_id}", key
 
     def close(self) -> None:
         """Stop every agent this launcher started (each stops its robot on the way out)."""

@@ -1,10 +1,18 @@
 """The robot-side agent: serves one robot's devices over signed MAVLink 2.
 
-Telemetry (HEARTBEAT as a ground rover, LOCAL_POSITION_NED, ATTITUDE, SYS_STATUS) goes to every
-peer heard from, so a ground station sees the robot. Commands (COMMAND_LONG) are obeyed only when
-signed with the shared key and fresh; anything else is rejected, counted, logged and, for a
-command, answered with COMMAND_ACK DENIED. The robot stops when no authentic message arrived
-for `watchdog_s` (2 s) while it was moving or busy.
+Telemetry (HEARTBEAT as a ground rover, LOCAL_POSITION_NED, ATTITUDE, SYS_STATUS) goes at the
+full rate to peers that sent an authentic frame within `PEER_TIMEOUT_S`. A peer that only sends
+unsigned (or wrongly signed) frames, such as a plain ground station, still sees the robot, but
+rate-limited so that the agent cannot be used as a reflector: each frame received earns one
+telemetry datagram (at most `UNAUTH_BURST` banked), sent at most `UNAUTH_RATE_HZ` per peer, to at
+most `UNAUTH_PEERS` peers. Commands (COMMAND_LONG) are obeyed only when
+signed with the shared key, fresh and on this robot's stream (link id = system id); anything
+else is rejected, counted, logged and, for a command, answered with COMMAND_ACK DENIED. The
+robot stops when no authentic message arrived for `watchdog_s` (2 s) while it was moving or busy.
+
+Replay protection survives a crash: the timestamp of an authentic command is written (fsynced)
+to the replay state before the command is acted on, so after kill -9 and a restart the
+recorded frame is a replay.
 
 RSSI samples the robot reads are streamed to the supervisor as DAQ_RSSI_SAMPLE, tagged with the
 current step (param 5 of the last MAV_CMD_DAQ_GOTO, or param 1 of MAV_CMD_DAQ_MEASURE), stamped in
@@ -32,6 +40,7 @@ from daq.agent.signing import (
     SignatureVerifier,
     Verdict,
     load_stream_timestamps,
+    robot_link_id,
     save_stream_timestamps,
     signing_timestamp,
 )
@@ -50,7 +59,11 @@ RETRANSMIT_WINDOW_S = 3.0
 SAMPLE_POLL_S = 0.05
 NO_VALUE = 0x7FFFFFFF  # COMMAND_ACK.result_param2 when there is nothing to report
 INT16_NONE = 32767
+INT32_NONE = 0x7FFFFFFF
 UINT32_NONE = 0xFFFFFFFF
+UNAUTH_RATE_HZ = 2.0
+UNAUTH_BURST = 4
+UNAUTH_PEERS = 16
 
 
 class Signer:
@@ -121,15 +134,21 @@ class Agent:
             servo = getattr(getattr(robot, "spec", None), "servo", None)
             antenna_limits_deg = (servo.min_deg, servo.max_deg) if servo is not None else (-180.0, 180.0)
         self.antenna_limits_deg = antenna_limits_deg
-        self.verifier = SignatureVerifier(key)
+        self.link_id = robot_link_id(system_id)
+        # uplink frames: on this robot's link id, from anyone but this robot (its own echo)
+        self.verifier = SignatureVerifier(
+            key, accept=lambda link, source: link == self.link_id and source != system_id)
         self.replay_state = Path(replay_state) if replay_state is not None else None
         if self.replay_state is not None:
             load_stream_timestamps(self.verifier, self.replay_state)
         self._saved_streams: dict[tuple[int, int, int], int] = dict(self.verifier.stream_timestamps)
         self.signer = Signer(self.dialect, key, system_id=system_id,
-                             component_id=self.dialect.MAV_COMP_ID_ONBOARD_COMPUTER)
+                             component_id=self.dialect.MAV_COMP_ID_ONBOARD_COMPUTER,
+                             link_id=self.link_id)
         self.counts: Counter[str] = Counter()
         self._peers_heard: dict[Peer, float] = {}
+        self._unauth: dict[Peer, list[float]] = {}  # peer -> [credit, last sent s, rotation]
+        self._last_status: list[Any] = []
         self._supervisor: Peer | None = None
         self._last_authentic_s: float | None = None
         self._watchdog_tripped = False
@@ -167,15 +186,19 @@ class Agent:
                 thread.join(timeout=2.0)
             self._save_replay_state()
 
-    def _save_replay_state(self) -> None:
-        """Persist stream timestamps when they changed (at most about once a second)."""
-        if self.replay_state is None or self.verifier.stream_timestamps == self._saved_streams:
-            return
-        try:
-            save_stream_timestamps(self.verifier, self.replay_state)
-            self._saved_streams = dict(self.verifier.stream_timestamps)
-        except OSError as exc:  # replay protection across restarts is lost, not the robot
-            log.warning("cannot save replay-protection state %s: %s", self.replay_state, exc)
+    def _save_replay_state(self) -> bool:
+        """Persist stream timestamps when they changed; False when they could not be written."""
+        with self._lock:
+            if self.replay_state is None or self.verifier.stream_timestamps == self._saved_streams:
+                return True
+            try:
+                save_stream_timestamps(self.verifier, self.replay_state)
+                self._saved_streams = dict(self.verifier.stream_timestamps)
+            except OSError as exc:
+                self.counts["replay_state_unsaved"] += 1
+                log.warning("cannot save replay-protection state %s: %s", self.replay_state, exc)
+                return False
+            return True
 
     def shutdown(self) -> None:
         self._stop.set()
@@ -183,12 +206,11 @@ class Agent:
     # ---- receiving -------------------------------------------------------------------------
     def _handle(self, message: Any, peer: Peer) -> None:
         now = time.monotonic()
-        with self._lock:
-            self._peers_heard[peer] = now
         verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=_unix_now())
         kind = message.get_type()
         if verdict is not Verdict.OK:
             self.counts[f"rejected_{verdict.value}"] += 1
+            self._credit_unauthenticated(peer)
             if kind != "HEARTBEAT":
                 log.warning("rejected %s from %s: %s", kind, peer, verdict.value)
             if kind == "COMMAND_LONG":
@@ -196,13 +218,31 @@ class Agent:
             return
         self.counts["authentic"] += 1
         with self._lock:
+            self._peers_heard[peer] = now
+            self._unauth.pop(peer, None)
             self._supervisor = peer
             self._last_authentic_s = now
             if self._watchdog_tripped:
                 log.info("supervisor link restored")
                 self._watchdog_tripped = False
         if kind == "COMMAND_LONG" and message.target_system in (0, self.system_id):
+            # persist before acting: a frame obeyed now stays a replay after kill -9 and restart
+            if not self._save_replay_state():
+                self.counts["denied_unsaved"] += 1
+                self._ack(peer, message.command, self.dialect.MAV_RESULT_DENIED)
+                return
             self._command(message, peer)
+
+    def _credit_unauthenticated(self, peer: Peer) -> None:
+        """One more telemetry datagram owed to a peer that is not (yet) authenticated."""
+        with self._lock:
+            state = self._unauth.get(peer)
+            if state is None:
+                if len(self._unauth) >= UNAUTH_PEERS:
+                    oldest = min(self._unauth, key=lambda p: self._unauth[p][1])
+                    del self._unauth[oldest]
+                state = self._unauth[peer] = [0.0, 0.0, 0.0]
+            state[0] = min(state[0] + 1.0, float(UNAUTH_BURST))
 
     def _check_watchdog(self) -> None:
         with self._lock:
@@ -303,7 +343,7 @@ class Agent:
             return None
         if math.isinf(heading_deg) or (turn_only and math.isnan(heading_deg)):
             return None
-        if not (0.0 <= speed_m_s <= MAX_SPEED_M_S) or not (math.isfinite(step) and step >= 0):
+        if not (0.0 <= speed_m_s <= MAX_SPEED_M_S) or not _is_step(step):
             return None
         heading = None if math.isnan(heading_deg) else heading_deg
         speed = speed_m_s or self.default_speed_m_s
@@ -338,7 +378,7 @@ class Agent:
         step, packets, dwell_s = p[0], p[1], p[2]
         if not all(math.isfinite(v) for v in (step, packets, dwell_s)):
             return None
-        if step < 0 or step != int(step) or not (0 <= packets <= MAX_PACKETS) or not (0 < dwell_s <= MAX_DWELL_S):
+        if not _is_step(step) or not (0 <= packets <= MAX_PACKETS) or not (0 < dwell_s <= MAX_DWELL_S):
             return None
 
         def work(job: _Job) -> int:
@@ -364,39 +404,68 @@ class Agent:
 
     # ---- streams ---------------------------------------------------------------------------
     def _sampler_loop(self) -> None:
-        """Stream every RSSI sample the robot reads to the supervisor."""
+        """Stream every RSSI sample the robot reads to the supervisor; no error ends it."""
+        last_error = ""
         while not self._stop.is_set():
             try:
-                samples = self.robot.read_rssi()
-            except Exception as exc:  # a failing reader shows in health; keep serving
-                log.info("RSSI read failed: %s", exc)
-                samples = []
-            with self._lock:
-                peer = self._supervisor
-            if samples and peer is not None:
-                x_m, y_m, heading_deg = self._pose()
-                for sample in samples:
-                    self._send_to(peer, self._sample_message(sample, x_m, y_m, heading_deg))
-                with self._lock:
-                    self._streamed += len(samples)
-            elif samples:
-                self.counts["samples_without_supervisor"] += len(samples)
+                self._sample_once()
+                last_error = ""
+            except Exception as exc:  # the stream must outlive any one bad sample or device
+                self.counts["sampler_errors"] += 1
+                text = f"RSSI stream: {type(exc).__name__}: {exc}"
+                if text != last_error:
+                    log.error("%s (the sampler goes on)", text)
+                    self._status_text(self.dialect.MAV_SEVERITY_ERROR, text)
+                    last_error = text
             time.sleep(SAMPLE_POLL_S)
 
+    def _sample_once(self) -> None:
+        try:
+            samples = self.robot.read_rssi()
+        except Exception as exc:  # a failing reader shows in health; keep serving
+            log.info("RSSI read failed: %s", exc)
+            samples = []
+        with self._lock:
+            peer = self._supervisor
+        if samples and peer is not None:
+            x_m, y_m, heading_deg = self._pose()
+            for sample in samples:
+                try:
+                    message = self._sample_message(sample, x_m, y_m, heading_deg)
+                except (TypeError, ValueError, OverflowError, ArithmeticError, AttributeError) as exc:
+                    self.counts["samples_unsendable"] += 1
+                    log.warning("RSSI sample %r cannot be sent: %s", sample, exc)
+                    continue
+                self._send_to(peer, message)
+                with self._lock:
+                    self._streamed += 1
+        elif samples:
+            self.counts["samples_without_supervisor"] += len(samples)
+
     def _sample_message(self, s: RssiSample, x_m: float, y_m: float, heading_deg: float) -> Any:
+        """One DAQ_RSSI_SAMPLE; unknown or out-of-range fields get the dialect's 'unknown' values."""
         def centi(value: float | None) -> int:
             if value is None or not math.isfinite(value):
                 return INT16_NONE
             return max(-32768, min(32766, int(round(value * 100))))
 
+        def milli(value: float) -> int:
+            if not math.isfinite(value):
+                return INT32_NONE
+            return max(-(2**31), min(INT32_NONE - 1, int(round(value * 1000))))
+
         age_s = self.clock.real_s(self.clock.now() - s.t_s)
+        if not math.isfinite(age_s):
+            age_s = 0.0
         with self._lock:
             step, antenna = self._step, self._antenna_deg
-        heading = wrap_deg(heading_deg)
+        heading = wrap_deg(heading_deg) if math.isfinite(heading_deg) else math.nan
+        channel = s.channel_mhz if s.channel_mhz is not None and 0 < s.channel_mhz <= 0xFFFF else 0
         return self.dialect.MAVLink_daq_rssi_sample_message(
-            int((_unix_now() - age_s) * 1e6), step, UINT32_NONE if s.seq is None else s.seq & 0xFFFFFFFF,
-            int(round(x_m * 1000)), int(round(y_m * 1000)), centi(heading),
-            centi(s.rssi_dbm), centi(s.noise_dbm), 0, int(s.channel_mhz or 0), centi(antenna),
+            max(0, int((_unix_now() - age_s) * 1e6)), step & 0xFFFFFFFF,
+            UINT32_NONE if s.seq is None else int(s.seq) & 0xFFFFFFFF,
+            milli(x_m), milli(y_m), centi(heading),
+            centi(s.rssi_dbm), centi(s.noise_dbm), 0, int(channel), centi(antenna),
         )
 
     # ---- sending ---------------------------------------------------------------------------
@@ -416,9 +485,32 @@ class Agent:
             self._send_to(peer, message)
 
     def _live_peers(self) -> list[Peer]:
+        """Peers authenticated within `PEER_TIMEOUT_S` (the others are forgotten)."""
         now = time.monotonic()
         with self._lock:
-            return [p for p, t in self._peers_heard.items() if now - t < PEER_TIMEOUT_S]
+            for peer in [p for p, t in self._peers_heard.items() if now - t >= PEER_TIMEOUT_S]:
+                del self._peers_heard[peer]
+            return list(self._peers_heard)
+
+    def _unauthenticated_telemetry(self, now_s: float, pose: list[Any]) -> None:
+        """Rate-limited telemetry for peers that sent frames but none authentic."""
+        rotation = [m for m in self._last_status if m.get_type() in ("HEARTBEAT", "SYS_STATUS")] + pose
+        if not rotation:
+            return
+        due: list[tuple[Peer, Any]] = []
+        with self._lock:
+            for peer, state in self._unauth.items():
+                if state[0] >= 1.0 and now_s - state[1] >= 1.0 / UNAUTH_RATE_HZ:
+                    state[0] -= 1.0
+                    state[1] = now_s
+                    due.append((peer, rotation[int(state[2]) % len(rotation)]))
+                    state[2] += 1
+            for peer in [p for p, st in self._unauth.items() if now_s - st[1] > PEER_TIMEOUT_S
+                         and st[0] < 1.0]:
+                del self._unauth[peer]
+        for peer, message in due:
+            self.counts["unauthenticated_telemetry"] += 1
+            self._send_to(peer, message)
 
     def _pose(self) -> tuple[float, float, float]:
         try:
@@ -430,18 +522,35 @@ class Agent:
     def _telemetry_loop(self) -> None:
         next_status = 0.0
         while not self._stop.is_set():
-            now = time.monotonic()
-            peers = self._live_peers()
-            if peers:
-                messages = self._pose_messages(now)
-                if now >= next_status:
-                    next_status = now + 1.0
-                    messages.extend(self._status_messages())
-                    self._save_replay_state()
-                for peer in peers:
-                    for message in messages:
-                        self._send_to(peer, message)
+            try:
+                next_status = self._telemetry_once(next_status)
+            except Exception as exc:  # telemetry must outlive any one failure
+                self.counts["telemetry_errors"] += 1
+                log.error("telemetry: %s: %s (telemetry goes on)", type(exc).__name__, exc)
+                next_status = time.monotonic() + 1.0
             time.sleep(self.telemetry_period_s)
+
+    def _telemetry_once(self, next_status: float) -> float:
+        """One round of telemetry; returns when the next status round is due (monotonic s)."""
+        now = time.monotonic()
+        peers = self._live_peers()
+        with self._lock:
+            unauth = bool(self._unauth)
+        if not peers and not unauth:
+            return next_status
+        pose = self._pose_messages(now)
+        messages = list(pose)
+        if now >= next_status:
+            next_status = now + 1.0
+            self._last_status = self._status_messages()
+            messages.extend(self._last_status)
+            self._save_replay_state()
+        for peer in peers:
+            for message in messages:
+                self._send_to(peer, message)
+        if unauth:
+            self._unauthenticated_telemetry(now, pose)
+        return next_status
 
     def _pose_messages(self, now_s: float) -> list[Any]:
         x_m, y_m, heading_deg = self._pose()
@@ -488,6 +597,11 @@ class Agent:
             d.MAVLink_sys_status_message(0, 0, 0, 0, voltage_mv, -1, -1, 0, 0, 0, 0, 0, 0),
         ]
         return messages
+
+
+def _is_step(value: float) -> bool:
+    """A campaign step number: a whole number that fits DAQ messages' uint32 `step`."""
+    return math.isfinite(value) and 0 <= value <= UINT32_NONE and value == int(value)
 
 
 def run_agent(agent: Agent, *, install_signal_handlers: bool = True) -> None:

@@ -4,6 +4,11 @@ pymavlink's own check updates a stream's timestamp *before* it compares the sign
 forged frame with a far-future timestamp would make every later genuine frame look replayed.
 Here the signature is checked first and the timestamp recorded only for authentic frames.
 Timestamps are in units of 10 µs since 2015-01-01 00:00:00 UTC (MAVLink signing spec).
+
+Stream identity: every robot's traffic is signed on link id = the robot's MAVLink system id, in
+both directions; the direction is the source system (the robot's id downlink, the supervisor's
+uplink). The signature covers the link id, so a frame relayed from one robot's link to another
+is authentic but on the wrong stream, and `accept` rejects it (`Verdict.WRONG_STREAM`).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 SIGNATURE_BLOCK_LEN = 13
 MAVLINK_IFLAG_SIGNED = 0x01
@@ -41,6 +47,20 @@ class Verdict(enum.Enum):
     BAD_SIGNATURE = "bad_signature"
     REPLAYED = "replayed"
     STALE_STREAM = "stale_stream"
+    WRONG_STREAM = "wrong_stream"
+
+
+def robot_link_id(system_id: int) -> int:
+    """The signing link id of the robot with MAVLink `system_id` (1-254), both directions."""
+    if not 1 <= system_id <= 254:
+        raise ValueError(f"a robot's MAVLink system id is 1-254, got {system_id}")
+    return system_id
+
+
+def frame_stream(msgbuf: bytes) -> tuple[int, int, int]:
+    """(link id, source system, source component) of a signed MAVLink 2 frame."""
+    buf = bytes(msgbuf)
+    return buf[-13], buf[5], buf[6]
 
 
 @dataclass
@@ -50,6 +70,8 @@ class SignatureVerifier:
     key: bytes
     stream_timestamps: dict[tuple[int, int, int], int] = field(default_factory=dict)
     counts: Counter[str] = field(default_factory=Counter)
+    accept: Callable[[int, int], bool] | None = None
+    """(link id, source system) -> whether an authentic frame is on a stream this end serves."""
 
     def check(self, msgbuf: bytes, *, now_unix_s: float) -> Verdict:
         """Verdict on one whole frame (header to signature) received at `now_unix_s`."""
@@ -67,6 +89,8 @@ class SignatureVerifier:
         low, high = struct.unpack("<IH", buf[-12:-6])
         timestamp = low | (high << 32)
         src_system, src_component = buf[5], buf[6]
+        if self.accept is not None and not self.accept(link_id, src_system):
+            return Verdict.WRONG_STREAM
         stream = (link_id, src_system, src_component)
         last = self.stream_timestamps.get(stream)
         if last is not None:

@@ -159,7 +159,7 @@ def test_unsigned_wrongly_signed_and_replayed_commands_never_move(served_agent, 
         sock.send(_goto_frame(Signer(d, other_key, system_id=201, component_id=1), d))
         assert wait_until(lambda: agent.counts["rejected_unsigned"] >= 1 and agent.counts["rejected_bad_signature"] >= 1)
         # A genuine frame is accepted once; the same bytes replayed are rejected.
-        good = Signer(d, load_key_file(key_path), system_id=202, component_id=1)
+        good = Signer(d, load_key_file(key_path), system_id=202, component_id=1, link_id=7)
         stop = d.MAVLink_command_long_message(7, 0, d.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)
         frame = good.pack(stop)
         sock.send(frame)
@@ -227,7 +227,7 @@ def test_a_restarted_agent_still_rejects_frames_recorded_before(key_path, backen
     d = load_dialect()
     key = load_key_file(key_path)
     state = tmp_path / "streams.json"
-    good = Signer(d, key, system_id=202, component_id=1)
+    good = Signer(d, key, system_id=202, component_id=1, link_id=7)
     frame = good.pack(d.MAVLink_command_long_message(7, 0, d.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0))
 
     def serve_once(send: bytes) -> Agent:

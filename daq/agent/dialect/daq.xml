@@ -51,8 +51,8 @@
       <field type="uint64_t" name="time_usec" units="us">Sample time (UNIX epoch).</field>
       <field type="uint32_t" name="step">Campaign step number.</field>
       <field type="uint32_t" name="seq">Beacon sequence number of the packet (UINT32_MAX: unknown).</field>
-      <field type="int32_t" name="x_mm" units="mm">Robot x in the map frame when the sample was taken.</field>
-      <field type="int32_t" name="y_mm" units="mm">Robot y in the map frame.</field>
+      <field type="int32_t" name="x_mm" units="mm">Robot x in the map frame when the sample was taken (INT32_MAX: unknown).</field>
+      <field type="int32_t" name="y_mm" units="mm">Robot y in the map frame (INT32_MAX: unknown).</field>
       <field type="int16_t" name="heading_cdeg" units="cdeg">Robot heading, CCW from +x.</field>
       <field type="int16_t" name="rssi_cdbm" units="cdBm">Received signal strength (INT16_MAX: no signal field).</field>
       <field type="int16_t" name="noise_cdbm" units="cdBm">Noise floor (INT16_MAX: unknown).</field>
