@@ -30,9 +30,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from daq.errors import ConfigError
+from daq.yamlsafe import YamlError, read_yaml_file
 
 
 class FloorPlanError(ConfigError, ValueError):
@@ -134,11 +134,9 @@ class FloorPlan:
         """Load a standalone plan or the `floor_plan:` section of a campaign file."""
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise FloorPlanError(f"{path}: cannot read floor plan: {exc.strerror or exc}") from exc
-        except yaml.YAMLError as exc:
-            raise FloorPlanError(f"{path}: not valid YAML: {exc}") from exc
+            data = read_yaml_file(path, what="floor plan")
+        except YamlError as exc:
+            raise FloorPlanError(str(exc)) from None
         return cls.from_mapping(data, source=str(path), base_dir=path.parent)
 
     # ---- geometry ------------------------------------------------------------------------

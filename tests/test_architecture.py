@@ -12,7 +12,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "daq"
 # Top to bottom; a module may import only from layers below its own.
 LAYERS = ("cli", "agent", "campaign", "localization", "sim", "devices", "report", "transport",
           "analysis", "mapping", "store", "protocols", "floorplan", "scale", "geometry", "clock",
-          "errors")
+          "yamlsafe", "errors")
 # Pairs that must not meet even where the order would allow it: simulators and drivers meet
 # only on a byte pipe.
 APART = {("sim", "devices"), ("devices", "sim")}

@@ -20,10 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from daq.agent.link import LinkAddress, LinkError
 from daq.campaign.spec import RobotSpec, SpecError, _Ctx, _marks, _robots
+from daq.yamlsafe import YamlError, compose_yaml, read_yaml_text
 
 
 @dataclass(frozen=True)
@@ -41,20 +40,18 @@ def load_agent_config(path: str | Path, *, bind: str | None = None) -> AgentConf
     """Read and validate an agent configuration file; `bind` replaces the listen host."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read the agent configuration: {exc.strerror or exc}") from exc
+        text = read_yaml_text(path, what="agent configuration")
+    except YamlError as exc:
+        raise SpecError(str(exc)) from None
     return parse_agent_config(text, source=str(path), base_dir=path.parent, bind=bind)
 
 
 def parse_agent_config(text: str, *, source: str = "<agent config>", base_dir: str | Path | None = None,
                        bind: str | None = None) -> AgentConfig:
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.MarkedYAMLError as exc:
-        line = exc.problem_mark.line + 1 if exc.problem_mark else 1
-        raise SpecError(f"{source}:{line}: not valid YAML: {exc.problem}") from exc
+        data, node = compose_yaml(text, source=source)
+    except YamlError as exc:
+        raise SpecError(str(exc)) from None
     if node is None:
         raise SpecError(f"{source}:1: the agent configuration is empty")
     base = Path(base_dir) if base_dir is not None else Path.cwd()

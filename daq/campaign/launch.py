@@ -18,13 +18,15 @@ from daq.store.export import run_chain
 
 
 def _has_servo_table(calibration: str | None) -> bool:
-    from daq.devices.servo import CalibrationError, ServoCalibration
+    """Whether the calibration file has a servo: section; a malformed one raises
+    `CalibrationError` naming the file and the reason."""
+    from daq.devices.servo import NoServoSection, ServoCalibration
 
     if calibration is None:
         return False
     try:
         ServoCalibration.load(calibration)
-    except CalibrationError:
+    except NoServoSection:
         return False
     return True
 

@@ -176,13 +176,13 @@ class RssiPart:
 def servo_table(robot: RobotSpec) -> Any:
     """The µs↔degree table of a robot's servo: its calibration file's `servo:` section, or a
     linear table spanning the campaign's servo range over 750..2250 µs."""
-    from daq.devices.servo import CalibrationError, ServoCalibration
+    from daq.devices.servo import NoServoSection, ServoCalibration
 
     if robot.calibration is not None:
         try:
             return ServoCalibration.load(robot.calibration)
-        except CalibrationError:
-            pass  # the file may hold only other sections (odometry)
+        except NoServoSection:
+            pass  # the file holds only other sections (odometry); a bad servo: section raises
     assert robot.servo is not None
     return ServoCalibration(((750.0, robot.servo.min_deg), (2250.0, robot.servo.max_deg)),
                             source=f"linear {robot.servo.min_deg:g}..{robot.servo.max_deg:g}°")
@@ -247,6 +247,9 @@ class LocalRobot(Robot):
         from daq.devices.pioneer import Pioneer, PioneerError
         from daq.transport import TransportError
 
+        if self.servo is None and self.servo_url is not None and self.servo_calibration is None:
+            # a malformed table stops here, naming the file and the reason, before anything moves
+            self.servo_calibration = servo_table(self.spec)
         for attempt in range(CONNECT_ATTEMPTS):
             try:
                 self.base = Pioneer.open(self.base_url, clock=self.clock, **self.pioneer_options)

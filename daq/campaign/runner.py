@@ -22,8 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from daq import __version__
 from daq.campaign.plans import Step, expand, summarize, transit_path
 from daq.campaign.progress import RunProgress
@@ -43,6 +41,7 @@ from daq.store.documents import (
     stop_document,
 )
 from daq.store.journal import JOURNAL_NAME, JournalDiskFull, JournalError, JournalWriter
+from daq.yamlsafe import YamlError, read_yaml_file
 
 log = logging.getLogger(__name__)
 
@@ -234,9 +233,9 @@ class RunEngine:
             if robot.calibration is None:
                 continue
             try:
-                out[name] = yaml.safe_load(Path(robot.calibration).read_text())
-            except (OSError, yaml.YAMLError) as exc:
-                out[name] = {"error": f"cannot read {robot.calibration}: {exc}"}
+                out[name] = read_yaml_file(robot.calibration, what="calibration file")
+            except YamlError as exc:
+                out[name] = {"error": str(exc)}
         return out
 
     def _open_journal(self) -> None:

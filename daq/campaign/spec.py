@@ -18,6 +18,7 @@ import yaml
 
 from daq.errors import ConfigError
 from daq.floorplan import FloorPlan, FloorPlanError
+from daq.yamlsafe import YamlError, compose_yaml, read_yaml_text
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 ROLES = ("rx", "tx")
@@ -335,9 +336,9 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign file."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read the campaign file: {exc.strerror or exc}") from exc
+        text = read_yaml_text(path, what="campaign file")
+    except YamlError as exc:
+        raise SpecError(str(exc)) from None
     return parse_campaign(text, source=str(path), base_dir=path.parent)
 
 
@@ -345,13 +346,9 @@ def parse_campaign(text: str, *, source: str = "<campaign>",
                    base_dir: str | Path | None = None) -> CampaignSpec:
     """Validate campaign YAML `text`; `base_dir` resolves relative file names in it."""
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.MarkedYAMLError as exc:
-        line = exc.problem_mark.line + 1 if exc.problem_mark else 1
-        raise SpecError(f"{source}:{line}: not valid YAML: {exc.problem}") from exc
-    except yaml.YAMLError as exc:
-        raise SpecError(f"{source}: not valid YAML: {exc}") from exc
+        data, node = compose_yaml(text, source=source)
+    except YamlError as exc:
+        raise SpecError(str(exc)) from None
     if node is None:
         raise SpecError(f"{source}:1: the campaign file is empty")
     ctx = _Ctx(source, _marks(node))
@@ -480,25 +477,18 @@ def _robots(ctx: _Ctx, value: Any, path: Path_, base: Path) -> dict[str, RobotSp
 
 def _calibrated_span(ctx: _Ctx, calibration: str | None, path: Path_
                      ) -> tuple[float, float] | None:
-    """The angle span of the servo table in a robot's calibration file, if it has one."""
+    """The angle span of the servo table in a robot's calibration file, if it has one; a
+    `servo:` section the driver would reject is an error here, with the file and the reason."""
     if calibration is None:
         return None
+    from daq.devices.servo import CalibrationError, NoServoSection, ServoCalibration
+
     try:
-        doc = yaml.safe_load(Path(calibration).read_text())
-    except OSError as exc:
-        raise ctx.error(path, f"cannot read the calibration file {calibration}: "
-                        f"{exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ctx.error(path, f"calibration file {calibration} is not valid YAML: {exc}") from exc
-    servo = doc.get("servo") if isinstance(doc, dict) else None
-    if not isinstance(servo, dict) or not isinstance(servo.get("points"), list):
+        return ServoCalibration.load(calibration).span_deg
+    except NoServoSection:
         return None
-    try:
-        angles = [float(point[1]) for point in servo["points"]]
-    except (TypeError, ValueError, IndexError):
-        raise ctx.error(path, f"{calibration}: servo.points must be [pulse_us, angle_deg] "
-                        f"pairs") from None
-    return (min(angles), max(angles)) if angles else None
+    except CalibrationError as exc:
+        raise ctx.error(path, f"unusable servo calibration: {exc}") from None
 
 
 def _servo(ctx: _Ctx, value: Any, p: Path_, calibration: str | None) -> ServoSpec:

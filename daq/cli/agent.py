@@ -47,11 +47,12 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     from daq.agent.keys import KeyFileError, load_key_file
     from daq.agent.link import LinkError, MavLink
     from daq.agent.server import Agent, run_agent
-    from daq.campaign.robot import RobotError
     from daq.campaign.launch import sped_up_device_options
+    from daq.campaign.robot import RobotError
     from daq.campaign.robots import LocalRobot
     from daq.campaign.spec import SpecError
     from daq.clock import RealClock
+    from daq.devices.servo import CalibrationError
 
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s agent %(levelname)s %(message)s")
@@ -65,7 +66,7 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
     robot = LocalRobot(config.robot, clock=clock, **options)
     try:
         robot.connect()
-    except RobotError as exc:
+    except (RobotError, CalibrationError) as exc:
         raise click.ClickException(str(exc)) from None
     try:
         link = MavLink(load_dialect(), config.listen, server=True)

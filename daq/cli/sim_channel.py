@@ -8,7 +8,6 @@ from pathlib import Path
 
 import click
 import pandas as pd
-import yaml
 
 
 @click.command("channel")
@@ -29,10 +28,12 @@ def sim_channel(plan_path: str, route_path: str, out_path: str, config_path: str
     from daq.store.table import TableError, validate_measurement_table, write_measurement_table
 
     try:
+        from daq.yamlsafe import YamlError, read_yaml_file
+
         try:
-            data = yaml.safe_load(Path(plan_path).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise FloorPlanError(f"{plan_path}: cannot read floor plan: {exc}") from None
+            data = read_yaml_file(plan_path, what="floor plan") or {}
+        except YamlError as exc:
+            raise FloorPlanError(str(exc)) from None
         if not isinstance(data, dict):
             raise FloorPlanError(f"{plan_path}: floor plan must be a mapping")
         plan_data = data.get("floor_plan") or {k: v for k, v in data.items() if k not in ("channel", "seed")}

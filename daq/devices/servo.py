@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from daq.clock import Clock, RealClock  # noqa: E402
 from daq.errors import ConfigError, DeviceError
 from daq.transport import Transport, TransportClosed, TransportError, open_transport  # noqa: E402
+from daq.yamlsafe import YamlError, read_yaml_file  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +65,10 @@ class LinkLost(ServoError):
 
 class CalibrationError(ConfigError, ValueError):
     """A servo calibration table is malformed, or an angle lies outside it."""
+
+
+class NoServoSection(CalibrationError):
+    """A calibration file that has no `servo:` section at all (it may hold only odometry)."""
 
 
 # ---------------------------------------------------------------------------- calibration
@@ -152,11 +157,14 @@ class ServoCalibration:
         """Read the `servo:` section of `calibration/<robot>.yaml`."""
         path = Path(path)
         try:
-            doc = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise CalibrationError(f"{path}: cannot read calibration: {exc}") from exc
-        if not isinstance(doc, dict) or "servo" not in doc:
-            raise CalibrationError(f"{path}: no servo: section (see calibration/example-robot.yaml)")
+            doc = read_yaml_file(path, what="calibration file")
+        except YamlError as exc:
+            raise CalibrationError(f"cannot read calibration: {exc}") from exc
+        if doc is not None and not isinstance(doc, dict):
+            raise CalibrationError(f"{path}: a calibration file must be a mapping of sections, "
+                                   f"got {type(doc).__name__}")
+        if doc is None or "servo" not in doc:
+            raise NoServoSection(f"{path}: no servo: section (see calibration/example-robot.yaml)")
         return cls.from_mapping(doc["servo"], source=f"{path}:servo")
 
     def to_mapping(self) -> dict[str, Any]:
@@ -168,7 +176,10 @@ class ServoCalibration:
         path = Path(path)
         doc: dict[str, Any] = {}
         if path.exists():
-            loaded = yaml.safe_load(path.read_text())
+            try:
+                loaded = read_yaml_file(path, what="calibration file")
+            except YamlError as exc:
+                raise CalibrationError(f"{exc}; refusing to overwrite it") from None
             if loaded is not None and not isinstance(loaded, dict):
                 raise CalibrationError(f"{path}: not a mapping; refusing to overwrite it")
             doc = loaded or {}

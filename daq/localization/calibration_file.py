@@ -20,6 +20,7 @@ import yaml
 from daq.errors import ConfigError
 from daq.localization.gyro import GYRO_CENTRE_COUNTS, GYRO_SCALER_NOMINAL
 from daq.localization.odometry import NOMINAL_WHEELBASE_MM, WheelGeometry
+from daq.yamlsafe import YamlError, read_yaml_file
 
 SECTION = "odometry"
 
@@ -136,9 +137,9 @@ def read_document(path: str | Path) -> dict[str, Any]:
     if not p.exists():
         return {}
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise CalibrationFileError(f"{p}: not valid YAML: {exc}") from exc
+        data = read_yaml_file(p, what="calibration file")
+    except YamlError as exc:
+        raise CalibrationFileError(str(exc)) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

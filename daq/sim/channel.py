@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import yaml
 
 from daq.errors import ConfigError
 from daq.floorplan import FloorPlan
@@ -43,6 +42,7 @@ from daq.sim.channel_shadowing import (
     gaussian_field_db,
     route_distance_m,
 )
+from daq.yamlsafe import YamlError, read_yaml_file
 
 MAX_FIELD_CELLS = 1024 * 1024
 
@@ -164,11 +164,9 @@ class ChannelWorld:
         """A config file with `channel:`, optional `seed:` and `floor_plan:` (inline or a path)."""
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except OSError as exc:
-            raise ChannelConfigError(f"{path}: cannot read channel config: {exc.strerror or exc}") from exc
-        except yaml.YAMLError as exc:
-            raise ChannelConfigError(f"{path}: not valid YAML: {exc}") from exc
+            data = read_yaml_file(path, what="channel config") or {}
+        except YamlError as exc:
+            raise ChannelConfigError(str(exc)) from None
         if not isinstance(data, dict):
             raise ChannelConfigError(f"{path}: channel config must be a mapping")
         params = ChannelParams.from_mapping(data.get("channel"), source=str(path))

@@ -19,8 +19,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
-import yaml
-
 from daq.clock import Clock, RealClock
 from daq.errors import ConfigError
 from daq.protocols.p2os import (
@@ -42,6 +40,7 @@ from daq.protocols.p2os import (
     encode_sync_reply,
 )
 from daq.sim.server import ByteModelServer
+from daq.yamlsafe import YamlError, read_yaml_file
 
 __all__ = [
     "GYRO_LSB_DEG_S",
@@ -167,11 +166,9 @@ class PioneerErrors:
         """Load from a YAML mapping file; unknown keys -> error naming the file and key."""
         p = Path(path)
         try:
-            data = yaml.safe_load(p.read_text())
-        except OSError as exc:
-            raise PioneerErrorsError(f"cannot read errors file {p}: {exc}") from exc
-        except yaml.YAMLError as exc:
-            raise PioneerErrorsError(f"errors file {p} is not valid YAML: {exc}") from exc
+            data = read_yaml_file(p, what="errors file")
+        except YamlError as exc:
+            raise PioneerErrorsError(str(exc)) from None
         return cls.from_mapping(data, source=str(p))
 
     def any_systematic(self) -> bool:

@@ -15,12 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import yaml
-
 from daq.clock import Clock, RealClock
 from daq.protocols.rssi_serial import SensorReading, encode_rssi_line
 from daq.sim.channel import ChannelConfigError, ChannelWorld
 from daq.transport import Transport, TransportError, open_pty_pair
+from daq.yamlsafe import YamlError, read_yaml_file
 
 
 @dataclass(frozen=True)
@@ -114,7 +113,10 @@ def serve_from_config(path: str | Path, *, clock: Clock | None = None,
     """
     path = Path(path)
     world = ChannelWorld.from_yaml(path)
-    data = yaml.safe_load(path.read_text()) or {}
+    try:
+        data = read_yaml_file(path, what="channel config") or {}
+    except YamlError as exc:
+        raise ChannelConfigError(str(exc)) from None
     sensor = data.get("sensor") or {}
     if not isinstance(sensor, dict):
         raise ChannelConfigError(f"{path}: sensor must be a mapping")
