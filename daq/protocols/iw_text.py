@@ -26,7 +26,15 @@ PLAUSIBLE_DBM = (-120, 0)
 
 
 class IwTextError(DataError, ValueError):
-    """Text that is not `iw` output of the expected kind."""
+    """Text that is not `iw` output of the expected kind (the only error these parsers raise)."""
+
+
+def _int(text: str) -> int:
+    """A decimal integer of iw's output; `IwTextError` for one Python refuses (over 4300 digits)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise IwTextError(f"iw: integer {text[:20]}... ({len(text)} digits) is not a plausible value") from None
 
 
 def parse_signal(value: str) -> tuple[int, tuple[int, ...]] | None:
@@ -34,8 +42,8 @@ def parse_signal(value: str) -> tuple[int, tuple[int, ...]] | None:
     m = _SIGNAL.match(value.strip())
     if not m:
         return None
-    chains = tuple(int(c) for c in m.group(2).split(",")) if m.group(2) else ()
-    return int(m.group(1)), chains
+    chains = tuple(_int(c) for c in m.group(2).split(",")) if m.group(2) else ()
+    return _int(m.group(1)), chains
 
 
 def _rate(value: str | None) -> float | None:
@@ -45,7 +53,7 @@ def _rate(value: str | None) -> float | None:
 
 def _int_prefix(value: str | None) -> int | None:
     m = re.match(r"^\s*(-?\d+)", value) if value else None
-    return int(m.group(1)) if m else None
+    return _int(m.group(1)) if m else None
 
 
 @dataclass
@@ -143,7 +151,7 @@ def parse_station_dump(text: str) -> list[StationInfo]:
         body = line.strip()
         lm = _LINK_BLOCK.match(body)
         if lm:
-            block_indent, link_id = ind, int(lm.group(1))
+            block_indent, link_id = ind, _int(lm.group(1))
             current.links[link_id] = {}
             continue
         if ":" not in body:
@@ -207,7 +215,7 @@ def parse_iw_link(text: str) -> LinkInfo | None:
         fm = re.match(r"^(\d+)(?:\.(\d+))?", freq)
         if not fm:
             raise IwTextError(f"iw link: bad freq {freq!r}")
-        freq_mhz, offset = int(fm.group(1)), int(fm.group(2) or 0)
+        freq_mhz, offset = _int(fm.group(1)), _int(fm.group(2) or 0)
     sig = parse_signal(fields["signal"]) if "signal" in fields else None
     rx = re.search(r"\((\d+) packets\)", fields.get("RX", ""))
     signal = sig[0] if sig else None
@@ -222,7 +230,7 @@ def parse_iw_link(text: str) -> LinkInfo | None:
         signal_dbm=signal,
         rx_bitrate_mbps=_rate(fields.get("rx bitrate")),
         tx_bitrate_mbps=_rate(fields.get("tx bitrate")),
-        rx_packets=int(rx.group(1)) if rx else None,
+        rx_packets=_int(rx.group(1)) if rx else None,
         implausible=implausible,
         text=text,
     )

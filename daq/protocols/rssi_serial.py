@@ -216,7 +216,10 @@ class EspCsiRow:
 def parse_esp_csi(line: str, header: list[str] | str) -> EspCsiRow:
     """Parse a `CSI_DATA,...` CSV row by the column names of `header` (never by position)."""
     if isinstance(header, str):
-        header = next(csv.reader([header]), [])
+        try:
+            header = next(csv.reader([header]), [])
+        except csv.Error as exc:
+            raise SerialFormatError(f"esp-csi: malformed CSV header: {exc}") from None
     cols = [h.strip() for h in header]
     try:
         values = next(csv.reader([line.strip()]))
