@@ -29,27 +29,27 @@ class YamlError(ConfigError, ValueError):
     or not valid YAML. The message starts with `source[:line]:`."""
 
 
-def read_yaml_text(path: str | Path, *, what: str = "file") -> str:
+def read_yaml_text(path: str | Path, *, what: str = "YAML file") -> str:
     """The text of a YAML file, checked for size and UTF-8 (a UTF-8 byte-order mark is dropped)."""
     p = Path(path)
     try:
         with p.open("rb") as handle:
             data = handle.read(MAX_BYTES + 1)
     except OSError as exc:
-        raise YamlError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from exc
+        raise YamlError(f"{p}: cannot read {what}: {exc.strerror or exc}") from exc
     if len(data) > MAX_BYTES:
-        raise YamlError(f"{p}: the {what} is larger than {MAX_BYTES // (1024 * 1024)} MiB; "
+        raise YamlError(f"{p}: {what} larger than {MAX_BYTES // (1024 * 1024)} MiB; "
                         f"is it the right file?")
     return decode_yaml_bytes(data, source=str(p), what=what)
 
 
-def decode_yaml_bytes(data: bytes, *, source: str, what: str = "file") -> str:
+def decode_yaml_bytes(data: bytes, *, source: str, what: str = "YAML file") -> str:
     """UTF-8 text of `data`, or a `YamlError` saying where the first bad byte is."""
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = data[:exc.start].count(b"\n") + 1
-        raise YamlError(f"{source}:{line}: the {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} "
+        raise YamlError(f"{source}:{line}: {what} not UTF-8 text (byte 0x{data[exc.start]:02x} "
                         f"at offset {exc.start}); save it as UTF-8") from None
 
 
@@ -139,6 +139,6 @@ def load_yaml(text: str, *, source: str) -> Any:
     return compose_yaml(text, source=source)[0]
 
 
-def read_yaml_file(path: str | Path, *, what: str = "file") -> Any:
+def read_yaml_file(path: str | Path, *, what: str = "YAML file") -> Any:
     """Read and parse a YAML file within the limits; None when it is empty."""
     return load_yaml(read_yaml_text(path, what=what), source=str(path))

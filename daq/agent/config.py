@@ -40,7 +40,7 @@ def load_agent_config(path: str | Path, *, bind: str | None = None) -> AgentConf
     """Read and validate an agent configuration file; `bind` replaces the listen host."""
     path = Path(path)
     try:
-        text = read_yaml_text(path, what="agent configuration")
+        text = read_yaml_text(path, what="the agent configuration")
     except YamlError as exc:
         raise SpecError(str(exc)) from None
     return parse_agent_config(text, source=str(path), base_dir=path.parent, bind=bind)

@@ -336,7 +336,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign file."""
     path = Path(path)
     try:
-        text = read_yaml_text(path, what="campaign file")
+        text = read_yaml_text(path, what="the campaign file")
     except YamlError as exc:
         raise SpecError(str(exc)) from None
     return parse_campaign(text, source=str(path), base_dir=path.parent)
