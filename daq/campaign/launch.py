@@ -14,7 +14,7 @@ from daq.campaign.runner import RunEngine, RunResult
 from daq.campaign.simulate import SimulatedWorld, WorldProcess
 from daq.campaign.spec import CampaignSpec, load_campaign, parse_campaign
 from daq.clock import Clock, RealClock, VirtualClock
-from daq.store.export import run_chain
+from daq.store.export import chain_summaries
 
 
 def _has_servo_table(calibration: str | None) -> bool:
@@ -156,13 +156,10 @@ def run_campaign(file: str | Path, out: str | Path, *, sim: bool = False,
 
 
 def _last_poses(chain: list[Any]) -> dict[str, tuple[float, float, float]]:
-    """Each robot's last journaled pose (m, m, degrees) over a chain of runs."""
+    """Each robot's last journaled pose (m, m, degrees) over a chain of runs, oldest first."""
     poses: dict[str, tuple[float, float, float]] = {}
     for journal in chain:
-        for event in journal.events("pose"):
-            d = event["data"]
-            if all(isinstance(d.get(k), (int, float)) for k in ("x_m", "y_m", "heading_deg")):
-                poses[d["robot"]] = (float(d["x_m"]), float(d["y_m"]), float(d["heading_deg"]))
+        poses.update(journal.last_poses)
     return {k: v for k, v in poses.items() if all(math.isfinite(x) for x in v)}
 
 
@@ -174,7 +171,7 @@ def resume_campaign(run_dir: str | Path, *, sim: bool | None = None,
     The robots are assumed to stand where the interrupted run last saw them.
     """
     run_dir = Path(run_dir)
-    chain = run_chain(run_dir)
+    chain = chain_summaries(run_dir)  # streamed: memory independent of the journals' size
     latest = max(chain, key=lambda j: float(j.start["time"]))
     if latest.path.parent.resolve() != run_dir.resolve():
         raise ValueError(f"{run_dir} was already resumed by {latest.uid}; resume that run instead")

@@ -12,7 +12,7 @@ from rich.table import Table
 
 from daq.store.catalog import Catalog, RunRecord
 from daq.store.export import FORMATS, export_run
-from daq.store.journal import JournalError, read_journal
+from daq.store.journal import JournalError, summarize_journal
 
 DEFAULT_ROOT = "runs"
 
@@ -68,7 +68,7 @@ def list_runs(root: str, rebuild: bool, as_json: bool) -> None:
 
 
 def _show(record: RunRecord, steps: list[tuple[str, float, int]]) -> dict[str, object]:
-    journal = read_journal(record.path)
+    journal = summarize_journal(record.path)
     out = record.to_dict()
     out["problems"] = journal.problems
     out["steps"] = [{"step_id": s, "done_time_s": t, "n_events": n} for s, t, n in steps]

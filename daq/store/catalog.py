@@ -13,7 +13,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from daq.store.journal import JOURNAL_NAME, Journal, JournalError, read_journal
+from daq.store.journal import (
+    JOURNAL_NAME,
+    Journal,
+    JournalError,
+    JournalSummary,
+    summarize_journal,
+)
 
 CATALOG_NAME = "catalog.sqlite"
 
@@ -98,18 +104,15 @@ class Catalog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def index_journal(self, journal: Journal) -> None:
+    def index_journal(self, journal: Journal | JournalSummary) -> None:
         """Insert or replace one run and its steps."""
+        if not isinstance(journal, JournalSummary):
+            journal = summarize_journal(journal.path)
         start = journal.start
         stop = journal.stop
         stat = journal.path.stat()
-        descriptors = journal.descriptors()
-        events = list(journal.of_type("event"))
-        n_rssi = sum(1 for e in events if descriptors.get(e["descriptor"], {}).get("name") == "rssi")
-        per_step: dict[str, int] = {}
-        for event in events:
-            if event.get("step_id") is not None:
-                per_step[event["step_id"]] = per_step.get(event["step_id"], 0) + 1
+        n_rssi = journal.n_rssi
+        per_step = journal.n_events_by_step
         with self._db:
             self._db.execute("DELETE FROM steps WHERE run_uid = ?", (journal.uid,))
             self._db.execute(
@@ -120,7 +123,7 @@ class Catalog:
                     stop["time"] if stop else None, stop["exit_status"] if stop else None,
                     stop["reason"] if stop else None,
                     len(start.get("step_ids", [])) or None,
-                    len(journal.done_step_ids()), len(events), n_rssi,
+                    len(journal.done_step_ids()), journal.n_events, n_rssi,
                     json.dumps(start.get("resumes", [])), int(journal.torn_tail is not None),
                     stat.st_size, stat.st_mtime_ns,
                 ),
@@ -149,7 +152,7 @@ class Catalog:
             if cached and cached[1] == stat.st_size and cached[2] == stat.st_mtime_ns:
                 continue
             try:
-                journal = read_journal(path)
+                journal = summarize_journal(path)
             except JournalError as exc:
                 problems.append(str(exc))
                 continue
@@ -179,7 +182,7 @@ class Catalog:
         """A run by uid, unique uid prefix, or run directory path."""
         path = Path(run)
         if (path / JOURNAL_NAME).exists():
-            journal = read_journal(path)
+            journal = summarize_journal(path)
             self.index_journal(journal)
             run = journal.uid
         matches = [r for r in self.runs() if r.uid == run] or [

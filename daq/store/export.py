@@ -29,10 +29,12 @@ import pandas as pd
 from daq.store.journal import (
     Journal,
     JournalError,
+    JournalSummary,
     iter_journal,
     journal_path,
     read_journal,
     read_start,
+    summarize_journal,
 )
 from daq.store.table import (
     OPTIONAL_COLUMNS,
@@ -102,6 +104,12 @@ class ChainRun:
     @property
     def uid(self) -> str:
         return str(self.start["uid"])
+
+
+def chain_summaries(run: str | Path) -> list[JournalSummary]:
+    """Like `run_chain`, each journal streamed into a `JournalSummary` (memory independent of
+    its event count): what resuming needs."""
+    return _ordered_chain(run, summarize_journal)
 
 
 def chain_runs(run: str | Path) -> list[ChainRun]:

@@ -3,7 +3,12 @@
 Durability policy: every document is flushed to the OS as it is written; the file is fsynced at
 every checkpoint, whenever unsynced data is older than `fsync_interval_s` (2 s; a background
 thread covers quiet periods) and at close. A reader tolerates one torn last line (a crash
-mid-write) and reports it; any other unreadable line is an error naming its line number.
+mid-write) and a corrupt line in the middle (a disk or copy fault): it drops them and reports
+each with its line number. A journal whose first line is not a start document is an error.
+
+`summarize_journal` streams a journal into a `JournalSummary` (start, stop, descriptors, steps
+done, event counts, each robot's last pose): what the catalog, `daq runs show` and resume need,
+in memory that depends on the number of steps, not on the number of events.
 """
 
 from __future__ import annotations
@@ -208,15 +213,16 @@ class JournalScan:
     torn_tail: str | None = None
     problems: list[str] = field(default_factory=list)
     n_documents: int = 0
+    skipped_lines: list[int] = field(default_factory=list)
 
 
 def iter_journal(path: str | Path, *, scan: JournalScan | None = None,
                  digest: Any = None) -> Iterator[dict[str, Any]]:
     """The documents of a journal (file or run directory), read one line at a time.
 
-    Same tolerance as `read_journal`: one torn last line is dropped and reported in `scan`;
-    any other unreadable line raises `JournalError` naming its line number. `digest` (a
-    `hashlib` object) is updated with every byte read, so one pass also checksums the file.
+    Same tolerance as `read_journal`: a torn last line, and any unreadable line after the
+    start document, is dropped and reported in `scan` (`problems`, `skipped_lines`). `digest`
+    (a `hashlib` object) is updated with every byte read, so one pass also checksums the file.
     """
     path = journal_path(path)
     scan = scan if scan is not None else JournalScan(path)
@@ -247,7 +253,13 @@ def iter_journal(path: str | Path, *, scan: JournalScan | None = None,
                         scan.problems.append(
                             f"{path}:{number}: dropped a torn last line ({len(body)} bytes)")
                         break
-                    raise JournalError(f"{path}:{number}: unreadable journal line: {exc}") from exc
+                    if scan.n_documents == 0:
+                        raise JournalError(f"{path}:{number}: unreadable journal line: {exc}") from exc
+                    scan.skipped_lines.append(number)
+                    scan.problems.append(f"{path}:{number}: skipped an unreadable line "
+                                         f"({len(body)} bytes): {str(exc)[:120]}")
+                    line = following
+                    continue
                 if is_last and not ended_cleanly:
                     scan.problems.append(
                         f"{path}:{number}: last line lacks its newline (kept; it parses)")
@@ -277,3 +289,104 @@ def read_journal(path: str | Path) -> Journal:
     documents = list(iter_journal(path, scan=scan))
     return Journal(path=path, documents=documents, torn_tail=scan.torn_tail,
                    problems=scan.problems)
+
+
+POSE_STREAM = "pose"
+RSSI_STREAM = "rssi"
+
+
+@dataclass
+class JournalSummary:
+    """A journal read in one streaming pass, keeping only what does not grow with its events."""
+
+    path: Path
+    start: dict[str, Any]
+    stop: dict[str, Any] | None
+    descriptor_docs: dict[str, dict[str, Any]]
+    step_done_docs: list[dict[str, Any]]
+    n_events: int
+    n_events_by_stream: dict[str, int]
+    n_events_by_step: dict[str, int]
+    last_poses: dict[str, tuple[float, float, float]]
+    torn_tail: str | None = None
+    problems: list[str] = field(default_factory=list)
+    skipped_lines: list[int] = field(default_factory=list)
+
+    @property
+    def uid(self) -> str:
+        return str(self.start["uid"])
+
+    @property
+    def complete(self) -> bool:
+        return self.stop is not None
+
+    @property
+    def n_rssi(self) -> int:
+        return self.n_events_by_stream.get(RSSI_STREAM, 0)
+
+    def done_step_ids(self) -> list[str]:
+        return [str(d["step_id"]) for d in self.step_done_docs]
+
+    def descriptors(self) -> dict[str, dict[str, Any]]:
+        return dict(self.descriptor_docs)
+
+    def of_type(self, kind: str) -> Iterator[dict[str, Any]]:
+        """Documents of `kind` the summary keeps (start, stop, descriptor, step_done)."""
+        if kind == "start":
+            return iter([self.start])
+        if kind == "stop":
+            return iter([self.stop] if self.stop else [])
+        if kind == "descriptor":
+            return iter(self.descriptor_docs.values())
+        if kind == "step_done":
+            return iter(self.step_done_docs)
+        raise JournalError(f"a journal summary keeps no {kind!r} documents; read the journal")
+
+
+def summarize_journal(path: str | Path) -> JournalSummary:
+    """Stream a journal (file or run directory) into a `JournalSummary`."""
+    path = journal_path(path)
+    scan = JournalScan(path)
+    start: dict[str, Any] | None = None
+    last: dict[str, Any] | None = None
+    descriptors: dict[str, dict[str, Any]] = {}
+    stream_of: dict[str, str] = {}
+    steps_done: list[dict[str, Any]] = []
+    by_stream: dict[str, int] = {}
+    by_step: dict[str, int] = {}
+    poses: dict[str, tuple[float, float, float]] = {}
+    n_events = 0
+    for doc in iter_journal(path, scan=scan):
+        kind = doc["type"]
+        last = doc
+        if start is None:
+            start = doc
+        elif kind == "descriptor":
+            descriptors[doc["uid"]] = doc
+            stream_of[doc["uid"]] = doc.get("name", "")
+        elif kind == "event":
+            n_events += 1
+            stream = stream_of.get(doc.get("descriptor", ""), "")
+            by_stream[stream] = by_stream.get(stream, 0) + 1
+            step = doc.get("step_id")
+            if step is not None:
+                by_step[str(step)] = by_step.get(str(step), 0) + 1
+            if stream == POSE_STREAM:
+                _note_pose(poses, doc.get("data") or {})
+        elif kind == "step_done":
+            steps_done.append(doc)
+    assert start is not None and last is not None  # iter_journal raises on an empty journal
+    return JournalSummary(
+        path=path, start=start, stop=last if last["type"] == "stop" else None,
+        descriptor_docs=descriptors, step_done_docs=steps_done, n_events=n_events,
+        n_events_by_stream=by_stream, n_events_by_step=by_step, last_poses=poses,
+        torn_tail=scan.torn_tail, problems=scan.problems, skipped_lines=scan.skipped_lines)
+
+
+def _note_pose(poses: dict[str, tuple[float, float, float]], data: Mapping[str, Any]) -> None:
+    import math
+
+    values = [data.get(k) for k in ("x_m", "y_m", "heading_deg")]
+    if isinstance(data.get("robot"), str) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+        poses[data["robot"]] = (float(values[0]), float(values[1]), float(values[2]))  # type: ignore[arg-type]

@@ -102,13 +102,25 @@ def test_torn_last_line_dropped_and_reported(tmp_path: Path) -> None:
     assert journal.done_step_ids() == ["s0", "s1"]
 
 
-def test_corrupt_middle_line_names_line(tmp_path: Path) -> None:
+def test_corrupt_middle_line_is_skipped_and_named(tmp_path: Path) -> None:
     run = write_run(tmp_path, "run1", ["s0"])
     path = run / "journal.jsonl"
     lines = path.read_bytes().split(b"\n")
     lines[3] = b"garbage"
     path.write_bytes(b"\n".join(lines))
-    with pytest.raises(JournalError, match=r"journal\.jsonl:4: unreadable journal line"):
+    journal = read_journal(run)
+    assert len(journal.documents) == len([line for line in lines if line]) - 1
+    assert journal.done_step_ids() == ["s0"] and journal.complete
+    assert any("journal.jsonl:4: skipped an unreadable line" in p for p in journal.problems)
+
+
+def test_corrupt_first_line_is_an_error(tmp_path: Path) -> None:
+    run = write_run(tmp_path, "run1", ["s0"])
+    path = run / "journal.jsonl"
+    lines = path.read_bytes().split(b"\n")
+    lines[0] = b"garbage"
+    path.write_bytes(b"\n".join(lines))
+    with pytest.raises(JournalError, match=r"journal\.jsonl:1: unreadable journal line"):
         read_journal(run)
 
 
