@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from daq.agent.keys import generate_key_file
+from daq.agent.keys import generate_key_file, load_key_file
 from daq.agent.robot import AgentRobot
 from daq.campaign.launch import RobotFactory, local_robots
 from daq.campaign.robot import DeviceNotResponding, Robot
@@ -51,7 +51,7 @@ class AgentLauncher:
             elif urls is not None and self.sim_agents:
                 url, key = self._start_agent(spec, robot, urls.get(name, {}), start_poses.get(name),
                                              clock.time_scale, system_id=len(self.processes) + 1)
-                robots[name] = AgentRobot(name, url, str(key), clock=clock)
+                robots[name] = AgentRobot(name, url, f"<temporary key of {name}>", clock=clock, key=key)
             else:
                 local_names.append(name)
         if local_names:
@@ -64,10 +64,11 @@ class AgentLauncher:
 
     def _start_agent(self, spec: CampaignSpec, robot: RobotSpec, devices: dict[str, str],
                      pose: tuple[float, float, float] | None, time_scale: float,
-                     system_id: int) -> tuple[str, Path]:
+                     system_id: int) -> tuple[str, bytes]:
         key = self.workdir / f"{robot.name}.key"
         if not key.exists():
             generate_key_file(key)
+        secret = load_key_file(key)
         x_m, y_m, heading_deg = pose if pose is not None else (*robot.start_xy_m, robot.start_heading_deg)
         section: dict[str, Any] = {
             "name": robot.name, "role": robot.role,
@@ -85,18 +86,23 @@ class AgentLauncher:
         config.write_text(yaml.safe_dump({"system_id": system_id, "listen": "udp:127.0.0.1:0",
                                           "key_file": key.name, "robot": section}, sort_keys=False))
         log_path = self.workdir / f"{robot.name}-agent.log"
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "daq.cli", "agent", "serve", "--config", str(config),
-             "--time-scale", repr(time_scale)],
-            stdout=subprocess.PIPE, stderr=open(log_path, "w"), text=True, start_new_session=True)
+        # stdin is a pipe only this process holds: when it dies, even by kill -9, the agent
+        # reads EOF and stops (its own session keeps it out of our terminal's Ctrl-C)
+        with open(log_path, "w") as log_file:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "daq.cli", "agent", "serve", "--config", str(config),
+                 "--time-scale", repr(time_scale), "--exit-on-stdin-eof"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log_file, text=True,
+                start_new_session=True)
         self.processes[robot.name] = proc
         assert proc.stdout is not None
         line = _read_line(proc, AGENT_START_TIMEOUT_S)
+        key.unlink(missing_ok=True)  # the agent has read it (or failed); both ends keep it in memory
         if not line.startswith("listening on "):
             raise DeviceNotResponding(f"robot {robot.name}: its agent did not start: "
                                       f"{line or log_path.read_text().strip()[-500:]}")
         scheme, host, port = line.removeprefix("listening on ").split(":")
-        return f"mavlink+{scheme}://{host}:{port}?system_id={system_id}", key
+        return f"mavlink+{scheme}://{host}:{port}?system_id={system_id}", secret
 
     def close(self) -> None:
         """Stop every agent this launcher started (each stops its robot on the way out)."""
@@ -109,8 +115,9 @@ class AgentLauncher:
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=5)
-            if proc.stdout is not None:
-                proc.stdout.close()
+            for pipe in (proc.stdin, proc.stdout):
+                if pipe is not None:
+                    pipe.close()
         self.processes.clear()
         if self._tmp is not None:
             self._tmp.cleanup()

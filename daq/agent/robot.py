@@ -31,17 +31,18 @@ class AgentRobot(Robot):
     """A robot whose devices live behind `daq agent serve` on another machine (or process)."""
 
     def __init__(self, name: str, url: str, key_file: str, *, clock: Clock | None = None,
-                 connect_timeout_s: float = 10.0) -> None:
+                 connect_timeout_s: float = 10.0, key: bytes | None = None) -> None:
         self.name = name
         self.url = url
         self.key_file = key_file
+        self._key = key  # held in memory when the key file is temporary (already removed)
         self.clock = clock or RealClock()
         self.connect_timeout_s = connect_timeout_s
         self.client: AgentClient | None = None
 
     def connect(self) -> None:
         try:
-            key = load_key_file(self.key_file)
+            key = self._key if self._key is not None else load_key_file(self.key_file)
             self.client = AgentClient(self.url, key, clock=self.clock)
             self.client.wait_connected(timeout_s=self.connect_timeout_s)
         except (AgentError, OSError) as exc:

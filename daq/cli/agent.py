@@ -37,7 +37,11 @@ def keygen(out: Path, force: bool) -> None:
 @click.option("--time-scale", type=float, default=1.0, show_default=True,
               help="Clock scale, for robots that are simulated faster than real time.")
 @click.option("-v", "--verbose", is_flag=True, help="Log every rejected message and command.")
-def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool) -> None:
+@click.option("--exit-on-stdin-eof", is_flag=True,
+              help="Stop (and stop the robot) when standard input closes: for an agent started by "
+              "a supervisor through a pipe, so that it ends with its supervisor, even after kill -9.")
+def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool,
+          exit_on_stdin_eof: bool) -> None:
     """Serve the configured robot until SIGINT/SIGTERM; the robot stops however this ends.
 
     Prints `listening on SCHEME:HOST:PORT` as its first line of standard output.
@@ -83,4 +87,14 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool)
         raise click.ClickException(str(exc)) from None
     click.echo(f"listening on {config.listen.scheme}:{config.listen.host}:{link.bound_port}")
     sys.stdout.flush()
+    if exit_on_stdin_eof:
+        import threading
+
+        def watch_supervisor() -> None:
+            while sys.stdin.buffer.read1(4096):
+                pass
+            logging.getLogger("daq.agent").warning("supervisor gone (standard input closed): stopping")
+            served.shutdown()
+
+        threading.Thread(target=watch_supervisor, name="agent-supervisor-watch", daemon=True).start()
     run_agent(served)
