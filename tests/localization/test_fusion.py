@@ -181,3 +181,26 @@ def test_reset_prediction_includes_the_coming_turn() -> None:
     assert not f.needs_reset()
     assert f.needs_reset(extra_turn_deg=180.0, extra_motion_s=6.0)  # + 0.36° + 0.3°
     assert f.predicted_heading_error_deg(90.0, 3.0) == pytest.approx(0.75 + 0.18 + 0.15, abs=0.02)
+
+
+@pytest.mark.parametrize("gyro_weight", [0.7, 0.2])
+def test_straights_blend_gyro_and_encoder_heading_with_the_configured_weights(gyro_weight: float) -> None:
+    """On a straight (below the turn and slip gates) the heading increment is w·Δθ_gyro +
+    (1 − w)·Δθ_encoder; gyro and wheels disagree here, so swapping the weights shows."""
+    cal = OdometryCalibration(ticks_mm_basis=TICKS_MM, wheelbase_mm=WHEELBASE, gyro_bias_counts=512.0)
+    f = FusionFilter(cal, FusionConfig(gyro_weight=gyro_weight))
+    s = Synth(f)
+    lsb = DEG_S_PER_COUNT_PER_SCALER * GYRO_SCALER_NOMINAL
+    gyro_rate = 2 * lsb  # °/s: two counts, under the 6 °/s turn gate
+    encoder_rate = -1.0  # °/s from a small wheel-speed difference
+    d_mm = math.radians(encoder_rate) * 0.1 * WHEELBASE / 2
+    n = 50
+    for _ in range(n):
+        s.cycle(25.0 - d_mm, 25.0 + d_mm, gyro_rate)
+    assert not f.slip_events
+    gyro_deg, encoder_deg = n * 0.1 * gyro_rate, f.encoder.pose.th_deg
+    assert encoder_deg == pytest.approx(n * 0.1 * encoder_rate, abs=0.02)
+    expected = gyro_weight * gyro_deg + (1 - gyro_weight) * encoder_deg
+    assert f.pose.th_deg == pytest.approx(expected, abs=0.02)
+    swapped = (1 - gyro_weight) * gyro_deg + gyro_weight * encoder_deg
+    assert abs(expected - swapped) > 0.5  # the case tells the two apart
