@@ -169,7 +169,6 @@ def test_allan_and_temperature_from_a_rest() -> None:
     assert result.calibration.raw["allan"]["taus_s"][0] == pytest.approx(0.025)
 
 
-@pytest.mark.slow
 def test_skipping_heading_resets_makes_the_check_fail() -> None:
     errors = dataclasses.replace(SPEC_ERRORS, gyro_bias_walk_deg_s_per_sqrt_s=0.006)
     truth = truth_of(errors)
