@@ -185,6 +185,7 @@ class RunEngine:
         self._robots_closed = False
         self._paused = False
         self.n_rssi = 0
+        self.warnings: list[str] = []  # for the run result (each also in its step_done)
 
     # ---- operator requests -----------------------------------------------------------------
     def request_pause(self) -> None:
@@ -366,6 +367,7 @@ class RunEngine:
         self._close_journal(problems)
         self.progress.finish()
         self._close_all()
+        problems.extend(self.warnings)
         try:
             with Catalog(self.runs_root) as catalog:
                 problems.extend(catalog.refresh())
@@ -541,9 +543,16 @@ class RunEngine:
                 attempt += 1
         assert self._journal is not None
         self._journal.checkpoint()  # the step's events are durable before step_done says so
+        extra: dict[str, Any] = {}
+        if step.sampling != "stationary" and n_events == 0:
+            extra["warning"] = (f"step {step.step_id}: the continuous leg recorded no RSSI sample "
+                                f"(receiver silent, or every packet below its sensitivity?)")
+            log.warning("%s", extra["warning"])
+            self.warnings.append(extra["warning"])
+            self.progress.robot_status(self._rx_name(), "no sample on this leg")
         self._write(step_done_document(run_start=self.uid, step_id=step.step_id,
                                        time_s=self.clock.wall_time(), n_events=n_events,
-                                       attempt=attempt))
+                                       attempt=attempt, **extra))
         driven = sum(self._distance_m.values())
         self._distance_m = {name: 0.0 for name in self.robots}
         self.progress.step_finished(step.step_id, driven)

@@ -258,3 +258,15 @@ def test_unexpected_error_still_writes_stop(tmp_path: Path, kinematic_robot: Any
     assert journal.complete and journal.stop["exit_status"] == "fail"
     assert "ZeroDivisionError: reader maths" in journal.stop["reason"]
     assert robots["rx1"].closed
+
+
+def test_a_continuous_leg_without_samples_is_done_with_a_warning(tmp_path: Path, kinematic_robot: Any) -> None:
+    run, robots = engine(tmp_path, kinematic_robot)
+    robots["rx1"].tx_xy = None  # the receiver hears nothing at all
+    result = run.run()
+    assert result.exit_status == "success", result.reason
+    journal = read_journal(result.run_dir)
+    done = list(journal.of_type("step_done"))
+    assert [d["n_events"] for d in done] == [0, 0, 0]
+    assert all("recorded no RSSI sample" in d["warning"] for d in done)
+    assert [p for p in result.problems if "recorded no RSSI sample" in p] == [d["warning"] for d in done]
