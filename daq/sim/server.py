@@ -29,6 +29,7 @@ __all__ = ["ByteModel", "ByteModelServer", "ServerError"]
 _IDLE_POLL_S = 0.02  # real seconds between checks when nothing is due (no client, pty closed)
 _MAX_WAIT_S = 0.05  # longest real-time select wait, so stop() is honoured promptly
 _MAX_TX_BACKLOG = 64 * 1024  # bytes queued for a client that does not read; beyond: dropped
+TAKEOVER_IDLE_S = 2.0  # clock s: a TCP client silent this long gives way to one waiting to connect
 
 
 class ServerError(DeviceError, RuntimeError):
@@ -74,6 +75,10 @@ class ByteModel(Protocol):
 class ByteModelServer:
     """Serve one ByteModel over TCP or a pty from a background thread (one link at a time).
 
+    Like a robot's one serial port, the model has one link; over TCP further clients wait in
+    the listen backlog, and one of them takes the link over once the current client has sent
+    nothing for `TAKEOVER_IDLE_S` (an idle or half-dead connection never locks others out).
+
     Use ``serve_tcp()`` or ``serve_pty()``, then ``stop()`` (or the context manager). All model
     calls happen on the server thread under ``lock``; hold it to read model state consistently.
     """
@@ -98,6 +103,8 @@ class ByteModelServer:
         self._listener: Any = None
         self.inproc_url: str | None = None
         self.bytes_dropped = 0  # output lost because the client did not read (overrun)
+        self.takeovers = 0  # idle TCP clients replaced by a waiting one
+        self._last_rx_s = 0.0
 
     # ------------------------------------------------------------------ public
 
@@ -111,7 +118,7 @@ class ByteModelServer:
         except OSError as exc:
             sock.close()
             raise ServerError(f"{self.name}: cannot listen on {host}:{port}: {exc}") from exc
-        sock.listen(1)
+        sock.listen(8)
         sock.setblocking(False)
         self._listen = sock
         bound = sock.getsockname()
@@ -247,13 +254,20 @@ class ByteModelServer:
                 client.setblocking(False)
                 self._client = client
                 self._tx.clear()
+                self._last_rx_s = self._now()
                 self.clients_served += 1
                 with self.lock:
                     out = self.model.on_connect(self._now(), persistent_link=False)
                 self._send_tcp(out)
                 continue
             wlist = [self._client] if self._tx else []
-            readable, writable, _ = select.select([self._client], wlist, [], self._wait_s())
+            idle = self._now() - self._last_rx_s >= TAKEOVER_IDLE_S
+            rlist = [self._client, self._listen] if idle else [self._client]
+            readable, writable, _ = select.select(rlist, wlist, [], self._wait_s())
+            if self._listen in readable and self._client not in readable:
+                self.takeovers += 1  # someone waits and ours has gone quiet: hand the link over
+                self._drop_tcp_client()
+                continue
             if writable:
                 self._flush_tcp()
                 if self._client is None:
@@ -268,6 +282,7 @@ class ByteModelServer:
                 if not data:
                     self._drop_tcp_client()
                     continue
+                self._last_rx_s = self._now()
                 with self.lock:
                     out = self.model.on_bytes(data, self._now())
                 self._send_tcp(out)

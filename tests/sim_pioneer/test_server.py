@@ -121,3 +121,19 @@ def test_pty_listener_comes_and_goes() -> None:
             time.sleep(0.02)
     assert model.events == [("connect", True), ("disconnect", True)]
     assert server.error is None
+
+
+def test_an_idle_tcp_client_gives_way_to_a_waiting_one() -> None:
+    model = Chatty()
+    with ByteModelServer(model, clock=RealClock()) as server:
+        host, port = server.serve_tcp()
+        with socket.create_connection((host, port)) as idle:
+            assert recv_until(idle, b"hello\n") == b"hello\n"
+            # the idle client never sends again; a second one connects and is served
+            with socket.create_connection((host, port)) as second:
+                assert recv_until(second, b"hello\n", timeout_s=30.0) == b"hello\n"
+                second.sendall(b"abc")
+                assert recv_until(second, b"ABC") == b"ABC"
+            idle.settimeout(5.0)
+            assert idle.recv(4096) == b""  # its link was handed over
+    assert server.takeovers == 1 and server.clients_served == 2
