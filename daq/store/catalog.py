@@ -182,9 +182,16 @@ class Catalog:
         """A run by uid, unique uid prefix, or run directory path."""
         path = Path(run)
         if (path / JOURNAL_NAME).exists():
-            journal = summarize_journal(path)
-            self.index_journal(journal)
-            run = journal.uid
+            stat = (path / JOURNAL_NAME).stat()
+            row = self._db.execute(
+                "SELECT uid FROM runs WHERE path = ? AND journal_size = ? AND journal_mtime_ns = ?",
+                (str(path), stat.st_size, stat.st_mtime_ns)).fetchone()
+            if row is not None:  # indexed as it is now: no second pass over the journal
+                run = row[0]
+            else:
+                journal = summarize_journal(path)
+                self.index_journal(journal)
+                run = journal.uid
         matches = [r for r in self.runs() if r.uid == run] or [
             r for r in self.runs() if r.uid.startswith(run)]
         if not matches:
