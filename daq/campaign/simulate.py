@@ -149,6 +149,17 @@ class SimulatedWorld:
         self.urls[spec.rx_robot.name]["rssi"] = slave
         return self.urls
 
+    def failures(self) -> list[str]:
+        """Simulated devices whose server stopped on an error (a vanished listener, say why)."""
+        out = []
+        servers = [(f"{name} base", s) for name, s in self.pioneers.items()]
+        servers += [(f"{name} servo", s) for name, (s, _) in self.servos.items()]
+        for label, server in servers:
+            error = getattr(server, "error", None)
+            if error is not None:
+                out.append(f"{label} simulator stopped: {type(error).__name__}: {error}")
+        return out
+
     def stop(self) -> None:
         if self.sensor is not None:
             self.sensor.stop()
@@ -296,7 +307,11 @@ def main(argv: list[str] | None = None) -> int:
             done.set()
 
         threading.Thread(target=wait_stdin, daemon=True).start()
-        done.wait()
+        while not done.wait(0.5):
+            failed = world.failures()
+            if failed:  # end the world loudly rather than serve with a device gone
+                sys.stderr.write("simulated world: " + "; ".join(failed) + "\n")
+                return 1
     finally:
         world.stop()
     return 0

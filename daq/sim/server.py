@@ -11,6 +11,7 @@ sent while nobody has the slave open are lost, as on a cable with no listener.
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import select
 import socket
@@ -23,6 +24,8 @@ from typing import Any, Protocol, Self
 from daq.clock import Clock, RealClock
 from daq.errors import DeviceError
 from daq.transport.base import TransportError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["ByteModel", "ByteModelServer", "ServerError"]
 
@@ -195,6 +198,7 @@ class ByteModelServer:
             target()  # type: ignore[operator]
         except BaseException as exc:  # noqa: BLE001  (reported through .error, never lost)
             self.error = exc
+            log.error("%s: the simulator stopped on an error", self.name, exc_info=exc)
         finally:
             self._done.set()
             self._close_all()
@@ -250,8 +254,16 @@ class ByteModelServer:
                     client, _addr = self._listen.accept()
                 except (BlockingIOError, InterruptedError):
                     continue
-                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                client.setblocking(False)
+                except OSError as exc:  # aborted before accept, EMFILE: the listener stays
+                    log.warning("%s: accept failed: %s", self.name, exc)
+                    continue
+                try:
+                    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    client.setblocking(False)
+                except OSError as exc:  # reset between accept and here
+                    log.info("%s: a client vanished as it connected: %s", self.name, exc)
+                    client.close()
+                    continue
                 self._client = client
                 self._tx.clear()
                 self._last_rx_s = self._now()
