@@ -38,7 +38,7 @@ def read_yaml_text(path: str | Path, *, what: str = "YAML file") -> str:
     except OSError as exc:
         raise YamlError(f"{p}: cannot read {what}: {exc.strerror or exc}") from exc
     if len(data) > MAX_BYTES:
-        raise YamlError(f"{p}: {what} larger than {MAX_BYTES // (1024 * 1024)} MiB; "
+        raise YamlError(f"{p}: {what} is larger than {MAX_BYTES // (1024 * 1024)} MiB; "
                         f"is it the right file?")
     return decode_yaml_bytes(data, source=str(p), what=what)
 
@@ -49,7 +49,7 @@ def decode_yaml_bytes(data: bytes, *, source: str, what: str = "YAML file") -> s
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = data[:exc.start].count(b"\n") + 1
-        raise YamlError(f"{source}:{line}: {what} not UTF-8 text (byte 0x{data[exc.start]:02x} "
+        raise YamlError(f"{source}:{line}: {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} "
                         f"at offset {exc.start}); save it as UTF-8") from None
 
 
