@@ -17,7 +17,7 @@ from daq.store.journal import (
     JOURNAL_NAME,
     Journal,
     JournalError,
-    JournalSummary,
+    JournalIndex,
     summarize_journal,
 )
 
@@ -104,9 +104,9 @@ class Catalog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def index_journal(self, journal: Journal | JournalSummary) -> None:
+    def index_journal(self, journal: Journal | JournalIndex) -> None:
         """Insert or replace one run and its steps."""
-        if not isinstance(journal, JournalSummary):
+        if not isinstance(journal, JournalIndex):
             journal = summarize_journal(journal.path)
         start = journal.start
         stop = journal.stop

@@ -29,7 +29,7 @@ import pandas as pd
 from daq.store.journal import (
     Journal,
     JournalError,
-    JournalSummary,
+    JournalIndex,
     iter_journal,
     journal_path,
     read_journal,
@@ -106,8 +106,8 @@ class ChainRun:
         return str(self.start["uid"])
 
 
-def chain_summaries(run: str | Path) -> list[JournalSummary]:
-    """Like `run_chain`, each journal streamed into a `JournalSummary` (memory independent of
+def chain_summaries(run: str | Path) -> list[JournalIndex]:
+    """Like `run_chain`, each journal streamed into a `JournalIndex` (memory independent of
     its event count): what resuming needs."""
     return _ordered_chain(run, summarize_journal)
 

@@ -6,7 +6,7 @@ thread covers quiet periods) and at close. A reader tolerates one torn last line
 mid-write) and a corrupt line in the middle (a disk or copy fault): it drops them and reports
 each with its line number. A journal whose first line is not a start document is an error.
 
-`summarize_journal` streams a journal into a `JournalSummary` (start, stop, descriptors, steps
+`summarize_journal` streams a journal into a `JournalIndex` (start, stop, descriptors, steps
 done, event counts, each robot's last pose): what the catalog, `daq runs show` and resume need,
 in memory that depends on the number of steps, not on the number of events.
 """
@@ -296,7 +296,7 @@ RSSI_STREAM = "rssi"
 
 
 @dataclass
-class JournalSummary:
+class JournalIndex:
     """A journal read in one streaming pass, keeping only what does not grow with its events."""
 
     path: Path
@@ -343,8 +343,8 @@ class JournalSummary:
         raise JournalError(f"a journal summary keeps no {kind!r} documents; read the journal")
 
 
-def summarize_journal(path: str | Path) -> JournalSummary:
-    """Stream a journal (file or run directory) into a `JournalSummary`."""
+def summarize_journal(path: str | Path) -> JournalIndex:
+    """Stream a journal (file or run directory) into a `JournalIndex`."""
     path = journal_path(path)
     scan = JournalScan(path)
     start: dict[str, Any] | None = None
@@ -376,7 +376,7 @@ def summarize_journal(path: str | Path) -> JournalSummary:
         elif kind == "step_done":
             steps_done.append(doc)
     assert start is not None and last is not None  # iter_journal raises on an empty journal
-    return JournalSummary(
+    return JournalIndex(
         path=path, start=start, stop=last if last["type"] == "stop" else None,
         descriptor_docs=descriptors, step_done_docs=steps_done, n_events=n_events,
         n_events_by_stream=by_stream, n_events_by_step=by_step, last_poses=poses,

@@ -17,6 +17,6 @@ QUICK_SEEDS = (0, 1)
 
 def test_recovery_on_two_random_truths() -> None:
     results = [calibrate_one(draw(seed), seed) for seed in QUICK_SEEDS]
-    misses = [(seed, key, r[key], tol) for seed, r in zip(QUICK_SEEDS, results)
+    misses = [(seed, key, r[key], tol) for seed, r in zip(QUICK_SEEDS, results, strict=True)
               for key, tol in TOLERANCES.items() if r[key] > tol]
     assert misses == []

@@ -16,9 +16,11 @@ ESP_HEADER = "type,id,mac,rssi,rate,sig_mode,noise_floor,channel,local_timestamp
 
 
 def _touch_station(stations) -> None:
+    names = ("signal_dbm", "chains_dbm", "signal_avg_dbm", "avg_chains_dbm", "beacon_signal_avg_dbm",
+             "last_ack_signal_dbm", "rx_packets", "inactive_ms", "rx_bitrate_mbps", "tx_bitrate_mbps")
     for s in stations:
-        (s.signal_dbm, s.chains_dbm, s.signal_avg_dbm, s.avg_chains_dbm, s.beacon_signal_avg_dbm,
-         s.last_ack_signal_dbm, s.rx_packets, s.inactive_ms, s.rx_bitrate_mbps, s.tx_bitrate_mbps)
+        for name in names:
+            getattr(s, name)  # every decoded number, as a reader would ask for it
 
 
 @pytest.mark.parametrize("text", [
