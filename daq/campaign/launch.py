@@ -15,6 +15,7 @@ from daq.campaign.simulate import SimulatedWorld, WorldProcess
 from daq.campaign.spec import CampaignSpec, load_campaign, parse_campaign
 from daq.clock import Clock, RealClock, VirtualClock
 from daq.store.export import chain_summaries
+from daq.store.journal import JournalIndex
 
 
 def _has_servo_table(calibration: str | None) -> bool:
@@ -159,7 +160,13 @@ def _last_poses(chain: list[Any]) -> dict[str, tuple[float, float, float]]:
     """Each robot's last journaled pose (m, m, degrees) over a chain of runs, oldest first."""
     poses: dict[str, tuple[float, float, float]] = {}
     for journal in chain:
-        poses.update(journal.last_poses)
+        if isinstance(journal, JournalIndex):
+            poses.update(journal.last_poses)
+            continue
+        for event in journal.events("pose"):  # a fully read Journal
+            d = event["data"]
+            if all(isinstance(d.get(k), (int, float)) for k in ("x_m", "y_m", "heading_deg")):
+                poses[d["robot"]] = (float(d["x_m"]), float(d["y_m"]), float(d["heading_deg"]))
     return {k: v for k, v in poses.items() if all(math.isfinite(x) for x in v)}
 
 
