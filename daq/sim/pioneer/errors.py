@@ -7,9 +7,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from daq.errors import ConfigError
+from daq.yamlsafe import YamlError, read_yaml_file
 
 __all__ = ["PioneerErrors", "PioneerErrorsError"]
 
@@ -109,11 +108,9 @@ class PioneerErrors:
         """Load from a YAML mapping file; unknown keys -> error naming the file and key."""
         p = Path(path)
         try:
-            data = yaml.safe_load(p.read_text())
-        except OSError as exc:
-            raise PioneerErrorsError(f"cannot read errors file {p}: {exc}") from exc
-        except yaml.YAMLError as exc:
-            raise PioneerErrorsError(f"errors file {p} is not valid YAML: {exc}") from exc
+            data = read_yaml_file(p, what="errors file")
+        except YamlError as exc:
+            raise PioneerErrorsError(str(exc)) from None
         return cls.from_mapping(data, source=str(p))
 
     def any_systematic(self) -> bool:
