@@ -41,9 +41,10 @@ from daq.analysis.pathloss import (
 )
 from daq.analysis.sentinels import not_heard
 from daq.analysis.shadowing import ShadowingFit, fit_shadowing
+from daq.store import schema
 
-REQUIRED = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
-POSITION_COLUMNS = ("rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
+REQUIRED = schema.required_columns()
+POSITION_COLUMNS = schema.position_columns()
 LINK_COLUMNS = ("tx_id", "rx_id")
 T = TypeVar("T")
 

@@ -14,7 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-REQUIRED = ("tx_x_m", "tx_y_m", "rx_x_m", "rx_y_m", "rssi_dbm")
+from daq.store import schema
+
+# the link's two ends (REQUIRED[:4]: tx x, y, then rx x, y) and the power
+REQUIRED = (*schema.link_end_columns(), "rssi_dbm")
 DB_PER_NEPER_POWER = 10.0 * np.log10(np.e)  # 4.3429: α_dB = 4.3429·α_nat
 LN10 = float(np.log(10.0))
 

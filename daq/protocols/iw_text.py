@@ -215,7 +215,7 @@ def parse_iw_link(text: str) -> LinkInfo | None:
         fm = re.match(r"^(\d+)(?:\.(\d+))?", freq)
         if not fm:
             raise IwTextError(f"iw link: bad freq {freq!r}")
-        freq_mhz, offset = _int(fm.group(1)), _int(fm.group(2) or 0)
+        freq_mhz, offset = _int(fm.group(1)), _int(fm.group(2) or "0")
     sig = parse_signal(fields["signal"]) if "signal" in fields else None
     rx = re.search(r"\((\d+) packets\)", fields.get("RX", ""))
     signal = sig[0] if sig else None

@@ -25,38 +25,18 @@ import numpy as np
 import pandas as pd
 
 from daq.errors import DataError
+from daq.store import schema
 
-REQUIRED_COLUMNS: tuple[str, ...] = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m", "rssi_dbm")
-
-OPTIONAL_COLUMNS: dict[str, str] = {
-    "route": "str",
-    "tx_id": "str",
-    "rx_id": "str",
-    "rx_heading_deg": "float64",
-    "antenna": "str",
-    "channel_mhz": "float64",
-    "seq": "Int64",
-    "tx_z_m": "float64",
-    "rx_z_m": "float64",
-    "step_id": "str",
-    "tx_heading_deg": "float64",
-    "noise_dbm": "float64",
-    "campaign": "str",
-    "run": "str",
-}
-
+# All three from the one column schema (`daq.store.schema`).
+REQUIRED_COLUMNS: tuple[str, ...] = schema.required_columns()
+OPTIONAL_COLUMNS: dict[str, str] = schema.optional_dtypes()
 # Units of the columns this module knows ("" = dimensionless or a label).
-COLUMN_UNITS: dict[str, str] = {
-    "t_s": "s", "rx_x_m": "m", "rx_y_m": "m", "tx_x_m": "m", "tx_y_m": "m", "rssi_dbm": "dBm",
-    "route": "", "tx_id": "", "rx_id": "", "rx_heading_deg": "deg", "antenna": "",
-    "channel_mhz": "MHz", "seq": "", "tx_z_m": "m", "rx_z_m": "m", "step_id": "",
-    "tx_heading_deg": "deg", "noise_dbm": "dBm", "campaign": "", "run": "", "run_uid": "",
-}
+COLUMN_UNITS: dict[str, str] = schema.column_units()
 # Schema-metadata key of the JSON document with units (and, in datasets, provenance).
 METADATA_KEY = b"daq"
 
 # Columns that must be finite in every row (a sample without a time or position is unusable).
-_FINITE_COLUMNS = ("t_s", "rx_x_m", "rx_y_m", "tx_x_m", "tx_y_m")
+_FINITE_COLUMNS = schema.finite_columns()
 # Received power below this is not physical: such a value is a "not heard" sentinel (public
 # datasets ship −100, −200, −255, −999), kept in the table and never fitted as power by the
 # analysis (`daq.analysis.sentinels`).

@@ -132,3 +132,47 @@ def test_unknown_format_and_missing_file(tmp_path: Path) -> None:
 def test_not_a_dataframe() -> None:
     with pytest.raises(TableError, match="expected a pandas DataFrame"):
         validate_measurement_table({"t_s": [0]})  # type: ignore[arg-type]
+
+
+def test_schema_makes_the_validator_lists() -> None:
+    from daq.store import schema
+    from daq.store.table import COLUMN_UNITS, OPTIONAL_COLUMNS, REQUIRED_COLUMNS
+
+    assert REQUIRED_COLUMNS == tuple(c.name for c in schema.COLUMNS if c.required)
+    assert set(OPTIONAL_COLUMNS) == {c.name for c in schema.COLUMNS if not c.required}
+    assert all(COLUMN_UNITS[c.name] == c.unit for c in schema.COLUMNS)
+    # units in the names: every column with a unit says it in its suffix
+    suffix = {"s": "_s", "m": "_m", "dBm": "_dbm", "deg": "_deg", "MHz": "_mhz"}
+    assert all(c.name.endswith(suffix[c.unit]) for c in schema.COLUMNS if c.unit)
+
+
+def test_a_run_where_every_packet_was_lost_exports_a_valid_table(tmp_path: Path) -> None:
+    """Lost is NaN and the rssi_dbm column is there even when no packet arrived."""
+    from daq.campaign.runner import RSSI_KEYS
+    from daq.store.documents import (
+        descriptor_document,
+        event_document,
+        start_document,
+        step_done_document,
+        stop_document,
+    )
+    from daq.store.export import export_run
+    from daq.store.journal import JournalWriter
+    from daq.store.table import read_measurement_table
+
+    run = tmp_path / "run"
+    with JournalWriter(run / "journal.jsonl") as journal:
+        journal.write(start_document(uid="u1", time_s=0.0, campaign="c"))
+        desc = descriptor_document(run_start="u1", name="rssi", data_keys=RSSI_KEYS, time_s=0.0)
+        journal.write(desc)
+        for i in range(4):
+            journal.write(event_document(
+                descriptor=desc, seq_num=i + 1, time_s=1.0 + i, step_id="s",
+                data={"rssi_dbm": float("nan"), "rx_x_m": 1.0, "rx_y_m": 2.0, "tx_x_m": 3.0,
+                      "tx_y_m": 4.0, "route": "r"}))
+        journal.write(step_done_document(run_start="u1", step_id="s", time_s=5.0, n_events=4))
+        journal.write(stop_document(run_start="u1", time_s=6.0, exit_status="success"))
+    for name in ("t.csv", "t.parquet"):
+        export_run(run, tmp_path / name, fmt=name.split(".")[1])
+        table = read_measurement_table(tmp_path / name)
+        assert len(table) == 4 and table["rssi_dbm"].isna().all()
