@@ -159,7 +159,8 @@ def analyze(
     table in memory, for data of any size.
     """
     from daq.store.dataset import is_dataset
-    from daq.store.table import TableError, read_measurement_table
+    from daq.store.load import read_measurement_table
+    from daq.store.table import TableError
 
     by = tuple(part.strip() for value in by for part in value.split(",") if part.strip())
     dataset = is_dataset(input_path)

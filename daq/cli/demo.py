@@ -129,7 +129,7 @@ def _analysis_stage(run_dir: Path, out: Path, floor_plan: Any) -> dict[str, Any]
     from daq.analysis.errors import AnalysisError
     from daq.analysis.pipeline import AnalysisConfig, analyze_table
     from daq.report import write_report
-    from daq.store.table import read_measurement_table
+    from daq.store.load import read_measurement_table
 
     table = read_measurement_table(run_dir)
     try:

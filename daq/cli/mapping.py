@@ -126,7 +126,7 @@ def reconstruct_cmd(
     from daq.mapping.grid import Grid
     from daq.mapping.occupancy import index_sets_from_map_file
     from daq.mapping.reconstruct import reconstruct
-    from daq.store.table import read_measurement_table
+    from daq.store.load import read_measurement_table
 
     opts: dict[str, object] = {}
     if max_iter is not None:

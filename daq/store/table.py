@@ -5,9 +5,10 @@ Required columns (SI units in the names): `t_s` (seconds), `rx_x_m`, `rx_y_m`, `
 `RSSI_FLOOR_DBM` is a "not heard" sentinel). Optional
 columns have fixed dtypes (`OPTIONAL_COLUMNS`); any other column is kept as it is.
 
-Files: `.csv`, `.parquet` (also `.pq`), or a run directory / `journal.jsonl` (the journal is
-converted to rows by `daq.store.export`). A Parquet file written here carries the units of its
-columns in its schema metadata (`COLUMN_UNITS`, or the units the run's descriptors give).
+Files: `.csv`, `.parquet` (also `.pq`); a run directory / `journal.jsonl` is converted to rows
+by `daq.store.export` (`daq.store.load.read_measurement_table` reads either). A Parquet file
+written here carries the units of its columns in its schema metadata (`COLUMN_UNITS`, or the
+units the run's descriptors give).
 
 `campaign` and `run` name the campaign and the exported run (the last of a resume chain) a row
 comes from; a dataset (`daq.store.dataset`) holds them as its partition keys. Rows of one route
@@ -211,18 +212,15 @@ def _suffix(path: Path) -> str:
     return path.suffix.lower()
 
 
-def read_measurement_table(path: str | Path) -> pd.DataFrame:
-    """Read and validate a measurement table from `.csv`, `.parquet`, or a run directory.
-
-    A run directory (or its `journal.jsonl`) is converted from the journal's documents.
-    """
+def read_table_file(path: str | Path) -> pd.DataFrame:
+    """Read and validate a measurement table file (`.csv`, `.parquet`); a run directory is read
+    by `daq.store.load.read_measurement_table`."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such measurement table or run directory")
     if path.is_dir() or path.name.endswith(".jsonl"):
-        from daq.store.export import journal_table
-
-        return validate_measurement_table(journal_table(path), source=str(path))
+        raise TableError(f"{path}: a run directory or journal, not a table file: read it with "
+                         "daq.store.load.read_measurement_table")
     suffix = _suffix(path)
     try:
         if suffix in _CSV_SUFFIXES:

@@ -15,7 +15,7 @@ from daq.campaign.runner import RunEngine
 from daq.campaign.spec import load_campaign
 from daq.cli import main
 from daq.clock import VirtualClock
-from daq.store.table import read_measurement_table
+from daq.store.load import read_measurement_table
 
 CAMPAIGNS = Path(__file__).resolve().parents[2] / "campaigns"
 

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from daq.cli.demo import DEFAULT_CAMPAIGN, run_campaign_stage
-from daq.store.table import read_measurement_table
+from daq.store.load import read_measurement_table
 
 SMALL = """\
 campaign: demo-small

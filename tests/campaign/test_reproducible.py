@@ -12,7 +12,7 @@ from typing import Any
 import pandas as pd
 
 from daq.cli.demo import DEFAULT_CAMPAIGN, run_campaign_stage
-from daq.store.table import read_measurement_table
+from daq.store.load import read_measurement_table
 
 WALL_CLOCK_COLUMNS = ["run_uid"]  # everything else in a row is simulated
 

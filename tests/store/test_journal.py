@@ -27,7 +27,7 @@ from daq.store.journal import (
     JournalWriter,
     read_journal,
 )
-from daq.store.table import read_measurement_table
+from daq.store.load import read_measurement_table
 
 RSSI_KEYS = {
     "rssi_dbm": DataKey("number", "dBm"),

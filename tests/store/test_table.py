@@ -8,11 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from daq.store.load import read_measurement_table
 from daq.store.table import (
     OPTIONAL_COLUMNS,
     REQUIRED_COLUMNS,
     TableError,
-    read_measurement_table,
     validate_measurement_table,
     write_measurement_table,
 )
@@ -158,7 +158,7 @@ def test_a_run_where_every_packet_was_lost_exports_a_valid_table(tmp_path: Path)
     )
     from daq.store.export import export_run
     from daq.store.journal import JournalWriter
-    from daq.store.table import read_measurement_table
+    from daq.store.load import read_measurement_table
 
     run = tmp_path / "run"
     with JournalWriter(run / "journal.jsonl") as journal:
