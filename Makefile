@@ -22,8 +22,8 @@ venv: $(STAMP)
 firmware-deps:
 	@scripts/ensure-apt.sh $(APT_FIRMWARE)
 
-firmware: firmware-deps
-	@if [ -f firmware/Makefile ]; then $(MAKE) -C firmware; fi
+firmware: $(STAMP) firmware-deps
+	@if [ -f firmware/Makefile ]; then $(MAKE) -C firmware PYTHON=$(abspath $(PY)); fi
 
 demo: $(STAMP)
 	$(DAQ) demo --out runs/demo

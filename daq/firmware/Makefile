@@ -2,7 +2,8 @@
 #   make            firmware (build/servo.elf, build/servo.hex, size check), host libs, harnesses
 #   make firmware   only the AVR image;  make host  only the host libraries
 # PYTHON must have pymavlink (its mavgen and XML generate the MAVLink headers).
-PYTHON ?= $(shell if [ -x ../.venv/bin/python ]; then echo ../.venv/bin/python; else echo python3; fi)
+# the checkout's venv (this folder is daq/firmware; a top-level firmware/ links here)
+PYTHON ?= $(shell if [ -x ../../.venv/bin/python ]; then echo ../../.venv/bin/python; else echo python3; fi)
 BUILD  := build
 MCU    := atmega328p
 F_CPU  := 16000000UL
