@@ -6,8 +6,8 @@ bench/results/analysis.json."""
 from __future__ import annotations
 
 import json
-import os
 import math
+import os
 import platform
 import statistics
 import sys

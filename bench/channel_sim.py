@@ -16,7 +16,6 @@ Run: .venv/bin/python bench/channel_sim.py [--check] [--quick]
 from __future__ import annotations
 
 import sys
-from typing import Callable
 
 import numpy as np
 import pandas as pd

@@ -80,7 +80,7 @@ def mismatches(decoded: list[object], sent: list[object]) -> list[str]:
     if len(decoded) != len(sent):
         return [f"{len(decoded)} packets decoded, {len(sent)} sent"]
     bad = []
-    for k, (got, want) in enumerate(zip(decoded, sent)):
+    for k, (got, want) in enumerate(zip(decoded, sent, strict=False)):
         if type(got) is not type(want):
             bad.append(f"packet {k}: {type(got).__name__} instead of {type(want).__name__}")
         elif isinstance(want, Sip):

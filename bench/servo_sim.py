@@ -21,9 +21,8 @@ import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common  # noqa: E402
-
 from benchlib import Bench, arguments  # noqa: E402
+from pymavlink.dialects.v20 import common  # noqa: E402
 
 from daq.devices.servo import ServoController  # noqa: E402
 from daq.sim.servo import serve_servo_model  # noqa: E402

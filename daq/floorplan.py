@@ -51,7 +51,7 @@ class Wall:
     def rectangles(self) -> list[np.ndarray]:
         """One (4, 2) rectangle per polyline segment, counter-clockwise."""
         out = []
-        for a, b in zip(self.points[:-1], self.points[1:]):
+        for a, b in zip(self.points[:-1], self.points[1:], strict=False):
             d = b - a
             n = np.array([-d[1], d[0]]) / np.hypot(*d) * (self.thickness_m / 2.0)
             out.append(np.array([a - n, b - n, b + n, a + n]))
@@ -90,7 +90,7 @@ class FloorPlan:
     @classmethod
     def from_mapping(
         cls, data: dict[str, Any], *, source: str = "<floor plan>", base_dir: str | Path | None = None
-    ) -> "FloorPlan":
+    ) -> FloorPlan:
         """Build and validate from a parsed YAML mapping; `base_dir` resolves `decay_grid.file`."""
         if not isinstance(data, dict):
             raise FloorPlanError(f"{source}: floor plan must be a mapping, got {type(data).__name__}")
@@ -130,7 +130,7 @@ class FloorPlan:
         return cls(name, tuple(bounds), walls, obstacles, grid)  # type: ignore[arg-type]
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "FloorPlan":
+    def from_yaml(cls, path: str | Path) -> FloorPlan:
         """Load a standalone plan or the `floor_plan:` section of a campaign file."""
         path = Path(path)
         try:
@@ -228,7 +228,7 @@ class _Polygon:
         e = np.roll(ccw, -1, axis=0) - ccw
         # (vertex x, vertex y, outward normal x, outward normal y) per edge, as Python floats
         self.edges = [(float(p[0]), float(p[1]), float(n[1]), float(-n[0]))
-                      for p, n in zip(ccw, e)]
+                      for p, n in zip(ccw, e, strict=False)]
 
     def chord_one(self, ax: float, ay: float, bx: float, by: float) -> float:
         """Length (m) of the segment a→b inside the polygon (`chord_length_m` for one segment)."""
@@ -298,7 +298,7 @@ def _clip_convex(poly: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = b - a
     t_in = np.zeros(len(a))
     t_out = np.ones(len(a))
-    for p, n in zip(poly, normal):
+    for p, n in zip(poly, normal, strict=False):
         num = (p[0] - a[:, 0]) * n[0] + (p[1] - a[:, 1]) * n[1]  # > 0: a is inside this edge
         den = d[:, 0] * n[0] + d[:, 1] * n[1]
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -17,8 +17,9 @@ import math
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from daq.agent.dialect import load_dialect
 from daq.agent.link import LinkAddress, LinkError, MavLink
@@ -305,7 +306,7 @@ class AgentClient:
             thread.join(timeout=2.0)
         self.link.close()
 
-    def __enter__(self) -> "AgentClient":
+    def __enter__(self) -> AgentClient:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -49,7 +49,7 @@ class LinkAddress:
     port: int
 
     @classmethod
-    def parse(cls, text: str) -> "LinkAddress":
+    def parse(cls, text: str) -> LinkAddress:
         """Parse `udp:HOST:PORT`, `tcp:HOST:PORT`, `mavlink+udp://HOST:PORT` or `mavlink+tcp://HOST:PORT`."""
         value = text.strip()
         if "://" in value:

@@ -30,10 +30,11 @@ import math
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Callable
+from typing import Any
 
 from daq.agent.link import LinkError, MavLink, Peer
 from daq.agent.signing import (

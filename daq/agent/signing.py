@@ -21,9 +21,9 @@ import logging
 import os
 import struct
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 SIGNATURE_BLOCK_LEN = 13
 MAVLINK_IFLAG_SIGNED = 0x01

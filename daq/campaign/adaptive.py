@@ -142,7 +142,7 @@ def measured_used(cands: Candidates, tx_xy_m: np.ndarray, rx_xy_m: np.ndarray,
     used = np.zeros(len(cands), dtype=bool)
     p1 = cands.positions_m[cands.first]
     p2 = cands.positions_m[cands.second]
-    for t, r in zip(np.asarray(tx_xy_m, float), np.asarray(rx_xy_m, float)):
+    for t, r in zip(np.asarray(tx_xy_m, float), np.asarray(rx_xy_m, float), strict=False):
         straight = np.maximum(np.linalg.norm(p1 - t, axis=1), np.linalg.norm(p2 - r, axis=1))
         swapped = np.maximum(np.linalg.norm(p1 - r, axis=1), np.linalg.norm(p2 - t, axis=1))
         used |= np.minimum(straight, swapped) <= tolerance_m

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from daq.campaign.plans import Step, expand
 from daq.campaign.progress import RichProgress, RunProgress

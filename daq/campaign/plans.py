@@ -169,7 +169,7 @@ def _survey(spec: CampaignSpec, plan: SurveyPlan) -> list[Step]:
                                                servo),),
                                   {"route": route.name, "stop": k}))
             continue
-        for leg, (a, b) in enumerate(zip(pts, pts[1:])):
+        for leg, (a, b) in enumerate(zip(pts, pts[1:], strict=False)):
             heading = bearing_deg(a, b)
             servo = None
             mid_bearing = None
@@ -189,7 +189,7 @@ def _stops_along(pts: tuple[tuple[float, float], ...], spacing_m: float
     """Points every `spacing_m` along a polyline (the first and last included), with headings."""
     out: list[tuple[tuple[float, float], float]] = []
     carry = 0.0
-    for a, b in zip(pts, pts[1:]):
+    for a, b in zip(pts, pts[1:], strict=False):
         length = math.dist(a, b)
         heading = bearing_deg(a, b)
         s = carry

@@ -200,8 +200,8 @@ def plot_prediction(prediction: dict[str, Any], path: str | Path) -> None:
     fig, axes = plt.subplots(1, len(ESTIMATES), figsize=(3.2 * len(ESTIMATES), 3.6),
                              constrained_layout=True)
     xs = [p["routes"] for p in plans]
-    for ax, key in zip(axes, ESTIMATES):
-        for x, plan in zip(xs, plans):
+    for ax, key in zip(axes, ESTIMATES, strict=False):
+        for x, plan in zip(xs, plans, strict=False):
             vals = [r[key] for r in prediction["rows"]
                     if r["routes"] == plan["cut"] and r.get("exit_status") == "success"]
             ax.plot([x] * len(vals), vals, "o", color="0.6", ms=3)

@@ -232,7 +232,7 @@ class Route:
 
     @property
     def length_m(self) -> float:
-        return sum(math.dist(a, b) for a, b in zip(self.points_m, self.points_m[1:]))
+        return sum(math.dist(a, b) for a, b in zip(self.points_m, self.points_m[1:], strict=False))
 
 
 @dataclass(frozen=True)
@@ -571,7 +571,7 @@ def _plan(ctx: _Ctx, value: Any, path: Path_) -> Plan:
                                 "names must be unique (they make the step ids)")
             names.add(rname)
             pts = ctx.points(rm["points_m"], rp + ("points_m",), min_points=2)
-            for j, (a, b) in enumerate(zip(pts, pts[1:])):
+            for j, (a, b) in enumerate(zip(pts, pts[1:], strict=False)):
                 if math.dist(a, b) < 1e-6:
                     raise ctx.error(rp + ("points_m", j + 1), "repeats the previous point")
             routes.append(Route(rname, tuple(pts)))

@@ -7,7 +7,6 @@ import json
 import click
 
 from daq.cli.options import fail
-
 from daq.devices.beacon import BeaconError, BeaconSender
 
 

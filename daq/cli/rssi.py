@@ -9,7 +9,6 @@ import json
 import click
 
 from daq.cli.options import fail
-
 from daq.devices.rssi import CSV_COLUMNS, RssiSample, RssiSourceError, open_reader, parse_spec
 
 
@@ -39,8 +38,8 @@ def read(spec: str, count: int | None, fmt: str) -> None:
     try:
         kind, target, _ = parse_spec(spec)
         if kind == "sim":
-            from daq.devices.rssi_serial import SerialReader
             from daq.clock import RealClock
+            from daq.devices.rssi_serial import SerialReader
             from daq.floorplan import FloorPlanError
             from daq.sim.channel import ChannelConfigError
             from daq.sim.rssi_sensor import serve_from_config

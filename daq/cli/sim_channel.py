@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 import click
+import pandas as pd
 
 from daq.cli.options import CommandError, fail
-import pandas as pd
 
 
 @click.command("channel")

@@ -10,7 +10,6 @@ from types import FrameType
 import click
 
 from daq.cli.options import parse_hostport
-
 from daq.clock import RealClock
 from daq.sim.pioneer import PioneerErrors, PioneerErrorsError, PioneerModel, PioneerSimServer
 from daq.sim.server import ServerError

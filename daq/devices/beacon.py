@@ -7,8 +7,8 @@ offsets between robots do not matter. Sequence numbers are u32 and unwrapped acr
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Sequence
 
 from daq.clock import Clock, RealClock
 from daq.errors import DeviceError

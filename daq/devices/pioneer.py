@@ -555,7 +555,7 @@ class Pioneer(PioneerHandshake, PioneerMotions):
         if previous is not None and len(previous) == len(packets) and fresh:
             # As ARIA does: a setpoint the robot already has is not sent again before the
             # keep-alive; a changed one goes out at once.
-            changed = [p for p, q in zip(packets, previous) if p != q]
+            changed = [p for p, q in zip(packets, previous, strict=False) if p != q]
             if changed:
                 with self._write_lock:
                     for packet in changed:

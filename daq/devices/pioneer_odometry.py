@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from daq.geometry import PoseMm, wrap_deg
 from daq.protocols.p2os import th_raw_to_deg, unwrap_delta_15bit
 

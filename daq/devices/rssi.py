@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import importlib
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
-from typing import Any, Iterable, Iterator, Protocol
+from typing import Any, Protocol
 from urllib.parse import parse_qs
 
 from daq.clock import Clock, RealClock

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-from typing import Callable
+from collections.abc import Callable
 
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option

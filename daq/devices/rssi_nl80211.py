@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option
@@ -57,7 +58,7 @@ class Nl80211Reader(PollReader):
         if not Path("/sys/class/net", self.iface, "phy80211").exists():
             raise RssiSourceError(f"{self.spec}: {self.iface} is not a wireless (nl80211) interface")
         try:
-            from pyroute2 import IPRoute, IW
+            from pyroute2 import IW, IPRoute
 
             with IPRoute() as ipr:
                 found = ipr.link_lookup(ifname=self.iface)

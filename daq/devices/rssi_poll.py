@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import abc
 import threading
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, interface_info

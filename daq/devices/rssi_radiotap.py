@@ -13,8 +13,9 @@ import os
 import select
 import socket
 import threading
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from daq.clock import Clock
 from daq.devices.rssi import (

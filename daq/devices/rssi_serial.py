@@ -9,7 +9,8 @@ in `t_s` and the arrival time in `t_host_ns`.
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 from daq.clock import Clock
 from daq.devices.rssi import RssiSample, RssiSourceError, host_times, spec_option

@@ -15,10 +15,10 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from daq.clock import Clock
+from daq.devices.events import TruePose
 from daq.errors import DeviceError
 from daq.geometry import wrap_deg
 from daq.localization.odometry import Pose2D
-from daq.devices.events import TruePose
 
 
 class TruthError(DeviceError, RuntimeError):

@@ -251,7 +251,7 @@ def _per_cell_em(
     post = post_of(sigma, noise_var)
     stopped = "max_iter"
     pruned = np.zeros(cells.size, dtype=bool)
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is read after the loop)
         if update == "em":
             new_sigma = np.sqrt(post.variance + post.mean**2)
         else:

@@ -112,7 +112,7 @@ def save_panels(
 ) -> Path:
     """A row of maps with titles (truth beside reconstructions)."""
     plt, fig, axes = _axes(len(panels), size)
-    for ax, (img, title) in zip(axes, panels):
+    for ax, (img, title) in zip(axes, panels, strict=False):
         show(ax, img, title)
     fig.tight_layout()
     path = Path(path)

@@ -127,7 +127,7 @@ def nonideal_samples(
         pts, vals = projection_spectrum(
             np.asarray(ray_sums)[sel], np.asarray(offsets_m)[sel], float(angle), grid
         )
-        for (ky, kx), v in zip(pts.tolist(), vals.tolist()):
+        for (ky, kx), v in zip(pts.tolist(), vals.tolist(), strict=False):
             acc.setdefault((ky, kx), []).append(v)
             acc.setdefault(((-ky) % m, (-kx) % m), []).append(np.conj(v))
     points = np.array(sorted(acc), dtype=np.int64)

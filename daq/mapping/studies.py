@@ -697,7 +697,7 @@ def study_bcs_vs_tv(seed: int, quick: bool) -> Plan:
                     np.mean(
                         [
                             c["tv_nmse"] < r["tv_nmse"]
-                            for c, r in zip([x for x in free if x["pattern"] == "coordinated"], rnd)
+                            for c, r in zip([x for x in free if x["pattern"] == "coordinated"], rnd, strict=False)
                         ]
                     )
                 ),
@@ -1060,7 +1060,7 @@ def run_study(
             description=name,
             key_prefix=f"study-{name}-{uuid.uuid4().hex[:8]}",
         )
-    table = plan.reduce(dict(zip(keys, results)), out)
+    table = plan.reduce(dict(zip(keys, results, strict=False)), out)
     table = {
         "study": name,
         "description": (STUDIES[name].__doc__ or "").strip(),

@@ -186,7 +186,7 @@ def bp_lambda_fista(
     t = 1.0
     it = 0
     converged = False
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is read after the loop)
         grad = analysis(psit @ (psi_p @ synth(z) - y))
         v = z - grad / lip
         c_new = np.sign(v) * np.maximum(np.abs(v) - lam / lip, 0.0)

@@ -9,8 +9,8 @@ field; the upper bits carry FCS information. Times are seconds since the epoch (
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 from daq.errors import DataError
 

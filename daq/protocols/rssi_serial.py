@@ -231,7 +231,7 @@ def parse_esp_csi(line: str, header: list[str] | str) -> EspCsiRow:
         raise SerialFormatError(f"esp-csi: not a CSI_DATA row: {line[:60]!r}")
     if len(values) != len(cols):
         raise SerialFormatError(f"esp-csi: {len(values)} values for {len(cols)} header columns")
-    row = dict(zip(cols, values))
+    row = dict(zip(cols, values, strict=False))
 
     def opt(name: str) -> int | None:
         v = row.get(name)

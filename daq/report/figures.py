@@ -16,7 +16,6 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 import matplotlib
-
 import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats

@@ -81,7 +81,7 @@ class ChannelParams:
     def wavelength_m(self) -> float:
         return SPEED_OF_LIGHT_M_S / (self.carrier_mhz * 1e6)
 
-    def validate(self) -> "ChannelParams":
+    def validate(self) -> ChannelParams:
         checks = [
             (self.d0_m > 0, "d0_m must be > 0"),
             (self.min_distance_m > 0, "min_distance_m must be > 0"),
@@ -100,7 +100,7 @@ class ChannelParams:
         return self
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any] | None, *, source: str = "<channel>") -> "ChannelParams":
+    def from_mapping(cls, data: dict[str, Any] | None, *, source: str = "<channel>") -> ChannelParams:
         """From the `channel:` YAML mapping (nested `shadowing`, `fading`, `receiver`, `antennas`)."""
         data = dict(data or {})
         kw: dict[str, Any] = {}
@@ -160,7 +160,7 @@ class ChannelWorld:
     _fields: dict[str, ShadowingField] = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_yaml(cls, path: str | Path, *, plan: FloorPlan | None = None) -> "ChannelWorld":
+    def from_yaml(cls, path: str | Path, *, plan: FloorPlan | None = None) -> ChannelWorld:
         """A config file with `channel:`, optional `seed:` and `floor_plan:` (inline or a path)."""
         path = Path(path)
         try:
@@ -303,7 +303,7 @@ class ChannelWorld:
         df["below_sensitivity"] = below
         return df
 
-    def stream(self, tx_id: str = "0", route_id: str = "live") -> "ChannelStream":
+    def stream(self, tx_id: str = "0", route_id: str = "live") -> ChannelStream:
         """A per-sample generator of the same model for live simulated sensors."""
         return ChannelStream(self, str(tx_id), str(route_id))
 

@@ -28,16 +28,16 @@ class AntennaPattern:
     side_lobe_v_db: float = 30.0
 
     @classmethod
-    def omni(cls, gain_dbi: float = 0.0) -> "AntennaPattern":
+    def omni(cls, gain_dbi: float = 0.0) -> AntennaPattern:
         return cls("omni", gain_dbi)
 
     @classmethod
     def directional(cls, gain_dbi: float = 15.0, hpbw_h_deg: float = 21.0, hpbw_v_deg: float = 17.0,
-                    front_to_back_db: float = 30.0) -> "AntennaPattern":
+                    front_to_back_db: float = 30.0) -> AntennaPattern:
         return cls("directional", gain_dbi, hpbw_h_deg, hpbw_v_deg, front_to_back_db, front_to_back_db)
 
     @classmethod
-    def from_spec(cls, spec: Any) -> "AntennaPattern":
+    def from_spec(cls, spec: Any) -> AntennaPattern:
         """`"omni"`, `"directional"` or a mapping `{kind, gain_dbi, hpbw_h_deg, hpbw_v_deg, ...}`."""
         if spec is None or spec == "omni":
             return cls.omni()

@@ -50,7 +50,7 @@ class SosFading:
 
     @classmethod
     def create(cls, carrier_mhz: float, nakagami_m: float, rng: np.random.Generator,
-               sinusoids: int = 32) -> "SosFading":
+               sinusoids: int = 32) -> SosFading:
         if nakagami_m < 0.5:
             raise ValueError(f"Nakagami m must be >= 0.5, got {nakagami_m}")
         if sinusoids < 8:

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from daq.clock import Clock, RealClock
 from daq.protocols.rssi_serial import SensorReading, encode_rssi_line
@@ -74,7 +75,7 @@ class SimRssiSensor:
         self.sent += 1
         return line
 
-    def start(self) -> "SimRssiSensor":
+    def start(self) -> SimRssiSensor:
         self._thread = self.clock.thread(self._run, name="sim-rssi-sensor")
         self._thread.start()
         return self

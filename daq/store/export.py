@@ -419,7 +419,7 @@ def _frame(columns: dict[str, list[Any]], order: list[str], dtypes: dict[str, An
     for name in order:
         values = columns[name]
         try:
-            data[name] = pd.Series(values, dtype=dtypes[name]) if dtypes[name] != object \
+            data[name] = pd.Series(values, dtype=dtypes[name]) if not pd.api.types.is_object_dtype(dtypes[name]) \
                 else pd.Series(values, dtype=object)
         except (TypeError, ValueError):
             data[name] = pd.Series(values, dtype=object)

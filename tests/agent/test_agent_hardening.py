@@ -244,7 +244,7 @@ def test_one_unsigned_heartbeat_earns_at_most_one_datagram(served_agent) -> None
             try:
                 sock.recvfrom(4096)
                 received += 1
-            except socket.timeout:
+            except TimeoutError:
                 pass
     finally:
         sock.close()

@@ -128,7 +128,7 @@ def test_extend_adhoc_online(base_run: Path) -> None:
     cands = build_candidates(spec, GRID, 0.5)
     after = journal_table(result.run_dir)
     tables = [before, after[after["step_id"] != "adaptive/001"]]
-    for choice, table in zip(result.choices, tables):
+    for choice, table in zip(result.choices, tables, strict=False):
         assert not _on_forbidden(choice.tx_xy_m) and not _on_forbidden(choice.rx_xy_m)
         assert cands.sides[cands.first[choice.candidate]] != cands.sides[
             cands.second[choice.candidate]]

@@ -10,7 +10,6 @@ fixed points of the run (after so many samples of a step), not after so much wal
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

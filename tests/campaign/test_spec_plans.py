@@ -140,7 +140,7 @@ def test_sweep_lines_parallel_opposite_and_crossing() -> None:
         # the two lines are parallel, on opposite sides of every corner of the structure
         assert (tx @ n).max() < (corners @ n).min() and (rx @ n).min() > (corners @ n).max()
         # the TX->RX segment is perpendicular to the lines and crosses the structure
-        for t, r in zip(tx, rx):
+        for t, r in zip(tx, rx, strict=False):
             assert abs((r - t) @ d) < 1e-6
             assert _segment_hits_rect(t, r, structure)
         # steps are step_m apart
@@ -216,7 +216,7 @@ def test_stop_mode_survey_points() -> None:
     spec = parse_campaign(text)
     steps = expand(spec)
     a = [s for s in steps if s.meta["route"] == "a"]
-    gaps = [math.dist(p.targets[0].start_xy_m, q.targets[0].start_xy_m) for p, q in zip(a, a[1:])]
+    gaps = [math.dist(p.targets[0].start_xy_m, q.targets[0].start_xy_m) for p, q in zip(a, a[1:], strict=False)]
     assert all(g <= spec.spacing_m + 1e-6 for g in gaps)
     assert a[0].targets[0].start_xy_m == (1, 4) and a[-1].targets[0].start_xy_m == (4, 5)
 
@@ -242,7 +242,7 @@ def test_random_transits_follow_perimeter_around_blocked_stretches() -> None:
     for s_ in expand(spec):
         target = s_.target("tx1").start_xy_m
         for a, b in zip([(5.0, 1.0), *transit_path(spec, (5.0, 1.0), target)],
-                        [*transit_path(spec, (5.0, 1.0), target), target]):
+                        [*transit_path(spec, (5.0, 1.0), target), target], strict=False):
             assert abs(a[0] - b[0]) < 1e-6 or abs(a[1] - b[1]) < 1e-6  # along one side
 
 
@@ -252,7 +252,7 @@ def test_sweep_transit_goes_around_structure() -> None:
     spec = parse_campaign(SWEEP)
     path = [(2.0, 5.5), *transit_path(spec, (2.0, 5.5), (10.0, 5.5)), (10.0, 5.5)]
     assert len(path) > 2
-    pts = np.concatenate([np.linspace(a, b, 50) for a, b in zip(path, path[1:])])
+    pts = np.concatenate([np.linspace(a, b, 50) for a, b in zip(path, path[1:], strict=False)])
     inside = (pts[:, 0] >= 5) & (pts[:, 0] <= 7) & (pts[:, 1] >= 5) & (pts[:, 1] <= 6)
     assert not inside.any()
     assert transit_path(spec, (2.0, 1.0), (2.0, 3.0)) == []

@@ -128,7 +128,7 @@ def test_slew_is_limited_and_ends_exactly_on_target(logic_lib: ctypes.CDLL) -> N
     assert s.frames(2) == [1791, 1791]
     s.command(750)
     ramp = s.frames(60)
-    assert all(0 < a - b <= 20 for a, b in zip([1791, *ramp], ramp) if b != 750)
+    assert all(0 < a - b <= 20 for a, b in zip([1791, *ramp], ramp, strict=False) if b != 750)
     assert ramp[-1] == 750 and ramp.index(750) == math.ceil((1791 - 750) / 20) - 1
 
 

@@ -23,7 +23,7 @@ ops = st.lists(st.one_of(st.tuples(st.just("cmd"), pulses),
                          st.tuples(st.just("seen"), st.none())), max_size=40)
 
 
-def _run(ops_list: list, c: "fw_logic.Servo", py: ServoLogic) -> None:
+def _run(ops_list: list, c: fw_logic.Servo, py: ServoLogic) -> None:
     for op, arg in ops_list:
         if op == "cmd":
             assert c.command(arg) == py.command(arg), arg

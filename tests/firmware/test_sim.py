@@ -54,7 +54,7 @@ def test_timer1_fix_applied(run_1800: BatchResult) -> None:
 
 def test_period_is_20_ms(run_1800: BatchResult) -> None:
     rises = [t for t, _ in run_1800.pulses]
-    periods = [b - a for a, b in zip(rises, rises[1:])]
+    periods = [b - a for a, b in zip(rises, rises[1:], strict=False)]
     assert len(periods) > 50
     assert all(abs(p - 20_000.0) <= 0.1 for p in periods)
 
@@ -80,10 +80,10 @@ def test_ack_within_25_ms_then_heartbeat_1_s_and_output_0_1_s(run_1800: BatchRes
     assert len(hb_times) == 2
     assert hb_times[1] - hb_times[0] == pytest.approx(1_000_000, abs=1000)
     sor = of_type(msgs, "SERVO_OUTPUT_RAW")
-    gaps = [b[0] - a[0] for a, b in zip(sor, sor[1:])]
+    gaps = [b[0] - a[0] for a, b in zip(sor, sor[1:], strict=False)]
     assert len(sor) >= 21 and all(abs(g - 100_000) <= 1000 for g in gaps)
     same_length = [t for t, m in sor if m.servo1_raw == 1800]
-    assert all(abs(b - a - 100_000) <= 1 for a, b in zip(same_length, same_length[1:]))
+    assert all(abs(b - a - 100_000) <= 1 for a, b in zip(same_length, same_length[1:], strict=False))
     assert [m.servo1_raw for t, m in sor if t < end] == [0] * len([t for t, _ in sor if t < end])
     assert sor[-1][1].servo1_raw == 1800
     statuses = [m.system_status for _, m in of_type(msgs, "HEARTBEAT")]
@@ -103,7 +103,7 @@ def test_slew_ramp_of_20_us_per_frame(simavr_ready: Path) -> None:
     first_changed = next(t for t, w in after if w > 1500.5)
     assert first_changed - end <= 45_000
     widths = [w for t, w in after if t >= first_changed]
-    steps = [b - a for a, b in zip(widths, widths[1:]) if abs(b - a) > 1]
+    steps = [b - a for a, b in zip(widths, widths[1:], strict=False) if abs(b - a) > 1]
     assert widths[0] == pytest.approx(1520.0, abs=CYCLE_US)
     assert len(steps) == 14 and all(s == pytest.approx(20.0, abs=2 * CYCLE_US) for s in steps)
     assert all(w == pytest.approx(1800.0, abs=CYCLE_US) for w in widths[14:])
@@ -131,7 +131,7 @@ def test_garbage_flood_and_bad_commands_keep_the_pulse_train_steady(simavr_ready
                   (900, set_servo(3000)), (1000, set_servo(2000) * 20)]
     result = run_batch(simavr_ready, 2000, injections)
     rises = [t for t, _ in result.pulses]
-    assert all(abs((b - a) - 20_000.0) <= 0.1 for a, b in zip(rises, rises[1:]))
+    assert all(abs((b - a) - 20_000.0) <= 0.1 for a, b in zip(rises, rises[1:], strict=False))
     before_flood = [w for t, w in result.pulses if t < 1_000_000]
     assert all(w == pytest.approx(1600.0, abs=CYCLE_US) for w in before_flood)
     assert result.widths_us()[-1] == pytest.approx(2000.0, abs=CYCLE_US)
@@ -176,5 +176,5 @@ def test_watchdog_resets_a_hung_loop_once_and_reports_it(simavr_ready: Path) -> 
                                                  common.MAV_STATE_ACTIVE]
     assert hbs[0][0] > 1_000_000  # the first node's heartbeat (1 s) never came: it reset first
     assert all((m.custom_mode >> 8) & 0xFF == 0x08 for _, m in hbs)  # WDRF: watchdog reset
-    gaps = [b[0] - a[0] for a, b in zip(hbs, hbs[1:])]
+    gaps = [b[0] - a[0] for a, b in zip(hbs, hbs[1:], strict=False)]
     assert all(g == pytest.approx(1_000_000, abs=1000) for g in gaps)  # booted once, no loop

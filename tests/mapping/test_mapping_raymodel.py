@@ -16,7 +16,7 @@ def clipped_length(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> np.ndarray:
     """Reference: length of each segment inside the box (Liang–Barsky clipping)."""
     xmin, ymin, xmax, ymax = grid.extent_m
     out = np.zeros(len(p0))
-    for i, (a, b) in enumerate(zip(p0, p1)):
+    for i, (a, b) in enumerate(zip(p0, p1, strict=False)):
         d = b - a
         t0, t1 = 0.0, 1.0
         ok = True

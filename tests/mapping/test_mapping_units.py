@@ -86,5 +86,6 @@ def test_random_pairs_avoid_same_side_and_blocked_segments() -> None:
     rays = random_pair_rays(grid, 500, seed=3, blocked=[(0.0, 10.0)])
     assert len(rays) == 500
     assert not np.any((rays.tx_xy_m[:, 1] == 0) & (rays.tx_xy_m[:, 0] < 10))  # bottom side blocked
-    onside = lambda p: np.select([p[:, 1] == 0, p[:, 0] == 10, p[:, 1] == 10], [0, 1, 2], 3)
+    def onside(p):
+        return np.select([p[:, 1] == 0, p[:, 0] == 10, p[:, 1] == 10], [0, 1, 2], 3)
     assert np.all(onside(rays.tx_xy_m) != onside(rays.rx_xy_m))

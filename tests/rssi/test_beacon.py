@@ -13,7 +13,8 @@ from daq.cli import main
 from daq.clock import ManualClock
 from daq.devices.beacon import BeaconError, BeaconSender, pair_by_seq, seq_loss, unwrap_seq
 from daq.devices.rssi import RssiSample
-from daq.protocols.beacon import Beacon, BeaconFormatError as PayloadError, decode_beacon, encode_beacon
+from daq.protocols.beacon import Beacon, decode_beacon, encode_beacon
+from daq.protocols.beacon import BeaconFormatError as PayloadError
 
 
 @pytest.fixture

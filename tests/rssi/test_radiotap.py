@@ -36,7 +36,7 @@ def test_exthdr_matches_tcpdump_output(rssi_fixture) -> None:
     expected = _out_values(rssi_fixture("tcpdump/ieee802.11_exthdr.out").read_text())
     assert len(records) == len(expected) == 26
     signals = []
-    for rec, (sig, noise, ant) in zip(records, expected):
+    for rec, (sig, noise, ant) in zip(records, expected, strict=False):
         rt = parse_radiotap(rec.data)
         assert (rt.signal_dbm, rt.noise_dbm, rt.antenna) == (sig, noise, ant)
         signals.append(rt.signal_dbm)

@@ -17,8 +17,8 @@ from daq.devices.antenna import (
     beam_direction_deg,
     wrap_deg,
 )
-from daq.geometry import PoseM
 from daq.devices.servo import ServoCalibration
+from daq.geometry import PoseM
 
 
 def angle_between_deg(a_deg: float, b_deg: float) -> float:

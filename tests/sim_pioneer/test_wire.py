@@ -74,7 +74,7 @@ def test_replay_of_aria_session_gets_amrisim_shaped_answers(serve) -> None:
     assert len(cfgs) == 1 and cfgs[0].serial_num == "SIM" and cfgs[0].subtype == "p3at"
     # SIPs: same length as AMRISim's (16 sonar readings and the same trailing fields).
     our_sips = sips(ours)
-    their_sip_len = {n for n, p in zip(their_len, theirs) if isinstance(p, Sip)}
+    their_sip_len = {n for n, p in zip(their_len, theirs, strict=False) if isinstance(p, Sip)}
     assert their_sip_len == {89}
     assert {r.length for r in our_sips} == {89}
     assert abs(len(our_sips) - 301) <= 25
@@ -128,10 +128,10 @@ def test_watchdog_stops_within_2s_cycle_and_decel_then_resumes(serve) -> None:
     t_rel = [r.t_s - t_last for r in after]
     v = [_vel(r) for r in after]
     # Still moving just before the watchdog (2.0 s), stopped by 2.0 + 0.1 + 1.0 s (+ jitter).
-    assert all(vi > 250 for ti, vi in zip(t_rel, v) if ti < 1.8)
-    stopped = [ti for ti, vi in zip(t_rel, v) if vi == 0]
+    assert all(vi > 250 for ti, vi in zip(t_rel, v, strict=False) if ti < 1.8)
+    stopped = [ti for ti, vi in zip(t_rel, v, strict=False) if vi == 0]
     assert stopped and 2.0 < stopped[0] <= 3.1 + 0.4
-    assert all(vi == 0 for ti, vi in zip(t_rel, v) if ti > 3.5)
+    assert all(vi == 0 for ti, vi in zip(t_rel, v, strict=False) if ti > 3.5)
     with s.server.lock:
         assert s.model.watchdog_tripped and s.model.motors_enabled
     # Packets resume: the robot heads back toward the kept setpoint (300 mm/s).

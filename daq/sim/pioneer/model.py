@@ -16,8 +16,6 @@ import math
 import random
 from collections import Counter
 
-
-from daq.sim.pioneer.errors import PioneerErrors
 from daq.protocols.p2os import (
     DIFF_CONV_FACTOR,
     DIST_CONV_FACTOR_MM,
@@ -35,6 +33,7 @@ from daq.protocols.p2os import (
     encode_sip,
     encode_sync_reply,
 )
+from daq.sim.pioneer.errors import PioneerErrors
 
 __all__ = ["GYRO_LSB_DEG_S", "NOMINAL_TRACK_MM", "PioneerModel"]
 
