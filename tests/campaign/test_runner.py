@@ -215,7 +215,7 @@ def test_disk_full_stops_robots_and_says_so(tmp_path: Path, kinematic_robot: Any
                 self._file = open("/dev/full", "ab", buffering=0)
             super().write(doc)
 
-    monkeypatch.setattr("daq.campaign.runner.JournalWriter", FillingJournal)
+    monkeypatch.setattr("daq.campaign.recorder.JournalWriter", FillingJournal)  # opens the journal
     run, robots = engine(tmp_path, kinematic_robot)
     result = run.run()
     assert result.disk_full and result.exit_status is None and "disk full" in result.reason

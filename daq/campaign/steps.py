@@ -1,0 +1,204 @@
+"""The run engine's step executor: reach the targets, face the heading, align the antennas,
+measure (stationary or while moving), attempt by attempt. A mixin of `RunEngine`.
+"""
+
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from daq.campaign.plans import Step, transit_path
+from daq.campaign.robot import RobotError, RssiSample
+from daq.campaign.run_state import (
+    MAX_ATTEMPTS,
+    POLL_S,
+    RunAborted,
+    _Interrupted,
+    log,
+)
+from daq.store.documents import (
+    step_done_document,
+)
+
+
+class StepExecutor:
+    """The run engine's step executor: reach the targets, face the heading, align the antennas."""
+
+    def _run_step(self, step: Step) -> None:
+        self.progress.step_started(step.step_id)
+        attempt = 0
+        while True:
+            self._cancel.clear()
+            try:
+                n_events = self._attempt(step, attempt)
+                break
+            except (_Interrupted, RobotError) as exc:
+                self._stop_all()
+                if self._abort_requested.is_set():
+                    raise RunAborted("abort", self._abort_reason) from None
+                reason = exc.reason if isinstance(exc, _Interrupted) else str(exc)
+                reason = self._suspend_reason() or reason
+                if attempt + 1 >= MAX_ATTEMPTS:
+                    raise RunAborted("fail", f"step {step.step_id} failed {MAX_ATTEMPTS} "
+                                     f"times; last: {reason}") from None
+                self._suspend(reason, step.step_id)
+                attempt += 1
+        assert self._journal is not None
+        self._journal.checkpoint()  # the step's events are durable before step_done says so
+        extra: dict[str, Any] = {}
+        if step.sampling != "stationary" and n_events == 0:
+            extra["warning"] = (f"step {step.step_id}: the continuous leg recorded no RSSI sample "
+                                f"(receiver silent, or every packet below its sensitivity?)")
+            log.warning("%s", extra["warning"])
+            self.warnings.append(extra["warning"])
+            self.progress.robot_status(self._rx_name(), "no sample on this leg")
+        self._write(step_done_document(run_start=self.uid, step_id=step.step_id,
+                                       time_s=self.clock.wall_time(), n_events=n_events,
+                                       attempt=attempt, **extra))
+        driven = sum(self._distance_m.values())
+        self._distance_m = {name: 0.0 for name in self.robots}
+        self.progress.step_finished(step.step_id, driven)
+
+    def _parallel(self, work: dict[str, Callable[[], bool]]) -> None:
+        """Run one action per robot concurrently; raise `_Interrupted` if any was cut short."""
+        results: dict[str, bool] = {}
+        errors: list[BaseException] = []
+
+        def run(name: str, fn: Callable[[], bool]) -> None:
+            try:
+                results[name] = fn()
+            except BaseException as exc:  # re-raised in the caller's thread
+                errors.append(exc)
+                self._abort_robots_motion()
+
+        threads = [self.clock.thread(run, args=(n, f), name=f"robot-{n}")
+                   for n, f in work.items()]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        if errors:
+            raise errors[0]
+        if not all(results.values()):
+            raise _Interrupted(self._abort_reason if self._abort_requested.is_set()
+                               else (self._suspend_reason() or "interrupted"))
+
+    def _abort_robots_motion(self) -> None:
+        self._cancel.set()
+        self._stop_all()
+
+    def _attempt(self, step: Step, attempt: int) -> int:
+        speed = self.spec.plan.speed_m_s
+        # 1. reach the start of the step
+        moves = {}
+        for t in step.targets:
+            robot = self.robots[t.robot]
+            self.progress.robot_status(t.robot, f"to ({t.start_xy_m[0]:.2f}, "
+                                       f"{t.start_xy_m[1]:.2f}) m")
+            here = self._track(t.robot)
+            path = [*transit_path(self.spec, here.xy_m, t.start_xy_m), t.start_xy_m]
+            moves[t.robot] = (lambda r=robot, p=path: all(
+                r.move_to(xy, speed, interrupt=self._interrupt) for xy in p))
+        self._parallel(moves)
+        # 2. face the measuring heading, align the antennas
+        turns = {}
+        for t in step.targets:
+            robot = self.robots[t.robot]
+            turns[t.robot] = (lambda r=robot, h=t.heading_deg:
+                              r.turn_to(h, interrupt=self._interrupt))
+        self._parallel(turns)
+        for t in step.targets:
+            if t.servo_deg is None:
+                continue
+            reported = self.robots[t.robot].point_antenna(t.servo_deg)
+            self._servo_deg[t.robot] = reported if reported is not None else t.servo_deg
+            self._event("servo", {"robot": t.robot, "target_deg": t.servo_deg,
+                                  "reported_deg": reported, "bearing_deg": t.antenna_bearing_deg},
+                        step_id=step.step_id, attempt=attempt)
+        for t in step.targets:
+            self._pose_event(t.robot, step, attempt, t.start_xy_m)
+        # 3. measure
+        if step.sampling == "stationary":
+            n_events = self._measure_stationary(step, attempt)
+        else:
+            n_events = self._measure_moving(step, attempt)
+        for t in step.targets:
+            self._pose_event(t.robot, step, attempt, t.final_xy_m)
+        return n_events
+
+    def _rx_name(self) -> str:
+        return self.spec.rx_robot.name
+
+    def _measure_stationary(self, step: Step, attempt: int) -> int:
+        m = self.spec.measurement
+        rx = self.robots[self._rx_name()]
+        self.clock.sleep(m.dwell_s)
+        rx.read_rssi()  # drop what arrived while moving and settling
+        self._status_all(f"measuring {m.packets_per_stop} packets")
+        wanted = m.packets_per_stop
+        timeout_s = 3.0 * wanted / m.sample_rate_hz + 2.0
+        began = self.clock.now()
+        n = 0
+        while n < wanted:
+            if self._interrupt():
+                raise _Interrupted(self._abort_reason if self._abort_requested.is_set()
+                                   else (self._suspend_reason() or "interrupted"))
+            samples = rx.read_rssi()[: wanted - n]
+            n += self._record(samples, step, attempt)
+            if n < wanted and self.clock.now() - began > timeout_s:
+                # nothing heard: the link is below the receiver's sensitivity here
+                lost = [RssiSample(self.clock.now(), math.nan, source="lost")] * (wanted - n)
+                log.info("step %s: %d of %d packets not heard in %.1f s", step.step_id,
+                         wanted - n, wanted, timeout_s)
+                n += self._record(lost, step, attempt)
+            if n < wanted:
+                self.clock.sleep(POLL_S)
+        return n
+
+    def _measure_moving(self, step: Step, attempt: int) -> int:
+        m = self.spec.measurement
+        speed = min(self.spec.plan.speed_m_s, self.spec.spacing_m * m.sample_rate_hz)
+        rx = self.robots[self._rx_name()]
+        rx.read_rssi()
+        legs = {t.robot: (self.robots[t.robot], t.end_xy_m) for t in step.targets
+                if t.end_xy_m is not None}
+        done = threading.Event()
+        outcome: dict[str, Any] = {}
+
+        def drive() -> None:
+            try:
+                self._parallel({name: (lambda r=r, xy=xy: r.move_to(
+                    xy, speed, interrupt=self._interrupt, allow_reverse=False))
+                    for name, (r, xy) in legs.items()})
+            except BaseException as exc:  # handed to the sampling loop
+                outcome["error"] = exc
+            finally:
+                done.set()
+
+        self._status_all(f"sampling at {speed:.2f} m/s")
+        driver = self.clock.thread(drive, name="leg")
+        driver.start()
+        n = 0
+        self._waiting = []
+        try:
+            while not done.is_set():
+                for name in legs:
+                    self._track(name)
+                n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True)
+                self.clock.sleep(POLL_S)
+        except BaseException:
+            self._stop_all()
+            driver.join()
+            self._waiting = []
+            raise
+        driver.join()
+        if "error" in outcome:
+            self._waiting = []
+            raise outcome["error"]
+        for name in legs:
+            self._track(name)
+        n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True, final=True)
+        return n
