@@ -1,5 +1,6 @@
 """The type checker as part of the suite: the pure and bottom layers (codecs, transports, the
-clock, geometry and errors) check under mypy --strict."""
+store, the clock, geometry and errors) check under mypy --strict (configuration in
+pyproject.toml: libraries without type information are Any)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-STRICT = ["daq/protocols", "daq/transport", "daq/clock.py", "daq/errors.py", "daq/geometry.py"]
+STRICT = ["daq/protocols", "daq/transport", "daq/store", "daq/clock.py", "daq/errors.py",
+          "daq/geometry.py"]
 
 
 def test_bottom_layers_pass_mypy_strict(tmp_path: Path) -> None:

@@ -307,8 +307,8 @@ def label_counts(root: str | Path, columns: Sequence[str], *,
     as a value of their own), and the value counts of `count_column`, reading only those
     columns with dask.dataframe: on `client`'s cluster, or here when None. A tree reduction:
     the results are small."""
-    import dask
     import dask.dataframe as dd
+    from dask.base import compute
 
     parts = list_partitions(root, with_metadata=False) if partitions is None else partitions
     schema = dataset_schema(root, parts)
@@ -323,7 +323,7 @@ def label_counts(root: str | Path, columns: Sequence[str], *,
     if count_column in schema.names:
         wanted.append(ddf[count_column].value_counts())
     found = client.compute(wanted, sync=True) if client is not None else \
-        dask.compute(*wanted, scheduler="sync")
+        compute(*wanted, scheduler="sync")  # type: ignore[no-untyped-call]
     counts = found[0].reset_index(name="_rows")
     values = found[1] if len(found) > 1 else pd.Series(dtype="int64")
     return counts, values

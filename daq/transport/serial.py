@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import serial as pyserial  # type: ignore[import-untyped]
+import serial as pyserial
 
 from daq.transport.base import FdTransport, TransportError
 
