@@ -1,28 +1,32 @@
-"""Benchmark: the full channel analysis on 10 million samples (target < 20 s), and the Nakagami
-fit (gamma-shape MLE) against `scipy.stats.nakagami.fit(r, floc=0)` on the same sections
-(same m within 1e-3 relative, target ≥ 30× faster). Prints a table, writes
-bench/results/analysis.json."""
+"""Benchmark: the full channel analysis on 10 million samples (goal <= 15 s CPU), and the
+Nakagami fit (gamma-shape MLE) against `scipy.stats.nakagami.fit(r, floc=0)` on the same
+sections (same m within 1e-3 relative, goal >= 30x faster).
+
+Checks of the result, on an independent generator with known truth (both antennas see the same
+channel, so the receive chains are fitted pooled as well): η within 0.05 of the truth and its
+CI covering it; the shadowing σ of the 0.4λ local means within 10 % of 4 dB; Xc within 25 % of
+2 m; the leakage-corrected Nakagami m within 5 % of 1.3. Writes bench/results/analysis.json; exit 1 on a
+failed check, 2 with --check on a missed goal.
+
+Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--check] [--quick]
+"""
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from benchlib import Bench, arguments
 from scipy import stats
 from scipy.signal import lfilter
 
 from daq.analysis.fading import nakagami_m_by_section, nakagami_mle
 from daq.analysis.pipeline import AnalysisConfig, analyze_table
 
-RESULTS = Path(__file__).parent / "results" / "analysis.json"
 N_SAMPLES = 10_000_000
 N_ROUTES = 200
 SPACING_M = 0.005
@@ -56,13 +60,13 @@ def survey(seed: int = 0, n: int = N_SAMPLES, routes: int = N_ROUTES) -> pd.Data
     return pd.concat(frames, ignore_index=True)
 
 
-def bench_full(repeats: int) -> dict[str, object]:
-    table = survey()
+def bench_full(repeats: int, n: int) -> dict[str, object]:
+    table = survey(n=n)
     times, cpu = [], []
     result = None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        result = analyze_table(table, AnalysisConfig())
+        result = analyze_table(table, AnalysisConfig(pool_chains=True))
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     assert result is not None
@@ -74,14 +78,14 @@ def bench_full(repeats: int) -> dict[str, object]:
         "median_s": statistics.median(times),
         "cpu_seconds": cpu,
         "median_cpu_s": statistics.median(cpu),
-        "load_average_1min": os.getloadavg()[0],
-        "target_s": 20.0,
         "errors": pooled.errors,
         "eta": pooled.path_loss.eta if pooled.path_loss else None,
         "eta_ci": pooled.path_loss.ci.get("eta") if pooled.path_loss else None,
         "sigma_0.4lambda_db": pooled.shadowing[0].sigma_db if pooled.shadowing else None,
         "xc_m": pooled.gudmundson.xc_m if pooled.gudmundson else None,
         "m_all": pooled.fading_all.m if pooled.fading_all else None,
+        "m_corrected": pooled.fading_all.m_leakage_corrected if pooled.fading_all else None,
+        "sigma_db": pooled.path_loss.sigma_db if pooled.path_loss else None,
         "fading_sections": len(pooled.fading),
         "truth": TRUTH,
     }
@@ -119,39 +123,43 @@ def bench_nakagami(n_sections: int = 300, size: int = 500, seed: int = 1) -> dic
     }
 
 
-def main() -> None:
-    repeats = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+def main() -> int:
+    args = arguments(__doc__, repeats={"type": int, "default": 3},
+                     samples={"type": float, "default": N_SAMPLES}).parse_args()
+    bench = Bench("analysis", args)
+    n = 1_000_000 if args.quick else int(args.samples)
     naka = bench_nakagami()
-    full = bench_full(repeats)
-    rows = [
-        ("full analysis, 10^7 samples (median wall s)", f"{full['median_s']:.2f}", "< 20",
-         "ok" if full["median_s"] < 20 else "SLOW"),
-        ("  CPU time of the process (median s)", f"{full['median_cpu_s']:.2f}", "", ""),
-        ("  load average during the run", f"{full['load_average_1min']:.1f}", "", ""),
-        ("  η / σ_0.4λ / Xc / m recovered",
-         f"{full['eta']:.3f} / {full['sigma_0.4lambda_db']:.2f} / {full['xc_m']:.2f} / "
-         f"{full['m_all']:.2f}", "3 / ≈4 / ≈2 / ≈1.3", ""),
-        ("Nakagami MLE (ms per fit)", f"{naka['ours_ms_per_fit']:.3f}", "", ""),
-        ("  vectorised over sections (ms per fit)", f"{naka['vectorised_ms_per_fit']:.4f}", "",
-         ""),
-        ("scipy nakagami.fit floc=0 (ms per fit)", f"{naka['scipy_nakagami_fit_ms_per_fit']:.3f}",
-         "", ""),
-        ("speed-up (per-fit / vectorised)", f"{naka['speedup']:.0f}× / "
-         f"{naka['speedup_vectorised']:.0f}×", "≥ 30×", "ok" if naka["speedup"] >= 30 else "SLOW"),
-        ("max relative difference in m", f"{naka['max_rel_diff']:.2e}", "≤ 1e-3",
-         "ok" if naka["max_rel_diff"] <= 1e-3 else "DIFF"),
-    ]
-    width = max(len(r[0]) for r in rows)
-    print(f"{'measure':<{width}}  {'value':>28}  {'target':>18}")
-    for name, value, target, flag in rows:
-        print(f"{name:<{width}}  {value:>28}  {target:>18}  {flag}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
-        "machine": {"python": platform.python_version(), "platform": platform.platform()},
-        "full_analysis": full, "nakagami": naka,
-    }, indent=1, default=float))
-    print(f"wrote {RESULTS}")
+    full = bench_full(1 if args.quick else args.repeats, n)
+    t = TRUTH
+    eta, ci = full["eta"], full["eta_ci"]
+    bench.check("path loss fitted", eta is not None, str(full["errors"]))
+    if eta is not None:
+        bench.check(f"η {eta:.3f} within 0.05 of {t['eta']}", abs(eta - t["eta"]) <= 0.05)
+        bench.check("η CI covers the truth", bool(ci) and ci[0] <= t["eta"] <= ci[1], str(ci))
+    # shadowing σ from the 0.4λ local means (the samples' own spread about the path loss holds
+    # the fading too: √(σ² + σ_fading²))
+    for name, key, truth, tol in (("shadowing σ (0.4λ local means)", "sigma_0.4lambda_db",
+                                   t["sigma_db"], 0.10),
+                                  ("Xc", "xc_m", t["xc_m"], 0.25),
+                                  ("leakage-corrected m", "m_corrected", t["m"], 0.05)):
+        value = full[key]
+        bench.check(f"{name} {value if value is None else round(float(value), 3)} within "
+                    f"{tol:.0%} of {truth}",
+                    value is not None and abs(float(value) / truth - 1) <= tol)
+    bench.check("Nakagami MLE equals scipy's fit", naka["max_rel_diff"] <= 1e-3,
+                f"max relative difference {naka['max_rel_diff']:.2e}")
+    print(f"  {n:,} samples: {full['median_s']:.2f} s wall, {full['median_cpu_s']:.2f} s CPU; "
+          f"η {full['eta']}, σ {full['sigma_db']}, Xc {full['xc_m']}, m {full['m_all']} "
+          f"(leakage-corrected {full['m_corrected']})")
+    print(f"  Nakagami: {naka['ours_ms_per_fit']:.3f} ms per fit (vectorised "
+          f"{naka['vectorised_ms_per_fit']:.4f}), scipy {naka['scipy_nakagami_fit_ms_per_fit']:.3f}")
+    if n >= N_SAMPLES:
+        bench.goal("full analysis, 1e7 samples", float(full["median_cpu_s"]), 15.0, "CPU s",
+                   higher_is_better=False)
+    bench.goal("Nakagami MLE vs scipy.stats.nakagami.fit", float(naka["speedup"]), 30.0, "x",
+               higher_is_better=True)
+    return bench.finish(full_analysis=full, nakagami=naka)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
