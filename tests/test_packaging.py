@@ -34,6 +34,8 @@ PACKAGE_DATA = (
 
 def _source_files() -> list[str]:
     if not (ROOT / ".git").exists():
+        # an unpacked sdist has no list of its sources; CI always runs on a clone
+        assert os.environ.get("CI") != "true", "CI must run on a git checkout"
         pytest.skip("needs a git checkout to know which files are the sources")
     out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True)
     return [f for f in out.stdout.decode().split("\0") if f]

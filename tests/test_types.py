@@ -8,15 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = ["daq/protocols", "daq/transport", "daq/store", "daq/clock.py", "daq/errors.py",
           "daq/geometry.py"]
 
 
 def test_bottom_layers_pass_mypy_strict(tmp_path: Path) -> None:
-    pytest.importorskip("mypy")
     done = subprocess.run(
         [sys.executable, "-m", "mypy", "--strict", "--cache-dir", str(tmp_path / "cache"),
          "--no-error-summary", *STRICT],

@@ -38,7 +38,8 @@ def test_descriptors_past_1024_do_not_make_the_link_deaf() -> None:
 
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     if soft < 1200 and hard < 1200:
-        pytest.skip("needs a descriptor limit above 1200")
+        assert os.environ.get("CI") != "true", f"CI needs a descriptor limit above 1200 (hard {hard})"
+        pytest.skip(f"needs a descriptor limit above 1200 (hard {hard})")
     if soft < 1200:
         resource.setrlimit(resource.RLIMIT_NOFILE, (1200, hard))
     d = load_dialect()
@@ -64,11 +65,11 @@ def test_descriptors_past_1024_do_not_make_the_link_deaf() -> None:
             os.close(fd)
 
 
+@pytest.mark.parametrize("served_agent", ["tcp"], indirect=True)  # connections are a TCP matter
 def test_a_connection_flood_is_bounded_logged_and_recovers(served_agent, key_path, caplog) -> None:
     agent, url = served_agent
     address = _tcp_url(url)
-    if address is None:
-        pytest.skip("TCP only")
+    assert address is not None
     caplog.set_level(logging.WARNING, logger="daq.agent.link")
     attackers = []
     try:
@@ -88,11 +89,11 @@ def test_a_connection_flood_is_bounded_logged_and_recovers(served_agent, key_pat
         assert client.go_to(0.05, 0.0, None, 0.5)
 
 
+@pytest.mark.parametrize("served_agent", ["tcp"], indirect=True)
 def test_idle_connections_make_room_for_a_live_one(served_agent, key_path) -> None:
     agent, url = served_agent
     address = _tcp_url(url)
-    if address is None:
-        pytest.skip("TCP only")
+    assert address is not None
     agent.link.evict_idle_s = 0.0  # any connection quieter than the newcomer gives way
     idle = [socket.create_connection(address) for _ in range(agent.link.max_tcp_peers)]
     try:
@@ -227,10 +228,10 @@ def test_the_sampler_survives_a_lost_pose_and_bad_samples(served_agent, key_path
     assert agent.counts["out_of_range"] == 1
 
 
+@pytest.mark.parametrize("served_agent", ["udp"], indirect=True)  # reflection is a UDP matter
 def test_one_unsigned_heartbeat_earns_at_most_one_datagram(served_agent) -> None:
     agent, url = served_agent
-    if not url.startswith("mavlink+udp://"):
-        pytest.skip("reflection is a UDP matter")
+    assert url.startswith("mavlink+udp://")
     d = load_dialect()
     host, port = url.removeprefix("mavlink+udp://").rsplit(":", 1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
