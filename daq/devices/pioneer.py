@@ -429,7 +429,7 @@ class Pioneer(PioneerHandshake, PioneerMotions):
     @property
     def latest_sip(self) -> Sip | None:
         got = self.latest(Sip)
-        return got[0] if got else None  # type: ignore[return-value]
+        return got[0] if got else None
 
     @property
     def battery_v(self) -> float | None:

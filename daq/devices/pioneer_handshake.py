@@ -5,7 +5,10 @@ A mixin of `daq.devices.pioneer.Pioneer` (it works on the driver's own state).""
 from __future__ import annotations
 
 import logging
+from collections import deque
+from typing import TYPE_CHECKING, Any
 
+from daq.clock import Clock
 from daq.devices.pioneer_errors import (
     NoRobotResponding,
     PioneerError,
@@ -13,15 +16,18 @@ from daq.devices.pioneer_errors import (
     RobotIdentity,
     WrongRobot,
 )
+from daq.devices.pioneer_odometry import PoseTracker
 from daq.protocols.p2os import (
     DIST_CONV_FACTOR_MM,
     Cmd,
+    ConfigPacket,
     ServerPacket,
+    ServerPacketDecoder,
     Sip,
     SyncReply,
     encode_command,
 )
-from daq.transport import TransportClosed, TransportError
+from daq.transport import Transport, TransportClosed, TransportError
 
 log = logging.getLogger("daq.devices.pioneer")
 
@@ -34,6 +40,36 @@ BAUD_SWITCH_WAIT_S = 0.9  # ARIA waits this long for a SIP at the new rate befor
 
 class PioneerHandshake:
     """The handshake steps of the driver."""
+
+    # the driver's state and methods these steps use (set and defined by `Pioneer`)
+    transport: Transport
+    clock: Clock
+    arg_form: bool
+    robot_class: str
+    subclasses: tuple[str, ...]
+    sync_attempts: int
+    reply_timeout_s: float
+    config_timeout_s: float
+    switch_to_baud: int | None
+    config: ConfigPacket | None
+    dist_conv_factor: float
+    _dcf_override: float | None
+    _decoder: ServerPacketDecoder
+    _pending: deque[tuple[ServerPacket, float]]
+    _tracker: PoseTracker
+
+    if TYPE_CHECKING:
+        def _send(self, packet: bytes, *, internal: bool = False) -> None: ...
+        def _command(self, cmd: int, arg: int | None = None) -> None: ...
+        def _check_usable(self) -> None: ...
+        def _handle_packet(self, pkt: ServerPacket, now: float) -> None: ...
+        def wait_for(self, packet_type: type, timeout_s: float = 1.0,
+                     after_s: float | None = None) -> Any: ...
+        def set_limits(self, *, max_velocity_mm_s: float | None = None,
+                       accel_mm_s2: float | None = None, decel_mm_s2: float | None = None,
+                       max_rot_velocity_deg_s: float | None = None,
+                       rot_accel_deg_s2: float | None = None,
+                       rot_decel_deg_s2: float | None = None) -> None: ...
 
     def _describe_link(self) -> str:
         baud = getattr(self.transport, "baud", None)

@@ -6,11 +6,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
+from daq.clock import Clock
 from daq.devices.pioneer_errors import PioneerError, PioneerTimeout
 from daq.devices.pioneer_odometry import Pose
-from daq.protocols.p2os import Cmd, Sip
-from daq.transport import TransportError
+from daq.protocols.p2os import Cmd, ConfigPacket, Sip
+from daq.transport import Transport, TransportError
 
 log = logging.getLogger("daq.devices.pioneer")
 
@@ -25,6 +27,37 @@ STUCK_S = 1.5  # at rest this long short of the target: the robot is not going t
 
 class PioneerMotions:
     """drive_distance, rotate and the wait for a motion to be done."""
+
+    # the driver's state and methods the motions use (set and defined by `Pioneer`)
+    transport: Transport
+    clock: Clock
+    config: ConfigPacket | None
+    connected: bool
+    link_lost: bool
+    link_timeout_s: float
+    move_done_mm: float
+    heading_done_deg: float
+    last_residual_mm: float | None
+    last_residual_deg: float | None
+    _setpoint: list[bytes] | None
+    _max_velocity_mm_s: float | None
+    _max_rot_velocity_deg_s: float | None
+
+    if TYPE_CHECKING:
+        @property
+        def pose(self) -> Pose: ...
+        @property
+        def heading_continuous_deg(self) -> float: ...
+        def _command(self, cmd: int, arg: int | None = None) -> None: ...
+        def _check_usable(self) -> None: ...
+        def _stop_motion(self) -> None: ...
+        def wait_for(self, packet_type: type, timeout_s: float = 1.0,
+                     after_s: float | None = None) -> Any: ...
+        def set_limits(self, *, max_velocity_mm_s: float | None = None,
+                       accel_mm_s2: float | None = None, decel_mm_s2: float | None = None,
+                       max_rot_velocity_deg_s: float | None = None,
+                       rot_accel_deg_s2: float | None = None,
+                       rot_decel_deg_s2: float | None = None) -> None: ...
 
     def drive_distance(self, distance_mm: float, speed_mm_s: float = 300.0,
                        tolerance_mm: float | None = None) -> Pose:
