@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import math
 
+from daq.campaign.engine_state import EngineState
 from daq.campaign.robot import RobotPose
 from daq.geometry import wrap_deg
 
 
-class PoseHistory:
+class PoseHistory(EngineState):
     """The run engine's pose history: the robots' tracked poses, and a pose at any time between."""
 
     def _track(self, name: str) -> RobotPose:

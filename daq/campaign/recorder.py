@@ -9,6 +9,7 @@ import math
 from typing import Any
 
 from daq import __version__
+from daq.campaign.engine_state import EngineState
 from daq.campaign.plans import Step, summarize
 from daq.campaign.robot import RssiSample
 from daq.campaign.run_state import (
@@ -27,7 +28,7 @@ from daq.store.journal import JOURNAL_NAME, JournalError, JournalWriter
 from daq.yamlsafe import YamlError, read_yaml_file
 
 
-class RunRecorder:
+class RunRecorder(EngineState):
     """The run engine's journal side: documents written and fsynced, events of every stream, the."""
 
     def _write(self, doc: dict[str, Any]) -> None:

@@ -184,14 +184,14 @@ class RunEngine(RunRecorder, PoseHistory, Suspenders, StepExecutor):
                     self._checkpoint()
                     assert self._journal is not None
                     self._journal.checkpoint()
-                    step = self.next_step(self.run_dir)
-                    if step is None:
+                    added = self.next_step(self.run_dir)
+                    if added is None:
                         break
-                    if any(s.step_id == step.step_id for s in self.steps):
+                    if any(s.step_id == added.step_id for s in self.steps):
                         raise RunAborted("fail", f"the step source repeated step id "
-                                         f"{step.step_id!r}")
-                    self.steps.append(step)
-                    self._run_step(step)
+                                         f"{added.step_id!r}")
+                    self.steps.append(added)
+                    self._run_step(added)
                     steps_done += 1
                     reason = f"all {len(self.steps)} steps done"
                 if skipped:

@@ -8,10 +8,12 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
+from daq.campaign.engine_state import EngineState
 from daq.campaign.plans import Step, transit_path
-from daq.campaign.robot import RobotError, RssiSample
+from daq.campaign.robot import Robot, RobotError, RssiSample
 from daq.campaign.run_state import (
     MAX_ATTEMPTS,
     POLL_S,
@@ -24,7 +26,7 @@ from daq.store.documents import (
 )
 
 
-class StepExecutor:
+class StepExecutor(EngineState):
     """The run engine's step executor: reach the targets, face the heading, align the antennas."""
 
     def _run_step(self, step: Step) -> None:
@@ -93,22 +95,20 @@ class StepExecutor:
     def _attempt(self, step: Step, attempt: int) -> int:
         speed = self.spec.plan.speed_m_s
         # 1. reach the start of the step
-        moves = {}
+        moves: dict[str, Callable[[], bool]] = {}
         for t in step.targets:
             robot = self.robots[t.robot]
             self.progress.robot_status(t.robot, f"to ({t.start_xy_m[0]:.2f}, "
                                        f"{t.start_xy_m[1]:.2f}) m")
             here = self._track(t.robot)
             path = [*transit_path(self.spec, here.xy_m, t.start_xy_m), t.start_xy_m]
-            moves[t.robot] = (lambda r=robot, p=path: all(
-                r.move_to(xy, speed, interrupt=self._interrupt) for xy in p))
+            moves[t.robot] = partial(self._follow, robot, path, speed)
         self._parallel(moves)
         # 2. face the measuring heading, align the antennas
-        turns = {}
+        turns: dict[str, Callable[[], bool]] = {}
         for t in step.targets:
             robot = self.robots[t.robot]
-            turns[t.robot] = (lambda r=robot, h=t.heading_deg:
-                              r.turn_to(h, interrupt=self._interrupt))
+            turns[t.robot] = partial(robot.turn_to, t.heading_deg, interrupt=self._interrupt)
         self._parallel(turns)
         for t in step.targets:
             if t.servo_deg is None:
@@ -128,6 +128,10 @@ class StepExecutor:
         for t in step.targets:
             self._pose_event(t.robot, step, attempt, t.final_xy_m)
         return n_events
+
+    def _follow(self, robot: Robot, path: list[tuple[float, float]], speed_m_s: float) -> bool:
+        """Drive through the waypoints of `path` (m); False as soon as one move was interrupted."""
+        return all(robot.move_to(xy, speed_m_s, interrupt=self._interrupt) for xy in path)
 
     def _rx_name(self) -> str:
         return self.spec.rx_robot.name
@@ -170,9 +174,9 @@ class StepExecutor:
 
         def drive() -> None:
             try:
-                self._parallel({name: (lambda r=r, xy=xy: r.move_to(
-                    xy, speed, interrupt=self._interrupt, allow_reverse=False))
-                    for name, (r, xy) in legs.items()})
+                self._parallel({name: partial(r.move_to, xy, speed, interrupt=self._interrupt,
+                                              allow_reverse=False)
+                                for name, (r, xy) in legs.items()})
             except BaseException as exc:  # handed to the sampling loop
                 outcome["error"] = exc
             finally:

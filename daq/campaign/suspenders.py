@@ -8,6 +8,7 @@ from __future__ import annotations
 import signal
 import threading
 
+from daq.campaign.engine_state import EngineState
 from daq.campaign.plans import summarize
 from daq.campaign.robot import RobotError
 from daq.campaign.run_state import (
@@ -16,7 +17,7 @@ from daq.campaign.run_state import (
 )
 
 
-class Suspenders:
+class Suspenders(EngineState):
     """The run engine's checkpoints and suspenders: pauses, low battery, lost links and the stop."""
 
     def _checkpoint(self) -> None:
