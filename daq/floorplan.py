@@ -156,13 +156,14 @@ class FloorPlan:
             self.__dict__["_compiled_cache"] = cached
         return cached[1]
 
-    def attenuation_db(self, tx_xy: np.ndarray, rx_xy: np.ndarray) -> np.ndarray:
-        """Line integral of attenuation (dB) along each TX–RX segment; inputs (N, 2) or (2,)."""
+    def attenuation_db(self, tx_xy: np.ndarray, rx_xy: np.ndarray) -> np.ndarray | float:
+        """Line integral of attenuation (dB) along each TX–RX segment; inputs (N, 2), or (2,)
+        for one segment (then a float)."""
         a, b = np.broadcast_arrays(np.asarray(tx_xy, float), np.asarray(rx_xy, float))
         scalar = a.ndim == 1
         if scalar and a.shape == (2,) and self.decay_grid is None:
             ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
-            return sum(p.att * p.chord_one(ax, ay, bx, by) for p in self._compiled())  # type: ignore[return-value]
+            return sum(p.att * p.chord_one(ax, ay, bx, by) for p in self._compiled())
         a = np.atleast_2d(a)
         b = np.atleast_2d(b)
         if a.shape[-1] != 2:

@@ -24,7 +24,7 @@ from daq.agent.robot import AgentRobot
 from daq.campaign.launch import RobotFactory, local_robots
 from daq.campaign.robot import DeviceNotResponding, Robot
 from daq.campaign.spec import CampaignSpec, RobotSpec
-from daq.clock import RealClock
+from daq.clock import Clock
 
 AGENT_START_TIMEOUT_S = 60.0
 
@@ -36,11 +36,15 @@ class AgentLauncher:
         self.sim_agents = sim_agents
         # agent processes reach simulated devices over TCP/pty: the world then runs in real time
         self.serves_agents = sim_agents
-        self._tmp = tempfile.TemporaryDirectory(prefix="daq-agents-") if workdir is None else None
-        self.workdir = Path(workdir) if workdir is not None else Path(self._tmp.name)  # type: ignore[union-attr]
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        if workdir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="daq-agents-")
+            self.workdir = Path(self._tmp.name)
+        else:
+            self.workdir = Path(workdir)
         self.processes: dict[str, subprocess.Popen[str]] = {}
 
-    def __call__(self, spec: CampaignSpec, clock: RealClock, urls: dict[str, dict[str, str]] | None,
+    def __call__(self, spec: CampaignSpec, clock: Clock, urls: dict[str, dict[str, str]] | None,
                  start_poses: dict[str, tuple[float, float, float]]) -> dict[str, Robot]:
         robots: dict[str, Robot] = {}
         local_names: list[str] = []

@@ -413,7 +413,7 @@ def _around_structure(plan: SweepPlan, a: tuple[float, float], b: tuple[float, f
     f = 0.0 if length2 == 0 else float(np.clip((centre - pa) @ seg / length2, 0.0, 1.0))
     if np.linalg.norm(pa + f * seg - centre) >= keep_out:
         return []
-    radius = max(keep_out + 0.05, min(np.linalg.norm(pa - centre), np.linalg.norm(pb - centre)))
+    radius = max(keep_out + 0.05, float(min(np.linalg.norm(pa - centre), np.linalg.norm(pb - centre))))
     start = math.atan2(pa[1] - centre[1], pa[0] - centre[0])
     sweep = math.atan2(pb[1] - centre[1], pb[0] - centre[0]) - start
     sweep = (sweep + math.pi) % (2 * math.pi) - math.pi
@@ -431,7 +431,7 @@ def _perimeter_s(rect: tuple[float, float, float, float], xy: tuple[float, float
     x = min(max(xy[0], x0), x1)
     y = min(max(xy[1], y0), y1)
     d = {"south": abs(y - y0), "east": abs(x1 - x), "north": abs(y1 - y), "west": abs(x - x0)}
-    side = min(d, key=d.get)  # type: ignore[arg-type]
+    side = min(d, key=d.__getitem__)
     if side == "south":
         return x - x0
     if side == "east":

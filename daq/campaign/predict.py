@@ -164,7 +164,7 @@ def predict(campaign: str | Path, *, repeats: int, seed: int | None = None,
     with dask_client(scheduler, workers) as client:
         rows = map_tasks(client, simulate_once, tasks, progress=progress,
                          description="simulated campaigns", key_prefix="simulate-campaign")
-    by_count = []
+    by_count: list[dict[str, Any]] = []
     for k in counts:
         mine = [r for r in rows if r["routes"] == k]
         by_count.append({"routes": k if k is not None else _n_routes(spec), "cut": k,

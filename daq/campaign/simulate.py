@@ -107,7 +107,7 @@ class SimulatedWorld:
         from daq.sim.pioneer import PioneerModel, PioneerSimServer
         from daq.sim.rssi_sensor import SimRssiSensor
         from daq.sim.servo import serve_servo_model
-        from daq.transport import open_pty_pair
+        from daq.transport import Transport, open_pty_pair
 
         spec = self.spec
         for i, (name, robot) in enumerate(spec.robots.items()):
@@ -129,12 +129,16 @@ class SimulatedWorld:
                 self.urls[name]["servo"] = url
         params = ChannelParams.from_mapping(spec.sim.channel, source=f"{spec.source}: sim.channel")
         if "antennas" not in spec.sim.channel:
-            tx_antenna = (spec.tx_robot.antenna if spec.tx_robot is not None
-                          else spec.transmitter.antenna)  # type: ignore[union-attr]
+            if spec.tx_robot is not None:
+                tx_antenna = spec.tx_robot.antenna
+            else:
+                assert spec.transmitter is not None  # a campaign has a TX robot or a transmitter
+                tx_antenna = spec.transmitter.antenna
             params = dataclasses.replace(params, tx_antenna=_pattern(tx_antenna),
                                          rx_antenna=_pattern(spec.rx_robot.antenna))
         params = dataclasses.replace(params, carrier_mhz=spec.frequency_mhz)
         world = ChannelWorld(params, spec.floor_plan, self.seed)
+        master: Transport
         if inproc:
             from daq.transport.inproc import serial_line
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import sys
 from pathlib import Path
+from typing import cast
 
 import click
 
@@ -91,7 +93,7 @@ def serve(config_file: Path, bind: str | None, time_scale: float, verbose: bool,
         import threading
 
         def watch_supervisor() -> None:
-            while sys.stdin.buffer.read1(4096):
+            while cast(io.BufferedReader, sys.stdin.buffer).read1(4096):
                 pass
             logging.getLogger("daq.agent").warning("supervisor gone (standard input closed): stopping")
             served.shutdown()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -128,7 +129,7 @@ def reconstruct_cmd(
     from daq.mapping.reconstruct import reconstruct
     from daq.store.load import read_measurement_table
 
-    opts: dict[str, object] = {}
+    opts: dict[str, Any] = {}
     if max_iter is not None:
         if method not in ITERATIVE_METHODS:
             raise click.UsageError(
@@ -176,7 +177,7 @@ def reconstruct_cmd(
         "converged",
         "alpha_th",
     )
-    summary = {k: result.info.get(k) for k in keys}
+    summary: dict[str, Any] = {k: result.info.get(k) for k in keys}
     summary["alpha_max_db_per_m"] = float(result.alpha_db_per_m.max())
     summary["occupied_cells"] = int((result.binary == 1).sum())
     summary["quality"] = result.info.get("quality")

@@ -20,7 +20,9 @@ class CommandError(click.ClickException):
 
     def __init__(self, message: str, exit_code: int = 1) -> None:
         super().__init__(message)
-        self.exit_code = exit_code
+        # click declares exit_code a ClassVar but reads it from the instance (ClickException.show,
+        # BaseCommand.main): one class carries the code of each family
+        self.exit_code = exit_code  # type: ignore[misc]
 
 
 def fail(exc: BaseException, prefix: str = "") -> CommandError:

@@ -9,7 +9,14 @@ import json
 import click
 
 from daq.cli.options import fail
-from daq.devices.rssi import CSV_COLUMNS, RssiSample, RssiSourceError, open_reader, parse_spec
+from daq.devices.rssi import (
+    CSV_COLUMNS,
+    RssiReader,
+    RssiSample,
+    RssiSourceError,
+    open_reader,
+    parse_spec,
+)
 
 
 @click.group()
@@ -48,7 +55,8 @@ def read(spec: str, count: int | None, fmt: str) -> None:
                 sensor, slave = serve_from_config(target, start=False)
             except (ChannelConfigError, FloorPlanError) as exc:
                 raise RssiSourceError(f"{spec}: {exc}") from None
-            reader = SerialReader(spec, slave, fmt="line", clock=RealClock(), source="sim")
+            reader: RssiReader = SerialReader(spec, slave, fmt="line", clock=RealClock(),
+                                              source="sim")
         else:
             reader = open_reader(spec)
         reader.open()

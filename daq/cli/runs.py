@@ -6,6 +6,7 @@ import datetime as dt
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.console import Console
@@ -78,7 +79,7 @@ def list_runs(root: str, rebuild: bool, as_json: bool) -> None:
         console.print(f"[yellow]{problem}")
 
 
-def _show(record: RunRecord, steps: list[tuple[str, float, int]]) -> dict[str, object]:
+def _show(record: RunRecord, steps: list[tuple[str, float, int]]) -> dict[str, Any]:
     journal = summarize_journal(record.path)
     out = record.to_dict()
     out["problems"] = journal.problems
@@ -117,7 +118,7 @@ def show_run(run: str, root: str, as_json: bool) -> None:
     console.print(f"  events      {record.n_events} ({record.n_rssi} RSSI samples)")
     if record.resumes:
         console.print(f"  resumes     {', '.join(record.resumes)}")
-    for problem in info["problems"]:  # type: ignore[union-attr]
+    for problem in info["problems"]:
         console.print(f"  [yellow]{problem}")
 
 

@@ -13,7 +13,7 @@ import functools
 import io
 import math
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import matplotlib
 import numpy as np
@@ -23,9 +23,12 @@ from scipy import stats
 from daq.analysis.fading import nakagami_cdf, nakagami_pdf
 from daq.analysis.pipeline import GroupResult
 
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
 DPI = 110  # an 8-inch figure is 880 px wide
 MIN_FONT_PT = 9.0
-STYLE = {"font.size": 10.0, "axes.titlesize": 11.0, "axes.labelsize": 10.0,
+STYLE: dict[RcKeyType, Any] = {"font.size": 10.0, "axes.titlesize": 11.0, "axes.labelsize": 10.0,
          "xtick.labelsize": 9.0, "ytick.labelsize": 9.0, "legend.fontsize": 9.0,
          "figure.titlesize": 11.0, "svg.fonttype": "none"}  # SVG text stays editable text
 
@@ -56,7 +59,7 @@ def styled(fn: F) -> F:
         with matplotlib.rc_context(STYLE):
             return fn(*args, **kwargs)
 
-    return wrapper  # type: ignore[return-value]
+    return cast(F, wrapper)
 
 
 @styled
@@ -291,7 +294,7 @@ def power_along_routes(group: GroupResult, max_routes: int = 6, max_points: int 
     return fig
 
 
-FIGURES = {
+FIGURES: dict[str, tuple[str, Callable[..., Figure]]] = {
     "power_along_routes": ("Received power along each route", power_along_routes),
     "power_vs_distance": ("Received power vs distance", power_vs_distance),
     "fading": ("Small-scale fading: pdf and cdf", fading),

@@ -374,7 +374,8 @@ class ByteModelServer:
                 except TransportError:
                     data = b""
                 if not data:
-                    client = self._drop_inproc(client)
+                    self._drop_inproc(client)
+                    client = None
                 else:
                     with self.lock:
                         out = self.model.on_bytes(data, self._now())
@@ -383,7 +384,8 @@ class ByteModelServer:
                 out = self.model.poll(self._now())
             client = self._send_inproc(client, out)
             if client is not None and self.model.drop_client:
-                client = self._drop_inproc(client)
+                self._drop_inproc(client)
+                client = None
         if client is not None:
             client.close()
 
@@ -400,7 +402,6 @@ class ByteModelServer:
         client.close()
         with self.lock:
             self.model.on_disconnect(self._now(), persistent_link=False)
-        return None
 
     # pty ---------------------------------------------------------------
 
