@@ -61,10 +61,10 @@ def posterior_woodbury(
 
 
 def posterior_direct(
-    psi: np.ndarray, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float
+    psi: np.ndarray | sp.spmatrix, y: np.ndarray, sigma: np.ndarray, s_dense: np.ndarray, noise_var: float
 ) -> Posterior:
     """Eq. 5.15 directly (n × n inverse): for tests on small problems only."""
-    psi = np.asarray(psi.toarray() if sp.issparse(psi) else psi)
+    psi = np.asarray(sp.csr_matrix(psi).toarray() if sp.issparse(psi) else psi)
     r = sigma[:, None] * s_dense * sigma[None, :]
     cov = np.linalg.inv(psi.T @ psi / noise_var + np.linalg.inv(r))
     mean = cov @ psi.T @ y / noise_var

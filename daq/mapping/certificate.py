@@ -46,10 +46,10 @@ def certified_upper_bounds(
     # take S among the prefixes of the rows sorted by y_m/ψ_mk, the best of them per cell
     order = np.lexsort((rows_y / data, cols))
     c_sorted, p_sorted, y_sorted = cols[order], data[order], rows_y[order]
-    starts = np.flatnonzero(np.r_[True, c_sorted[1:] != c_sorted[:-1]]) if c_sorted.size else []
+    starts = (np.flatnonzero(np.r_[True, c_sorted[1:] != c_sorted[:-1]]) if c_sorted.size
+              else np.zeros(0, np.intp))
     bound = np.full(n, np.inf)
     if len(starts):
-        starts = np.asarray(starts)
         p_cum, y_cum = np.cumsum(p_sorted), np.cumsum(y_sorted)
         group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, c_sorted.size]))
         base = starts[group]

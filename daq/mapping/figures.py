@@ -10,10 +10,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from types import ModuleType
+
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from daq.mapping.reconstruct import MapResult
 
 
-def _axes(n: int, size: float = 3.2):  # type: ignore[no-untyped-def]
+def _axes(n: int, size: float = 3.2) -> tuple[ModuleType, Figure, np.ndarray]:
+    """pyplot, a figure and its row of `n` axes, each `size` inches wide."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,12 +30,12 @@ def _axes(n: int, size: float = 3.2):  # type: ignore[no-untyped-def]
 
 
 def show(
-    ax,
+    ax: Axes,
     image: np.ndarray,
     title: str,
     extent: tuple[float, float, float, float] | None = None,
     cmap: str = "gray_r",
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     """Draw a (ny, nx) map with row 0 at the bottom (origin lower left)."""
     ax.imshow(
         image,

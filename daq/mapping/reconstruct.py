@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,7 @@ from daq.mapping.fourier import nonideal_samples
 from daq.mapping.greedy import greedy_reconstruct
 from daq.mapping.grid import Grid
 from daq.mapping.metrics import binary_map, display_map, sampling_rate
+from daq.mapping.occupancy import IndexSets
 from daq.mapping.pathloss_removal import (
     Links,
     PathLoss,
@@ -66,7 +68,7 @@ class MapResult:
         }
         if self.variance is not None:
             arrays["variance"] = self.variance
-        np.savez_compressed(path, **arrays)
+        np.savez_compressed(path, allow_pickle=True, **arrays)
         sidecar = path.with_suffix(".json")
         sidecar.write_text(
             json.dumps({"grid": self.grid.to_dict(), "info": _jsonable(self.info)}, indent=2)
@@ -80,8 +82,8 @@ def load_map_result(path: str | Path) -> MapResult:
     with np.load(path) as data:
         alpha = data["alpha"]
         res = float(data["resolution_m"]) if "resolution_m" in data else 1.0
-        origin = tuple(data["origin_xy_m"].tolist()) if "origin_xy_m" in data else (0.0, 0.0)
-        grid = Grid(alpha.shape[1], alpha.shape[0], res, origin)  # type: ignore[arg-type]
+        ox, oy = data["origin_xy_m"].tolist() if "origin_xy_m" in data else (0.0, 0.0)
+        grid = Grid(alpha.shape[1], alpha.shape[0], res, (ox, oy))
         variance = data["variance"] if "variance" in data else None
         coverage = data["coverage_m"] if "coverage_m" in data else np.zeros_like(alpha)
         binary = data["binary"]
@@ -90,7 +92,7 @@ def load_map_result(path: str | Path) -> MapResult:
     return MapResult(alpha, binary, grid, coverage, variance, info)
 
 
-def _jsonable(value: object) -> object:
+def _jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -228,7 +230,7 @@ def solve(
     alpha_th: float | None = None,
     seed: int = 0,
     min_rays: int = 3,
-    **opts: object,
+    **opts: Any,
 ) -> MapResult:
     """Solve a prepared problem with one method; see `reconstruct` for the methods and options."""
     if method not in METHODS:
@@ -251,7 +253,7 @@ def solve(
             known_free=known_free,
             seed=seed,
             **opts,
-        )  # type: ignore[arg-type]
+        )
         alpha, info = res.alpha, res.info
     elif method == "wavelet" or method == "space-bp":
         res = bp_eps(
@@ -263,7 +265,7 @@ def solve(
             known_free=known_free,
             seed=seed,
             **opts,
-        )  # type: ignore[arg-type]
+        )
         alpha, info = res.alpha, res.info
     elif method == "bcs":
         unknown = None if known_free is None else ~np.asarray(known_free, dtype=bool).ravel()
@@ -272,18 +274,18 @@ def solve(
             psi,
             y,
             grid,
-            zeta_m=None if zeta is None else float(zeta),  # type: ignore[arg-type]
+            zeta_m=None if zeta is None else float(zeta),
             sigma0_init=problem.sigma0_db,
             unknown=unknown,
             prior=str(opts.pop("prior", "scalar")),
             **opts,
-        )  # type: ignore[arg-type]
+        )
         alpha, info, variance = bres.alpha, bres.info, bres.variance
     elif method in ("omp", "romp"):
         domain = str(opts.pop("domain", "haar"))
         res = greedy_reconstruct(
             psi, y, shape, method=method, domain=domain, sigma0=problem.sigma0_db, **opts
-        )  # type: ignore[arg-type]
+        )
         alpha, info = res.alpha, res.info
     elif method == "tikhonov":
         res = tikhonov_discrepancy(psi, y, shape, eps)
@@ -301,7 +303,7 @@ def solve(
             grid.nx * grid.cell_m
         )
         f_eps = float(problem.info["kappa"]) * sigma_sample * np.sqrt(data.size)
-        res = tv_reconstruct(op, data, shape, eps=f_eps, seed=seed, **opts)  # type: ignore[arg-type]
+        res = tv_reconstruct(op, data, shape, eps=f_eps, seed=seed, **opts)
         alpha, info = res.alpha, res.info
         info.update(
             {
@@ -325,7 +327,7 @@ def solve(
         not_estimated &= ~ko
     binary.ravel()[not_estimated] = -1
     full_info = dict(problem.info)
-    full_info.update(_jsonable(info))  # type: ignore[arg-type]
+    full_info.update(_jsonable(info))
     full_info.update(
         {"method": method, "solver": info.get("method", method), "alpha_th": th, "seed": seed}
     )
@@ -333,7 +335,7 @@ def solve(
     full_info["quality"] = quality_indicators(
         psi, y, np.asarray(alpha, float), eps, min_rays=min_rays, estimated=estimated
     )
-    full_info["warnings"] = convergence_warnings(method, _jsonable(info))  # type: ignore[arg-type]
+    full_info["warnings"] = convergence_warnings(method, _jsonable(info))
     var_img = grid.to_image(variance) if variance is not None else None
     return MapResult(alpha_img, binary, grid, coverage, var_img, full_info)
 
@@ -347,12 +349,12 @@ def reconstruct(
     eta: float | None = None,
     sigma0_db: float | None = None,
     kappa: float = 1.0,
-    laser: object | None = None,
+    laser: IndexSets | None = None,
     alpha_th: float | None = None,
     seed: int = 0,
     source: str = "<table>",
     min_rays: int = 3,
-    **opts: object,
+    **opts: Any,
 ) -> MapResult:
     """Reconstruct the decay map α (dB/m) on `grid` from a measurement table.
 

@@ -19,7 +19,7 @@ import uuid
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -176,13 +176,16 @@ def run_unit(unit: Unit) -> Any:
     return unit()
 
 
+K = TypeVar("K", bound=Hashable)
+
+
 @dataclass(frozen=True)
-class Plan:
+class Plan(Generic[K]):
     """A study as independent `units` (key → Unit, in a fixed order) and `reduce(results, out)`,
     which builds the table (params, rows, findings) and the figure from the results by key."""
 
-    units: dict[Hashable, Unit]
-    reduce: Callable[[dict[Hashable, Any], Path], dict]
+    units: dict[K, Unit]
+    reduce: Callable[[dict[K, Any], Path], dict]
 
 
 def tv_nmse(truth: MapSpec, rays: RaySpec, noise_frac: float, seed: int) -> float:
@@ -870,7 +873,7 @@ def study_adaptive(seed: int, quick: bool) -> Plan:
 
     def reduce(res: dict, out: Path) -> dict:
         series: dict[str, tuple[list[float], list[float]]] = {}
-        rows = []
+        rows: list[dict[str, Any]] = []
         for rule, est in ADAPTIVE_RULES:
             first = res[(rule, est, seeds[0])]
             series[f"{rule} ({est})"] = (
@@ -1012,7 +1015,7 @@ STUDIES: dict[str, Callable[[int, bool], Plan]] = {
 }
 
 
-def _jsonable(value: object) -> object:
+def _jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -1070,6 +1073,6 @@ def run_study(
         "units": len(units),
         "elapsed_s": time.perf_counter() - t0,
     }
-    table = _jsonable(table)  # type: ignore[assignment]
+    table = _jsonable(table)
     (out / f"{name}.json").write_text(json.dumps(table, indent=2))
     return table

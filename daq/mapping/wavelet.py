@@ -192,7 +192,7 @@ def bp_lambda_fista(
         c_new = np.sign(v) * np.maximum(np.abs(v) - lam / lip, 0.0)
         t_new = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
         z = c_new + ((t - 1.0) / t_new) * (c_new - c)
-        change = np.linalg.norm(c_new - c) / max(np.linalg.norm(c_new), 1e-300)
+        change = np.linalg.norm(c_new - c) / max(float(np.linalg.norm(c_new)), 1e-300)
         c, t = c_new, t_new
         if change < tol:
             converged = True
