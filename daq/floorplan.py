@@ -127,7 +127,8 @@ class FloorPlan:
         unknown = set(data) - {"name", "bounds_m", "walls", "obstacles", "decay_grid"}
         if unknown:
             raise FloorPlanError(f"{source}: unknown floor-plan keys {sorted(unknown)}")
-        return cls(name, tuple(bounds), walls, obstacles, grid)  # type: ignore[arg-type]
+        x0, y0, x1, y1 = bounds
+        return cls(name, (x0, y0, x1, y1), walls, obstacles, grid)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> FloorPlan:

@@ -138,10 +138,10 @@ class _Ctx:
         if not isinstance(value, list) or len(value) != 4:
             raise self.error(path, f"expected [xmin_m, ymin_m, xmax_m, ymax_m], "
                              f"got {_describe(value)}")
-        r = tuple(self.number(v, path + (i,), unit="m") for i, v in enumerate(value))
-        if not (r[2] > r[0] and r[3] > r[1]):
+        x0, y0, x1, y1 = (self.number(v, path + (i,), unit="m") for i, v in enumerate(value))
+        if not (x1 > x0 and y1 > y0):
             raise self.error(path, f"expected xmax > xmin and ymax > ymin, got {value!r}")
-        return r  # type: ignore[return-value]
+        return x0, y0, x1, y1
 
 
 def _describe(value: Any) -> str:

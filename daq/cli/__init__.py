@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import logging
 import sys
-from typing import TextIO
+from typing import Any, TextIO
 
 import click
 
@@ -56,9 +56,9 @@ def _shorten(text: str, limit: int) -> str:
 class LazyGroup(click.Group):
     """A click group whose subcommands are imported on first use."""
 
-    def __init__(self, *args: object, lazy: dict[str, tuple[str, str]] | None = None,
-                 prefix: str = "", **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+    def __init__(self, *args: Any, lazy: dict[str, tuple[str, str]] | None = None,
+                 prefix: str = "", **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self.lazy = dict(lazy or {})
         self.prefix = prefix  # command path of this group below `daq` ("" for `daq` itself)
 

@@ -79,7 +79,8 @@ def set_cmd(url: str, calibration_path: str | None, timeout_s: float, pulse_us: 
             if angle_deg is not None:
                 settled = node.set_angle_deg(angle_deg)
             else:
-                settled = node.set_pulse_us(pulse_us)  # type: ignore[arg-type]
+                assert pulse_us is not None  # exactly one of the two was given
+                settled = node.set_pulse_us(pulse_us)
         except (ServoError, CalibrationError) as exc:
             raise click.ClickException(str(exc)) from exc
         click.echo(json.dumps({"output_us": settled, "output_deg": node.output_angle_deg()}))

@@ -244,9 +244,9 @@ def _per_cell_em(
     psi_dense = psi_u.toarray() if direct else None
 
     def post_of(sig: np.ndarray, nv: float) -> Posterior:
-        if s_inv is None or nv <= 0:
+        if s_inv is None or psi_dense is None or nv <= 0:
             return posterior_woodbury(psi_u, y, sig, corr, nv)
-        return _posterior_direct_fast(psi_dense, y, sig, s_inv, nv)  # type: ignore[arg-type]
+        return _posterior_direct_fast(psi_dense, y, sig, s_inv, nv)
 
     post = post_of(sigma, noise_var)
     stopped = "max_iter"

@@ -10,6 +10,7 @@ replaces Gonzalez-Ruiz's equality rows [Ψ; Ψ_las]α = [ỹ; 0], which are infe
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -47,10 +48,10 @@ def integrated_tv(
     *,
     eps: float,
     alpha_th: float,
-    **opts: object,
+    **opts: Any,
 ) -> IntegratedResult:
     """Algorithm 2: TV-ε with α ≥ 0 everywhere and α = 0 on the laser-free cells."""
-    res = tv_reconstruct(psi, y, grid.shape, eps=eps, known_free=sets.free, **opts)  # type: ignore[arg-type]
+    res = tv_reconstruct(psi, y, grid.shape, eps=eps, known_free=sets.free, **opts)
     info = dict(res.info)
     info.update(
         {

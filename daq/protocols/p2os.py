@@ -12,11 +12,14 @@ from __future__ import annotations
 import enum
 import math
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from daq.errors import DataError
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "ANGLE_CONV_RAD",
@@ -384,7 +387,10 @@ _SIP_PAD = (None,) * len(_SIP_OPTIONAL)
 _BATTERY_X10, _ROTVEL = 5, 7  # tail indices of the fields sent in tenths
 
 
-def _fast_constructor(cls: type) -> object:
+_T = TypeVar("_T", bound="DataclassInstance")
+
+
+def _fast_constructor(cls: type[_T]) -> Callable[[tuple[Any, ...]], _T]:
     """Build instances of a frozen slotted dataclass from values in field order, fast.
 
     A frozen dataclass __init__ sets every field through object.__setattr__, several times
@@ -394,13 +400,13 @@ def _fast_constructor(cls: type) -> object:
     a genuine, frozen ``cls`` instance.
     """
     annotations = {f.name: f.type for f in fields(cls)}
-    twin: type = dataclass(slots=True)(
+    twin: Callable[..., _T] = dataclass(slots=True)(
         type(f"_{cls.__name__}Builder", (), {"__annotations__": annotations})
     )
-    if twin.__slots__ != cls.__slots__:  # type: ignore[attr-defined]
+    if vars(twin).get("__slots__") != vars(cls).get("__slots__"):
         raise TypeError(f"{cls.__name__}: builder slots differ")
 
-    def make(values: tuple[Any, ...]) -> object:
+    def make(values: tuple[Any, ...]) -> _T:
         obj = twin(*values)
         obj.__class__ = cls
         return obj
@@ -420,6 +426,7 @@ def _parse_sip(ptype: int, data: bytes) -> Sip:
     sonar = tuple(_SONAR.iter_unpack(data[19:end_sonar])) if n else ()
     avail = size - end_sonar
     k = _SIP_TAIL_K[avail] if avail < len(_SIP_TAIL_K) else len(_SIP_OPTIONAL)
+    tail: list[Any] | tuple[None, ...]
     if k > _BATTERY_X10:
         tail = list(_SIP_TAILS[k].unpack_from(data, end_sonar))
         tail[_BATTERY_X10] /= 10
@@ -429,8 +436,8 @@ def _parse_sip(ptype: int, data: bytes) -> Sip:
     elif k:
         tail = list(_SIP_TAILS[k].unpack_from(data, end_sonar)) + list(_SIP_PAD[k:])
     else:
-        tail = _SIP_PAD  # type: ignore[assignment]
-    return _new_sip(  # type: ignore[no-any-return, operator]
+        tail = _SIP_PAD
+    return _new_sip(
         (ptype, x, y, th, lv, rv, bat / 10, sb, ctl, flg, comp * 2, sonar, *tail)
     )
 
@@ -584,7 +591,7 @@ if [f.name for f in fields(ConfigPacket)][:-1] != [n for n, _ in _CONFIG_LAYOUT]
 
 
 def _parse_config(data: bytes) -> ConfigPacket:
-    values: dict[str, int | str] = {}
+    values: dict[str, Any] = {}
     off, size, count = 0, len(data), 0
     for name, kind in _CONFIG_LAYOUT:
         if off >= size:
@@ -605,7 +612,7 @@ def _parse_config(data: bytes) -> ConfigPacket:
             (values[name],) = st.unpack_from(data, off)
             off += st.size
             count += 1
-    return ConfigPacket(**values, field_count=count)  # type: ignore[arg-type]
+    return ConfigPacket(**values, field_count=count)
 
 
 def encode_config(cfg: ConfigPacket) -> bytes:
@@ -782,8 +789,8 @@ def _parse_sync(ptype: int, data: bytes) -> SyncReply:
     if ptype != 2 or not data:
         return SyncReply(ptype)
     parts = data.split(b"\x00")
-    strs = [p.decode("latin-1") for p in parts[:3]]
-    strs += [None] * (3 - len(strs))  # type: ignore[list-item]
+    strs: list[str | None] = [p.decode("latin-1") for p in parts[:3]]
+    strs += [None] * (3 - len(strs))
     return SyncReply(2, strs[0], strs[1], strs[2])
 
 

@@ -18,6 +18,7 @@ import socket
 import threading
 import time
 import tty
+from collections.abc import Callable
 from types import TracebackType
 from typing import Any, Protocol, Self
 
@@ -189,13 +190,13 @@ class ByteModelServer:
         if self._thread is not None:
             raise ServerError(f"{self.name}: this server is already serving; create another")
 
-    def _start(self, target: object) -> None:
+    def _start(self, target: Callable[[], object]) -> None:
         self._thread = self.clock.thread(self._guard, args=(target,), name=f"{self.name}-server")
         self._thread.start()
 
-    def _guard(self, target: object) -> None:
+    def _guard(self, target: Callable[[], object]) -> None:
         try:
-            target()  # type: ignore[operator]
+            target()
         except BaseException as exc:  # noqa: BLE001  (reported through .error, never lost)
             self.error = exc
             log.error("%s: the simulator stopped on an error", self.name, exc_info=exc)

@@ -209,8 +209,9 @@ def serve_servo_model(*, clock: Clock | None = None, config: ServoConfig | None 
                       inproc: bool = False) -> tuple[ByteModelServer, str]:
     """Start the model on a pty (TCP on `tcp_host` when `tcp_port` is given, `inproc://` in this
     process on the clock when `inproc`); returns (server, address)."""
-    server = ByteModelServer(ServoNodeModel(config), clock=clock, name="servo-model")
-    server.model.reset(server.clock.now())  # type: ignore[attr-defined]
+    model = ServoNodeModel(config)
+    server = ByteModelServer(model, clock=clock, name="servo-model")
+    model.reset(server.clock.now())
     if inproc:
         return server, server.serve_inproc()
     if tcp_port is not None:
