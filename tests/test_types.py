@@ -1,9 +1,10 @@
-"""The type checker as part of the suite: the pure and bottom layers (codecs, transports, the
-store, the clock, geometry and errors) check under mypy --strict (configuration in
-pyproject.toml: libraries without type information are Any)."""
+"""The type checker as part of the suite: the whole package checks under mypy as configured in
+pyproject.toml ([tool.mypy]: libraries without type information are Any), and the pure and
+bottom layers (codecs, transports, the store, the clock, geometry and errors) under --strict."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,11 +12,32 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = ["daq/protocols", "daq/transport", "daq/store", "daq/clock.py", "daq/errors.py",
           "daq/geometry.py"]
+# Files being rewritten elsewhere at the time this check came in; their remaining errors need
+# code changes there (not only annotations) and are fixed after those rewrites merge:
+# analysis/{pathloss,pipeline,outofcore}.py (performance rewrite), mapping/tv.py,
+# campaign/robots.py and devices/rssi_serial.py (RSSI refactor).
+NOT_YET_CHECKED = {"daq/analysis/pathloss.py", "daq/analysis/pipeline.py",
+                   "daq/analysis/outofcore.py", "daq/mapping/tv.py", "daq/campaign/robots.py",
+                   "daq/devices/rssi_serial.py"}
+ERROR_LINE = re.compile(r"^(?P<file>[^:\s]+\.py):\d+: error: ", re.MULTILINE)
+
+
+def _mypy(*args: str, cache: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "mypy", "--cache-dir", str(cache), "--no-error-summary", *args],
+        cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_package_passes_mypy(tmp_path: Path) -> None:
+    done = _mypy("daq", cache=tmp_path / "cache")
+    assert done.returncode in (0, 1) and not done.stderr, done.stdout[-2000:] + done.stderr[-2000:]
+    found = [(m["file"], line) for line in done.stdout.splitlines()
+             if (m := ERROR_LINE.match(line))]
+    assert found or done.returncode == 0, done.stdout[-2000:]  # a failure we could not parse
+    errors = [line for file, line in found if file not in NOT_YET_CHECKED]
+    assert errors == [], "\n".join(errors[:60])
 
 
 def test_bottom_layers_pass_mypy_strict(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [sys.executable, "-m", "mypy", "--strict", "--cache-dir", str(tmp_path / "cache"),
-         "--no-error-summary", *STRICT],
-        cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = _mypy("--strict", *STRICT, cache=tmp_path / "cache")
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
