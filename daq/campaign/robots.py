@@ -2,8 +2,8 @@
 
 The base is a `daq.devices.pioneer.Pioneer` on its URL; go-to and turn are closed-loop on its
 fused odometry (`daq.localization.tracker`: gyro + encoders with the robot's calibration file),
-a pure-pursuit style controller sending VEL/RVEL, transformed into the campaign frame by the
-robot's start pose. The antenna servo and the RSSI reader are optional parts
+driven by the package's one pilot (`daq.localization.pilot`) in the campaign frame, which the
+robot's start pose fixes against odometry (`Frame`). The antenna servo and the RSSI reader are optional parts
 behind two small protocols (`AntennaServo`, `RssiReader`), opened from their URLs.
 """
 
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from collections import deque
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from daq.campaign.robot import (
@@ -27,18 +27,16 @@ from daq.campaign.robot import (
 )
 from daq.campaign.spec import RobotSpec
 from daq.clock import Clock
-from daq.geometry import wrap_deg
+from daq.geometry import PoseMm, wrap_deg
+from daq.localization.pilot import Frame, Pilot, PilotConfig, PilotError
 
 log = logging.getLogger(__name__)
 
-CONTROL_PERIOD_S = 0.05
-POSITION_TOLERANCE_M = 0.01
-SETTLE_TOLERANCE_M = 0.03  # after coming to rest
-HEADING_TOLERANCE_DEG = 0.5
-MAX_ROT_SPEED_DEG_S = 40.0
-ROT_GAIN_PER_S = 2.0  # rotational velocity per degree of heading error (deg/s per deg)
-DECEL_M_S2 = 0.2      # planned deceleration towards a target (the P3-AT brakes at 0.3)
-REVERSE_LIMIT_M = 1.5  # targets behind the robot closer than this are reached in reverse
+SETTLE_TOLERANCE_M = 0.03  # a robot at rest farther than this from its target corrects
+PILOT_CONFIG = PilotConfig(rot_speed_deg_s=40.0, decel_mm_s2=200.0, approach_gain_per_s=3.0,
+                           position_tolerance_mm=5.0,
+                           angle_tolerance_deg=0.5, settle_tolerance_mm=SETTLE_TOLERANCE_M * 1000.0)
+"""The pilot's constants for campaign moves: its control law, with centimetre tolerances."""
 CONNECT_ATTEMPTS = 2  # a handshake cut short once (a busy link) is tried again
 MAX_SEQ_GAP = 100_000  # a larger jump in sensor sequence numbers is a restart, not losses
 
@@ -239,8 +237,8 @@ class LocalRobot(Robot):
         self.tracker: Any = None
         self._pose_time_s: float | None = None
         self._unsubscribe: list[Any] = []
-        self._origin: tuple[float, float, float] | None = None  # odometry at connect (mm, mm, deg)
-        self._lock = threading.Lock()
+        # odometry at connect is the start pose of the campaign frame
+        self._frame: Frame | None = None
 
     # ---- lifecycle -----------------------------------------------------------------------
     def connect(self) -> None:
@@ -266,8 +264,7 @@ class LocalRobot(Robot):
             self.close()
             raise DeviceNotResponding(
                 f"robot {self.name}: no odometry from the base at {self.base_url}: {exc}") from exc
-        pose = self.tracker.pose()
-        self._origin = (pose.x_mm, pose.y_mm, pose.th_deg)
+        self._frame = self._frame_from(self.tracker.pose())
         try:
             if self.servo is None and self.servo_url is not None:
                 calibration = self.servo_calibration
@@ -359,17 +356,16 @@ class LocalRobot(Robot):
         """The fused pose in the campaign frame, stamped with the receive time of the packet
         that produced it (so samples can be placed between odometry updates)."""
         self._require_base()
-        assert self._origin is not None and self.tracker is not None
-        p = self.tracker.pose()
-        ox, oy, oth = self._origin
-        # odometry displacement since connect, rotated into the campaign frame
-        rot = math.radians(self.start_heading_deg - oth)
-        dx, dy = p.x_mm - ox, p.y_mm - oy
-        x = self.start_xy_m[0] + (math.cos(rot) * dx - math.sin(rot) * dy) / 1000.0
-        y = self.start_xy_m[1] + (math.sin(rot) * dx + math.cos(rot) * dy) / 1000.0
-        heading = wrap_deg(self.start_heading_deg + p.th_deg - oth)
+        assert self._frame is not None and self.tracker is not None
+        p = self._frame.from_odometry(self.tracker.pose())
         stamp = self._pose_time_s if self._pose_time_s is not None else self.clock.now()
-        return RobotPose(x, y, heading, stamp)
+        return RobotPose(p.x_mm / 1000.0, p.y_mm / 1000.0, wrap_deg(p.th_deg), stamp)
+
+    def _frame_from(self, odometry: PoseMm) -> Frame:
+        """The campaign frame: this odometry pose is the robot's start pose."""
+        start = PoseMm(self.start_xy_m[0] * 1000.0, self.start_xy_m[1] * 1000.0,
+                       self.start_heading_deg)
+        return Frame(origin=odometry, start=start)
 
     def health(self) -> RobotHealth:
         base = self.base
@@ -410,128 +406,52 @@ class LocalRobot(Robot):
         for unsubscribe in self._unsubscribe:
             unsubscribe()
         self.tracker = self._start_tracker()
-        p = self.tracker.pose()
-        self._origin = (p.x_mm, p.y_mm, p.th_deg)
         if last is not None:
             self.start_xy_m = last.xy_m
             self.start_heading_deg = last.heading_deg
+        self._frame = self._frame_from(self.tracker.pose())
 
     # ---- motion ----------------------------------------------------------------------------
-    def _command(self, velocity_m_s: float, rot_velocity_deg_s: float) -> None:
+    def _pilot(self) -> Pilot:
+        """The closed-loop pilot on the fused pose, in the campaign frame (mm)."""
+        self._require_base()
+        if self.tracker is None or self._frame is None:
+            raise RobotError(f"robot {self.name}: not connected")
+        return Pilot(self.base, self.tracker, PILOT_CONFIG, "fused", self._frame)
+
+    def _motion(self, what: str, motion: Callable[[Pilot], bool]) -> bool:
+        """Run one pilot motion; a lost link, a stall or a refused command is a RobotError."""
         from daq.devices.pioneer import PioneerError
+        from daq.localization.tracker import TrackerTimeout
         from daq.transport import TransportError
 
-        base = self._require_base()
-        if self.tracker is not None:
-            self.tracker.set_command(velocity_m_s * 1000.0, rot_velocity_deg_s)
+        pilot = self._pilot()
         try:
-            base.set_velocity(velocity_m_s * 1000.0, rot_velocity_deg_s)
-        except (PioneerError, TransportError) as exc:
+            return motion(pilot)
+        except PilotError as exc:
+            self.stop()
+            raise RobotError(f"robot {self.name}: {what}: {exc}") from exc
+        except (PioneerError, TransportError, TrackerTimeout) as exc:
+            self.stop()
             raise RobotLinkLost(f"robot {self.name}: base at {self.base_url}: {exc}") from exc
-
-    def _at_rest(self) -> bool:
-        sip = self._require_base().latest_sip
-        return sip is not None and sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0
-
-    def _settle(self, interrupt: Interrupt, timeout_s: float = 3.0) -> bool:
-        """Wait until the wheels are at rest; False if interrupted."""
-        deadline = self.clock.now() + timeout_s
-        while not self._at_rest() and self.clock.now() < deadline:
-            if interrupt():
-                return False
-            self.clock.sleep(CONTROL_PERIOD_S)
-        return True
 
     def move_to(self, xy_m: tuple[float, float], speed_m_s: float, *,
                 interrupt: Interrupt, allow_reverse: bool = True) -> bool:
-        """Drive, settle, and correct (up to twice, in reverse if need be) until within
-        `SETTLE_TOLERANCE_M` of `xy_m`."""
-        for attempt in range(3):
-            if not self._drive(xy_m, speed_m_s, interrupt, allow_reverse or attempt > 0):
-                return False
-            if not self._settle(interrupt):
-                return False
+        """Drive to `xy_m` with the pilot: face, straight, rest, and correct (up to twice, in
+        reverse if need be) until within `SETTLE_TOLERANCE_M`."""
+        ok = self._motion(f"going to {list(xy_m)}", lambda pilot: pilot.go_to(
+            xy_m[0] * 1000.0, xy_m[1] * 1000.0, speed_m_s * 1000.0, interrupt=interrupt,
+            allow_reverse=allow_reverse))
+        if ok:
             pose = self.pose()
-            residual = math.dist(pose.xy_m, xy_m)
-            if residual <= SETTLE_TOLERANCE_M:
-                log.info("%s at (%.3f, %.3f) m, %.1f°: %.3f m from the target", self.name,
-                         pose.x_m, pose.y_m, pose.heading_deg, residual)
-                return True
-        log.warning("%s stopped %.3f m from (%.3f, %.3f) m after corrections", self.name,
-                    residual, xy_m[0], xy_m[1])
-        return True
-
-    def _drive(self, xy_m: tuple[float, float], speed_m_s: float, interrupt: Interrupt,
-               allow_reverse: bool) -> bool:
-        pose = self.pose()
-        distance = math.dist(pose.xy_m, xy_m)
-        if distance <= POSITION_TOLERANCE_M:
-            return True
-        bearing = math.degrees(math.atan2(xy_m[1] - pose.y_m, xy_m[0] - pose.x_m))
-        reverse = (allow_reverse and distance < REVERSE_LIMIT_M
-                   and abs(wrap_deg(bearing - pose.heading_deg)) > 100.0)
-        budget_s = 3.0 * distance / speed_m_s + 30.0
-        deadline = self.clock.now() + budget_s
-        try:
-            while True:
-                if interrupt():
-                    self.stop()
-                    return False
-                pose = self.pose()
-                dx, dy = xy_m[0] - pose.x_m, xy_m[1] - pose.y_m
-                distance = math.hypot(dx, dy)
-                bearing = math.degrees(math.atan2(dy, dx))
-                drive_heading = wrap_deg(bearing + 180.0) if reverse else bearing
-                error = wrap_deg(drive_heading - pose.heading_deg)
-                # along-track distance left (negative: just overshot)
-                along = distance * math.cos(math.radians(error))
-                if distance <= POSITION_TOLERANCE_M or (along <= 0.0 and distance < 0.05):
-                    self.stop()
-                    return True
-                if self.clock.now() > deadline:
-                    self.stop()
-                    raise RobotError(f"robot {self.name}: did not reach {list(xy_m)} in "
-                                     f"{budget_s:.0f} s (stalled or blocked?)")
-                rot = max(-MAX_ROT_SPEED_DEG_S, min(MAX_ROT_SPEED_DEG_S, ROT_GAIN_PER_S * error))
-                if abs(error) > 20.0 and distance > 0.05:
-                    velocity = 0.0  # turn towards the target first
-                else:
-                    velocity = min(speed_m_s,
-                                   max(0.02, math.sqrt(2 * DECEL_M_S2 * max(along, 0.0))))
-                    if distance < 0.05:
-                        rot = 0.0
-                self._command(-velocity if reverse else velocity, rot)
-                self.clock.sleep(CONTROL_PERIOD_S)
-        except BaseException:
-            self.stop()
-            raise
+            log.info("%s at (%.3f, %.3f) m, %.1f°: %.3f m from the target", self.name,
+                     pose.x_m, pose.y_m, pose.heading_deg, math.dist(pose.xy_m, xy_m))
+        return ok
 
     def turn_to(self, heading_deg: float, *, interrupt: Interrupt) -> bool:
-        deadline = self.clock.now() + 30.0
-        try:
-            while True:
-                if interrupt():
-                    self.stop()
-                    return False
-                error = wrap_deg(heading_deg - self.pose().heading_deg)
-                if abs(error) <= HEADING_TOLERANCE_DEG:
-                    self.stop()
-                    if not self._settle(interrupt):
-                        return False
-                    if abs(wrap_deg(heading_deg - self.pose().heading_deg)) <= 2.0:
-                        return True
-                if self.clock.now() > deadline:
-                    self.stop()
-                    raise RobotError(f"robot {self.name}: did not turn to {heading_deg:.1f}° in "
-                                     f"30 s (stalled?)")
-                rot = max(-MAX_ROT_SPEED_DEG_S, min(MAX_ROT_SPEED_DEG_S, ROT_GAIN_PER_S * error))
-                if abs(rot) < 3.0:
-                    rot = math.copysign(3.0, error)
-                self._command(0.0, rot)
-                self.clock.sleep(CONTROL_PERIOD_S)
-        except BaseException:
-            self.stop()
-            raise
+        """Turn in place the short way to `heading_deg` (campaign frame) with the pilot."""
+        return self._motion(f"turning to {heading_deg:.1f}°",
+                            lambda pilot: pilot.face(heading_deg, interrupt=interrupt))
 
     # ---- antenna and radio -------------------------------------------------------------------
     def point_antenna(self, servo_deg: float) -> float | None:

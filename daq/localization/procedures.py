@@ -202,7 +202,8 @@ def straight_test(session: Session, distance_mm: float = 3000.0, runs_each_way: 
             pilot.stop()
             session.truth.mark(label)
             start = pilot.pose
-            end = pilot.straight(sign * distance_mm, heading_deg=start.th_deg, speed_mm_s=speed_mm_s)
+            pilot.straight(sign * distance_mm, heading_deg=start.th_deg, speed_mm_s=speed_mm_s)
+            end = pilot.pose
             odo = end.relative_to(start)
             d_odo = arc_length_mm(sign * odo.x_mm, odo.y_mm)
             true = session.truth.displacement(label, Pose2D(odo.x_mm, odo.y_mm, odo.th_deg))
@@ -259,7 +260,8 @@ def _turn_run(session: Session, direction: float, turns: int, rot_speed_deg_s: f
     session.truth.mark(label)
     start = pilot.pose
     log_start = session.tracker.start_gyro_log()
-    end = pilot.turn_by(direction * 360.0 * turns, rot_speed_deg_s)
+    pilot.turn_by(direction * 360.0 * turns, rot_speed_deg_s)
+    end = pilot.pose
     log = session.tracker.gyro_log(log_start)
     theta_odo = end.th_deg - start.th_deg
     theta_true = session.truth.rotation_deg(label, theta_odo)
@@ -513,7 +515,8 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
                 pilot.turn_by(turn_deg)
                 pilot.rest(rest_s)
             start = pilot.pose
-            end = pilot.straight(length_mm)
+            pilot.straight(length_mm)
+            end = pilot.pose
             true_end = session.truth.world_pose()
             assert true_end is not None
             err = math.hypot(end.x_mm - true_end.x_mm, end.y_mm - true_end.y_mm)
@@ -521,7 +524,8 @@ def check(session: Session, n: int = 20, length_mm: float = 1000.0, rest_s: floa
         else:
             session.truth.mark(label)
             session.tracker.reset_pose(Pose2D(), "segment start on floor marks")
-            end = pilot.straight(length_mm)
+            pilot.straight(length_mm)
+            end = pilot.pose
             true = session.truth.displacement(label, end)
             err = math.hypot(end.x_mm - true.x_mm, end.y_mm - true.y_mm)
             travelled = math.hypot(true.x_mm, true.y_mm)
