@@ -25,10 +25,10 @@ from daq.agent.dialect import load_dialect
 from daq.agent.link import LinkAddress, LinkError, MavLink
 from daq.agent.server import INT16_NONE, NO_VALUE, UINT32_NONE, Signer
 from daq.agent.signing import SignatureVerifier, Verdict, frame_stream, robot_link_id
-from daq.campaign.robot import RssiSample
 from daq.clock import Clock, RealClock
 from daq.errors import DeviceError
 from daq.geometry import wrap_deg
+from daq.store.sample import RssiSample
 
 log = logging.getLogger(__name__)
 

@@ -15,9 +15,9 @@ from daq.campaign.robot import (
     RobotHealth,
     RobotLinkLost,
     RobotPose,
-    RssiSample,
 )
 from daq.clock import Clock, RealClock
+from daq.store.sample import RssiSample
 
 AGENT_SCHEMES = ("mavlink+udp://", "mavlink+tcp://")
 

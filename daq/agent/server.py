@@ -45,9 +45,10 @@ from daq.agent.signing import (
     save_stream_timestamps,
     signing_timestamp,
 )
-from daq.campaign.robot import Robot, RssiSample
+from daq.campaign.robot import Robot
 from daq.clock import Clock, RealClock
 from daq.geometry import wrap_deg
+from daq.store.sample import RssiSample
 
 log = logging.getLogger(__name__)
 

@@ -10,7 +10,6 @@ from typing import Any
 
 from daq import __version__
 from daq.campaign.plans import Step, summarize
-from daq.campaign.robot import RssiSample
 from daq.campaign.run_state import (
     POSE_KEYS,
     RSSI_KEYS,
@@ -24,6 +23,7 @@ from daq.store.documents import (
     stop_document,
 )
 from daq.store.journal import JOURNAL_NAME, JournalError, JournalWriter
+from daq.store.sample import RssiSample
 from daq.yamlsafe import YamlError, read_yaml_file
 
 
@@ -123,7 +123,7 @@ class RunRecorder:
         at_rest = step.sampling == "stationary"
         rx_pose = self._track(rx.name) if at_rest else self._pose_at(rx.name, sample.t_s)
         row: dict[str, Any] = {
-            "rssi_dbm": sample.rssi_dbm if not math.isnan(sample.rssi_dbm) else None,
+            "rssi_dbm": sample.rssi_dbm,  # NaN for a lost packet: the key is always there
             "rx_x_m": rx_pose.x_m, "rx_y_m": rx_pose.y_m, "rx_heading_deg": rx_pose.heading_deg,
             "rx_z_m": rx.antenna.height_m, "rx_id": rx.name,
             "rx_servo_deg": self._servo_deg.get(rx.name),

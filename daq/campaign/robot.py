@@ -9,13 +9,13 @@ seconds of the run's clock.
 from __future__ import annotations
 
 import abc
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from daq.errors import DeviceError
 from daq.geometry import PoseM
+from daq.store.sample import RssiSample
 
 Interrupt = Callable[[], bool]
 """Polled during long actions; True means stop the robot now and return."""
@@ -48,22 +48,6 @@ class RobotHealth:
     link_ok: bool
     stop_button: bool = False
     detail: str = ""
-
-
-@dataclass(frozen=True)
-class RssiSample:
-    """One received-signal sample at `t_s`; `rssi_dbm` NaN = packet lost."""
-
-    t_s: float
-    rssi_dbm: float
-    seq: int | None = None
-    channel_mhz: float | None = None
-    noise_dbm: float | None = None
-    source: str = ""
-
-    @property
-    def lost(self) -> bool:
-        return math.isnan(self.rssi_dbm)
 
 
 class Robot(abc.ABC):

@@ -23,12 +23,12 @@ from daq.campaign.robot import (
     RobotHealth,
     RobotLinkLost,
     RobotPose,
-    RssiSample,
 )
 from daq.campaign.spec import RobotSpec
 from daq.clock import Clock
 from daq.geometry import PoseMm, wrap_deg
 from daq.localization.pilot import Frame, Pilot, PilotConfig, PilotError
+from daq.store.sample import RssiSample
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +117,7 @@ class RssiPart:
         self._thread.start()
 
     def _lost_between(self, seq: int | None, t_s: float) -> None:
-        """NaN samples for the sequence numbers skipped since the last heard packet (a sensor
+        """Lost samples for the sequence numbers skipped since the last heard packet (a sensor
         writes nothing for a packet it did not hear), at interpolated times."""
         last = self._last_heard
         if seq is not None:
@@ -129,31 +129,17 @@ class RssiPart:
             return
         for k in range(1, gap):
             t = last[1] + (t_s - last[1]) * k / gap
-            self._queue.append(RssiSample(t_s=t, rssi_dbm=float("nan"),
-                                          seq=(last[0] + k) & 0xFFFFFFFF, source="lost"))
+            self._queue.append(RssiSample.lost_packet(t, (last[0] + k) & 0xFFFFFFFF))
 
     def _run(self) -> None:
         try:
-            for s in self.reader.samples():
-                t_s = self._sample_time_s(s)
-                self._lost_between(s.seq, t_s)
-                self._queue.append(RssiSample(
-                    t_s=t_s, rssi_dbm=float("nan") if s.rssi_dbm is None else float(s.rssi_dbm),
-                    seq=s.seq, channel_mhz=None if s.channel_mhz is None else float(s.channel_mhz),
-                    noise_dbm=None if s.noise_dbm is None else float(s.noise_dbm),
-                    source=s.source))
+            for reading in self.reader.samples():
+                # the reader boundary: the one conversion to the run's sample record
+                sample = reading.to_sample(self.clock.now())
+                self._lost_between(sample.seq, sample.t_s)
+                self._queue.append(sample)
         except Exception as exc:  # reported through healthy()
             self.error = f"{self.spec}: {exc}"
-
-    def _sample_time_s(self, sample: Any) -> float:
-        """Reception time on the run clock: from the device's own timestamp through the reader's
-        device-clock fit when there is one (samples read in one chunk then keep their spacing),
-        else the host read time."""
-        now = self.clock.now()
-        fit = getattr(self.reader, "clock_fit", None)
-        if sample.t_dev_us is not None and fit is not None:
-            return min(now, fit.host_time(sample.t_dev_us * 1e-6))  # the fit is on this clock
-        return sample.t_mono_ns / 1e9 if sample.t_mono_ns else now
 
     def read(self) -> list[RssiSample]:
         out = []

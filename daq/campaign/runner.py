@@ -23,7 +23,7 @@ from daq.campaign.plans import Step, expand, summarize
 from daq.campaign.pose_history import PoseHistory
 from daq.campaign.progress import RunProgress
 from daq.campaign.recorder import RunRecorder
-from daq.campaign.robot import Robot, RobotPose, RssiSample
+from daq.campaign.robot import Robot, RobotPose
 from daq.campaign.run_state import (
     MAX_ATTEMPTS,
     POLL_S,
@@ -46,6 +46,7 @@ from daq.store.documents import (
     new_uid,
 )
 from daq.store.journal import JournalDiskFull, JournalError, JournalWriter
+from daq.store.sample import RssiSample
 
 __all__ = ["MAX_ATTEMPTS", "POLL_S", "POSE_HISTORY", "POSE_KEYS", "RSSI_KEYS", "SERVO_KEYS",
            "SUSPENDER_KEYS", "PauseHandler", "RunAborted", "RunEngine", "RunResult",

@@ -5,13 +5,12 @@ measure (stationary or while moving), attempt by attempt. A mixin of `RunEngine`
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Callable
 from typing import Any
 
 from daq.campaign.plans import Step, transit_path
-from daq.campaign.robot import RobotError, RssiSample
+from daq.campaign.robot import RobotError
 from daq.campaign.run_state import (
     MAX_ATTEMPTS,
     POLL_S,
@@ -22,6 +21,7 @@ from daq.campaign.run_state import (
 from daq.store.documents import (
     step_done_document,
 )
+from daq.store.sample import RssiSample
 
 
 class StepExecutor:
@@ -140,7 +140,7 @@ class StepExecutor:
         self._status_all(f"measuring {m.packets_per_stop} packets")
         wanted = m.packets_per_stop
         timeout_s = 3.0 * wanted / m.sample_rate_hz + 2.0
-        began = self.clock.now()
+        began = last_s = self.clock.now()
         n = 0
         while n < wanted:
             if self._interrupt():
@@ -148,9 +148,14 @@ class StepExecutor:
                                    else (self._suspend_reason() or "interrupted"))
             samples = rx.read_rssi()[: wanted - n]
             n += self._record(samples, step, attempt)
+            last_s = max([last_s, *(sample.t_s for sample in samples)])
             if n < wanted and self.clock.now() - began > timeout_s:
-                # nothing heard: the link is below the receiver's sensitivity here
-                lost = [RssiSample(self.clock.now(), math.nan, source="lost")] * (wanted - n)
+                # nothing heard: the link is below the receiver's sensitivity here; each packet
+                # not heard is a sample of its own, spread after the last one heard
+                missing = wanted - n
+                now = self.clock.now()
+                lost = [RssiSample.lost_packet(last_s + (now - last_s) * (k + 1) / missing)
+                        for k in range(missing)]
                 log.info("step %s: %d of %d packets not heard in %.1f s", step.step_id,
                          wanted - n, wanted, timeout_s)
                 n += self._record(lost, step, attempt)

@@ -9,7 +9,7 @@ import json
 import click
 
 from daq.cli.options import fail
-from daq.devices.rssi import CSV_COLUMNS, RssiSample, RssiSourceError, open_reader, parse_spec
+from daq.devices.rssi import CSV_COLUMNS, RssiReading, RssiSourceError, open_reader, parse_spec
 
 
 @click.group()
@@ -17,7 +17,7 @@ def rssi() -> None:
     """Read received signal strength from Linux sources, sensors or the simulator."""
 
 
-def _csv_row(s: RssiSample) -> str:
+def _csv_row(s: RssiReading) -> str:
     d = s.to_dict()
     d["chain_rssi_dbm"] = ";".join(str(v) for v in s.chain_rssi_dbm)
     d["flags"] = ";".join(s.flags)

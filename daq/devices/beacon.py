@@ -140,7 +140,7 @@ class Pairing:
 def pair_by_seq(tx_records: Iterable[object], rx_samples: Iterable[object]) -> Pairing:
     """Join on (tx_id, seq); the first RX sample of a key is paired, later ones count as duplicates.
 
-    Records need `tx_id` and `seq` attributes (e.g. `Beacon` and `RssiSample`); times are ignored.
+    Records need `tx_id` and `seq` attributes (e.g. `Beacon` and `RssiReading`); times are ignored.
     """
     tx_by_key: dict[tuple[int, int], object] = {}
     for t in tx_records:

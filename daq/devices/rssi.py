@@ -6,7 +6,9 @@ Sources (SPEC): `iw:IFACE`, `nl80211:IFACE`, `procfs:IFACE`, `radiotap:IFACE`, `
 simulated source (`sim:CONFIG.yaml`) is a simulated serial sensor on a pty
 (`daq.sim.rssi_sensor`) read by the serial backend; the command line wires the two.
 
-Every backend yields `RssiSample` records with both host clocks and the raw line/frame; a
+Every backend yields `RssiReading` records with both host clocks and the raw line/frame; the
+campaign turns each into the run's one sample record (`RssiReading.to_sample`,
+`daq.store.sample.RssiSample`) where it takes it from the reader. A
 live source that cannot open (no interface, no privileges, no tool) raises `RssiSourceError`
 with a one-line message naming the source and the reason.
 """
@@ -22,6 +24,7 @@ from urllib.parse import parse_qs
 
 from daq.clock import Clock, RealClock
 from daq.errors import DeviceError
+from daq.store.sample import RssiSample
 
 
 class RssiSourceError(DeviceError, OSError):
@@ -29,8 +32,9 @@ class RssiSourceError(DeviceError, OSError):
 
 
 @dataclass(frozen=True)
-class RssiSample:
-    """One received-signal reading (dBm, MHz, ns/µs/ms as named; None where the source lacks it)."""
+class RssiReading:
+    """One received-signal reading as a backend parsed it (dBm, MHz, ns/µs/ms as named; None
+    where the source lacks it)."""
 
     t_s: float  # seconds since the epoch: capture time (pcap/radiotap) or host read time
     rssi_dbm: int | None  # combined signal; None for a frame without a signal field
@@ -51,6 +55,9 @@ class RssiSample:
     rx_packets: int | None = None
     inactive_ms: int | None = None
     t_dev_us: int | None = None
+    # capture time on the reader's clock (s) when it is not the read time: a sensor's own clock
+    # (`t_dev_us`) fitted onto it, by the reader that owns the fit
+    t_clock_s: float | None = None
     flags: tuple[str, ...] = ()
     raw: bytes | str = field(default=b"", repr=False)
 
@@ -61,6 +68,19 @@ class RssiSample:
         d["flags"] = list(self.flags)
         d["raw"] = self.raw.hex() if isinstance(self.raw, bytes) else self.raw
         return d
+
+    def to_sample(self, now_s: float) -> RssiSample:
+        """The run's sample of this reading, on the reader's clock (the run clock): captured at
+        `t_clock_s` (a device clock the reader fitted), else when read (`t_mono_ns`), else
+        `now_s`; a reading without a signal value is a lost packet (NaN)."""
+        if self.t_clock_s is not None:
+            t_s = self.t_clock_s
+        else:
+            t_s = self.t_mono_ns / 1e9 if self.t_mono_ns else now_s
+        return RssiSample(
+            t_s=t_s, rssi_dbm=math.nan if self.rssi_dbm is None else float(self.rssi_dbm),
+            seq=self.seq, channel_mhz=None if self.channel_mhz is None else float(self.channel_mhz),
+            noise_dbm=None if self.noise_dbm is None else float(self.noise_dbm), source=self.source)
 
 
 CSV_COLUMNS = ("t_s", "rssi_dbm", "source", "iface", "tx_mac", "tx_id", "seq", "wlan_seq", "channel_mhz",
@@ -76,7 +96,7 @@ class RssiReader(Protocol):
 
     def close(self) -> None: ...
 
-    def samples(self) -> Iterator[RssiSample]: ...
+    def samples(self) -> Iterator[RssiReading]: ...
 
     def describe(self) -> dict[str, Any]: ...
 

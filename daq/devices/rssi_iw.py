@@ -7,7 +7,7 @@ import subprocess
 from collections.abc import Callable
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option
+from daq.devices.rssi import RssiReading, RssiSourceError, host_times, hz_option, peer_option
 from daq.devices.rssi_poll import PollReader
 from daq.protocols.iw_text import (
     PLAUSIBLE_DBM,
@@ -26,11 +26,11 @@ def run_command(argv: list[str]) -> tuple[int, str, str]:
     return proc.returncode, proc.stdout, proc.stderr
 
 
-def station_sample(st: StationInfo, t: tuple[float, int, int], source: str = "iw_text") -> RssiSample:
+def station_sample(st: StationInfo, t: tuple[float, int, int], source: str = "iw_text") -> RssiReading:
     """Map one parsed station entry to a sample (an implausible signal is kept and flagged)."""
     sig = st.signal_dbm
     implausible = sig is not None and not (PLAUSIBLE_DBM[0] <= sig < PLAUSIBLE_DBM[1])
-    return RssiSample(
+    return RssiReading(
         t_s=t[0], rssi_dbm=st.signal_dbm, source=source, t_host_ns=t[1], t_mono_ns=t[2],
         chain_rssi_dbm=st.chains_dbm, rssi_avg_dbm=st.signal_avg_dbm, rate_mbps=st.rx_bitrate_mbps,
         iface=st.iface, tx_mac=st.mac, rx_packets=st.rx_packets, inactive_ms=st.inactive_ms,
@@ -71,7 +71,7 @@ class IwTextReader(PollReader):
     def _check(self) -> None:
         self._run()
 
-    def _poll(self) -> list[RssiSample]:
+    def _poll(self) -> list[RssiReading]:
         text = self._run()
         t = host_times(self.clock)
         try:
@@ -84,7 +84,7 @@ class IwTextReader(PollReader):
                         self.duplicates += 1
                         return []
                     self._last_rx[link.bssid] = link.rx_packets
-                return [RssiSample(
+                return [RssiReading(
                     t_s=t[0], rssi_dbm=link.signal_dbm, source=self.source, t_host_ns=t[1], t_mono_ns=t[2],
                     channel_mhz=link.freq_mhz, rate_mbps=link.rx_bitrate_mbps, iface=link.iface or self.iface,
                     tx_mac=link.bssid, rx_packets=link.rx_packets,

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option, peer_option
+from daq.devices.rssi import RssiReading, RssiSourceError, host_times, hz_option, peer_option
 from daq.devices.rssi_poll import PollReader
 
 Dumper = Callable[[], list[Any]]
@@ -83,7 +83,7 @@ class Nl80211Reader(PollReader):
                 pass
             self._iw = None
 
-    def _poll(self) -> list[RssiSample]:
+    def _poll(self) -> list[RssiReading]:
         assert self._dumper is not None
         try:
             msgs = self._dumper()
@@ -101,7 +101,7 @@ class Nl80211Reader(PollReader):
                     self.duplicates += 1
                     continue
                 self._last_rx[f["mac"]] = rx
-            out.append(RssiSample(
+            out.append(RssiReading(
                 t_s=t[0], rssi_dbm=f["signal_dbm"], source=self.source, t_host_ns=t[1], t_mono_ns=t[2],
                 chain_rssi_dbm=f["chains_dbm"], rssi_avg_dbm=f["signal_avg_dbm"], iface=self.iface,
                 tx_mac=f["mac"], rx_packets=rx, inactive_ms=f["inactive_ms"],

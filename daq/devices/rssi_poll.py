@@ -8,11 +8,11 @@ from collections.abc import Iterator
 from typing import Any
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, interface_info
+from daq.devices.rssi import RssiReading, interface_info
 
 
 class PollReader(abc.ABC):
-    """Subclasses implement `_check()` (raise RssiSourceError) and `_poll() -> list[RssiSample]`."""
+    """Subclasses implement `_check()` (raise RssiSourceError) and `_poll() -> list[RssiReading]`."""
 
     source = "poll"
 
@@ -32,7 +32,7 @@ class PollReader(abc.ABC):
     def close(self) -> None:
         self._stop.set()
 
-    def samples(self) -> Iterator[RssiSample]:
+    def samples(self) -> Iterator[RssiReading]:
         period = 1.0 / self.hz
         next_t = self.clock.now()
         while not self._stop.is_set():
@@ -50,5 +50,5 @@ class PollReader(abc.ABC):
         """Raise RssiSourceError when the interface cannot be read."""
 
     @abc.abstractmethod
-    def _poll(self) -> list[RssiSample]:
+    def _poll(self) -> list[RssiReading]:
         """One poll of the source: the new samples (none when nothing changed)."""

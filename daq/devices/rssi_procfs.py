@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times, hz_option
+from daq.devices.rssi import RssiReading, RssiSourceError, host_times, hz_option
 from daq.devices.rssi_poll import PollReader
 from daq.protocols.procfs_wireless import ProcWirelessError, parse_proc_net_wireless
 
@@ -41,12 +41,12 @@ class ProcWirelessReader(PollReader):
             raise RssiSourceError(f"{self.spec}: interface {self.iface} not in {self.path} "
                                   f"(wireless interfaces: {names})")
 
-    def _poll(self) -> list[RssiSample]:
+    def _poll(self) -> list[RssiReading]:
         row = self._rows().get(self.iface)
         if row is None:
             raise RssiSourceError(f"{self.spec}: interface {self.iface} disappeared from {self.path}")
         t, host_ns, mono_ns = host_times(self.clock)
-        return [RssiSample(
+        return [RssiReading(
             t_s=t, rssi_dbm=None if row.no_bss else row.level_dbm, source=self.source,
             t_host_ns=host_ns, t_mono_ns=mono_ns, noise_dbm=row.noise_dbm, iface=self.iface,
             flags=row.warnings, raw=row.raw,

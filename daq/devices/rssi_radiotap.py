@@ -19,7 +19,7 @@ from typing import Any
 
 from daq.clock import Clock
 from daq.devices.rssi import (
-    RssiSample,
+    RssiReading,
     RssiSourceError,
     host_times,
     interface_info,
@@ -64,7 +64,7 @@ class FrameFilter:
         self._last_seq: dict[str, int] = {}
         self.last_error: str | None = None
 
-    def sample(self, frame: bytes, t_s: float, t_host_ns: int = 0, t_mono_ns: int = 0) -> RssiSample | None:
+    def sample(self, frame: bytes, t_s: float, t_host_ns: int = 0, t_mono_ns: int = 0) -> RssiReading | None:
         """The sample for one frame, or None when it is dropped (reason counted)."""
         self.counts["frames"] += 1
         try:
@@ -74,7 +74,7 @@ class FrameFilter:
             self.last_error = str(exc)
             if self.ta is not None:  # the transmitter is unknown: cannot pass the filter
                 return None
-            return RssiSample(t_s=t_s, rssi_dbm=None, source=self.source, t_host_ns=t_host_ns or int(t_s * 1e9),
+            return RssiReading(t_s=t_s, rssi_dbm=None, source=self.source, t_host_ns=t_host_ns or int(t_s * 1e9),
                               t_mono_ns=t_mono_ns, iface=self.iface, flags=(f"parse_error: {exc}",),
                               raw=bytes(frame))
         if rt.bad_fcs:
@@ -109,7 +109,7 @@ class FrameFilter:
             return None
         if rt.stopped_at_bit is not None:
             flags.append(f"radiotap_stop_bit_{rt.stopped_at_bit}")
-        return RssiSample(
+        return RssiReading(
             t_s=t_s, rssi_dbm=rt.signal_dbm, source=self.source, t_host_ns=t_host_ns or int(t_s * 1e9),
             t_mono_ns=t_mono_ns, chain_rssi_dbm=rt.chains_dbm,
             antenna=rt.antenna if not rt.chains else None, noise_dbm=rt.noise_dbm, channel_mhz=rt.channel_mhz,
@@ -146,7 +146,7 @@ class PcapReader:
     def close(self) -> None:
         self._closed = True
 
-    def samples(self) -> Iterator[RssiSample]:
+    def samples(self) -> Iterator[RssiReading]:
         if self._data is None:
             self.open()
         assert self._data is not None
@@ -227,7 +227,7 @@ class RadiotapLiveReader:
             self._save_fh.close()
             self._save_fh = None
 
-    def samples(self) -> Iterator[RssiSample]:
+    def samples(self) -> Iterator[RssiReading]:
         if self._sock is None:
             self.open()
         while not self._stop.is_set() and self._sock is not None:

@@ -2,8 +2,11 @@
 
 The sensor's clock (`dev_us`) is mapped to host time by fitting t_host ≈ a + b·t_dev on the
 lower envelope of arrival delays (`DeviceClockFit`): the smallest delays are the ones least
-inflated by buffering, so the fit follows them. Line-protocol samples carry the fitted time
-in `t_s` and the arrival time in `t_host_ns`.
+inflated by buffering, so the fit follows them. The fit is applied once, when a line-protocol
+record is read (`SerialReader._captured_s`): the reading carries the capture time on the
+reader's clock in `t_clock_s`, its epoch equivalent in `t_s` and the arrival time in
+`t_host_ns`. The other formats are stamped when read (esp-csi's `local_timestamp_us` is kept in
+`t_dev_us`, unfitted).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from daq.clock import Clock
-from daq.devices.rssi import RssiSample, RssiSourceError, host_times, spec_option
+from daq.devices.rssi import RssiReading, RssiSourceError, host_times, spec_option
 from daq.protocols.rssi_serial import (
     MultiSpinDecoder,
     RssiLineDecoder,
@@ -105,7 +108,7 @@ class SerialReader:
         return {"backend": self.source, "device": self.device, "baud": self.baud, "bad_records": self.bad_records
                 + self._line.bad_lines + (self._spin.dropped_bytes if self._spin else 0)}
 
-    def samples(self) -> Iterator[RssiSample]:
+    def samples(self) -> Iterator[RssiReading]:
         if self._transport is None:
             self.open()
         while not self._stop.is_set():
@@ -123,18 +126,25 @@ class SerialReader:
             if chunk:
                 yield from self.feed(chunk)
 
-    def feed(self, chunk: bytes) -> list[RssiSample]:
+    def _captured_s(self, dev_us: int, now_s: float) -> float:
+        """The one place the device-clock fit is applied: a record stamped `dev_us` by the
+        sensor and read at `now_s` (s, this reader's clock) was captured at the fitted time,
+        never after it was read."""
+        self.clock_fit.add(dev_us * 1e-6, now_s)
+        return min(now_s, self.clock_fit.host_time(dev_us * 1e-6))
+
+    def feed(self, chunk: bytes) -> list[RssiReading]:
         """Decode a chunk of sensor bytes into samples stamped with the host clocks now."""
         t, host_ns, mono_ns = host_times(self.clock)
         now_s = self.clock.now()
-        out: list[RssiSample] = []
+        out: list[RssiReading] = []
         if self.fmt == "line":
             for r, raw in self._line.feed(chunk):
-                # the fit maps device time to the run clock; t_s is its epoch equivalent
-                self.clock_fit.add(r.dev_us * 1e-6, now_s)
-                out.append(RssiSample(
-                    t_s=t - (now_s - self.clock_fit.host_time(r.dev_us * 1e-6)), rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
-                    noise_dbm=r.noise_dbm, channel_mhz=_channel_mhz(r.channel), tx_mac=r.src_mac, seq=r.seq,
+                t_clock_s = self._captured_s(r.dev_us, now_s)
+                out.append(RssiReading(
+                    t_s=t - (now_s - t_clock_s), rssi_dbm=r.rssi_dbm, source=self.source, t_host_ns=host_ns,
+                    t_mono_ns=mono_ns, t_clock_s=t_clock_s, noise_dbm=r.noise_dbm,
+                    channel_mhz=_channel_mhz(r.channel), tx_mac=r.src_mac, seq=r.seq,
                     t_dev_us=r.dev_us, raw=raw.decode("ascii", "replace").rstrip("\n")))
         elif self.fmt == "multispin":
             assert self._spin is not None
@@ -142,7 +152,7 @@ class SerialReader:
                 for node, v in enumerate(f.rss_dbm, start=1):
                     if node == f.tx_id:
                         continue  # a node does not hear itself
-                    out.append(RssiSample(
+                    out.append(RssiReading(
                         t_s=t, rssi_dbm=v, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
                         channel_mhz=2405 + 5 * (f.channel - 11), tx_id=f.tx_id, seq=f.counter,
                         antenna=node, flags=("rx_node",), raw=f.raw))
@@ -162,7 +172,7 @@ class SerialReader:
                 except SerialFormatError:
                     self.bad_records += 1
                     continue
-                out.append(RssiSample(
+                out.append(RssiReading(
                     t_s=t, rssi_dbm=row.rssi_dbm, source=self.source, t_host_ns=host_ns, t_mono_ns=mono_ns,
                     noise_dbm=row.noise_floor_dbm, channel_mhz=_channel_mhz(row.channel), tx_mac=row.mac,
                     seq=row.seq, t_dev_us=row.local_timestamp_us, raw=text))

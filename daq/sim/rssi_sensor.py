@@ -4,7 +4,9 @@ Every 1/`rate_hz` (simulated) seconds it asks `poses()` for the true TX/RX posit
 antenna pointing (deg), samples the channel (`ChannelWorld.stream`) and writes
 `RSSI,<dev_us>,<src_mac>,<seq>,<rssi_dbm>,<noise_dbm>,<chan>*<crc8>\\n`. A packet below the
 receiver's sensitivity (or randomly lost) is not heard, so nothing is written for its
-sequence number, exactly as a real sensor behaves.
+sequence number, exactly as a real sensor behaves. `dev_us` is the sensor's own clock: the
+simulation clock, offset by `clock_offset_s` and running `clock_drift_ppm` fast, as a real
+sensor's crystal since its power-up.
 """
 
 from __future__ import annotations
@@ -41,9 +43,14 @@ class SimRssiSensor:
 
     def __init__(self, world: ChannelWorld, poses: PoseSource, transport: Transport, *, rate_hz: float = 50.0,
                  clock: Clock | None = None, tx_mac: str = "02:00:00:00:00:01", channel: int = 6,
-                 noise_dbm: int | None = -95, tx_id: str = "0") -> None:
+                 noise_dbm: int | None = -95, tx_id: str = "0", clock_offset_s: float = 0.0,
+                 clock_drift_ppm: float = 0.0) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        if not -1e5 < clock_drift_ppm < 1e5:
+            raise ValueError(f"clock_drift_ppm must be within ±1e5, got {clock_drift_ppm}")
+        self.clock_offset_s = clock_offset_s
+        self.clock_rate = 1.0 + clock_drift_ppm * 1e-6
         self.world = world
         self.poses = poses
         self.transport = transport
@@ -69,11 +76,15 @@ class SimRssiSensor:
         if math.isnan(rssi):
             self.lost += 1
             return None
-        line = encode_rssi_line(SensorReading(int(self.clock.now() * 1e6), self.tx_mac, seq, int(rssi),
-                                              self.noise_dbm, self.channel))
+        line = encode_rssi_line(SensorReading(self.device_us(self.clock.now()), self.tx_mac, seq,
+                                              int(rssi), self.noise_dbm, self.channel))
         self.transport.write(line)
         self.sent += 1
         return line
+
+    def device_us(self, t_s: float) -> int:
+        """The sensor's clock (µs) at simulation time `t_s` (s)."""
+        return int((self.clock_offset_s + self.clock_rate * t_s) * 1e6)
 
     def start(self) -> SimRssiSensor:
         self._thread = self.clock.thread(self._run, name="sim-rssi-sensor")

@@ -201,8 +201,9 @@ def journal_table(run: str | Path, *, include_partial: bool = False) -> pd.DataF
     if not rows:
         return pd.DataFrame({c: np.array([], dtype=float) for c in REQUIRED_COLUMNS})
     df = pd.DataFrame(rows)
-    if "rssi_dbm" in df:
-        df["rssi_dbm"] = pd.to_numeric(df["rssi_dbm"], errors="coerce")  # JSON null = lost
+    # JSON null = lost; a journal written before lost packets kept their key may lack it
+    df["rssi_dbm"] = (pd.to_numeric(df["rssi_dbm"], errors="coerce") if "rssi_dbm" in df
+                      else np.nan)
     return df
 
 
@@ -376,6 +377,9 @@ def scan_table(run: str | Path, *, include_partial: bool = False) -> TableScan:
         kinds["t_s"] = {"float"}
         kinds["run_uid"] = {"str"}
         kinds["step_id"] = {_kind(type(step)) for step in step_ids}
+        if "rssi_dbm" not in columns:  # every packet lost, in a journal without their key
+            columns.append("rssi_dbm")
+            kinds["rssi_dbm"] = {_MISSING}
     else:
         columns = list(REQUIRED_COLUMNS)
     units = column_units(columns, {k: v for j in reversed(journals) for k, v in j.units.items()})

@@ -14,8 +14,9 @@ from daq.agent.dialect import load_dialect
 from daq.agent.keys import generate_key_file, load_key_file
 from daq.agent.link import LinkAddress, MavLink
 from daq.agent.server import Agent
-from daq.campaign.robot import Robot, RobotHealth, RobotPose, RssiSample
+from daq.campaign.robot import Robot, RobotHealth, RobotPose
 from daq.clock import RealClock
+from daq.store.sample import RssiSample
 
 
 class KinematicRobot(Robot):

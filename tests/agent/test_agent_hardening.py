@@ -197,7 +197,7 @@ def test_the_sampler_survives_a_lost_pose_and_bad_samples(served_agent, key_path
     import math
     import threading
 
-    from daq.campaign.robot import RssiSample
+    from daq.store.sample import RssiSample
 
     agent, url = served_agent
     with AgentClient(url, load_key_file(key_path)) as client:

@@ -15,7 +15,7 @@ from daq.agent.client import AgentClient, AgentError
 from daq.agent.dialect import load_dialect
 from daq.agent.keys import KeyFileError, generate_key_file, load_key_file
 from daq.agent.server import Agent, Signer
-from daq.campaign.robot import RssiSample
+from daq.store.sample import RssiSample
 
 
 def wait_until(predicate, timeout_s: float = 5.0) -> bool:

@@ -19,9 +19,9 @@ from daq.campaign.robot import (
     RobotHealth,
     RobotLinkLost,
     RobotPose,
-    RssiSample,
 )
 from daq.clock import Clock
+from daq.store.sample import RssiSample
 
 
 class KinematicRobot(Robot):

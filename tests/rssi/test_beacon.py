@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from daq.cli import main
 from daq.clock import ManualClock
 from daq.devices.beacon import BeaconError, BeaconSender, pair_by_seq, seq_loss, unwrap_seq
-from daq.devices.rssi import RssiSample
+from daq.devices.rssi import RssiReading
 from daq.protocols.beacon import Beacon, decode_beacon, encode_beacon
 from daq.protocols.beacon import BeaconFormatError as PayloadError
 
@@ -80,7 +80,7 @@ def test_seq_loss_gap_and_wrap() -> None:
 
 def test_pairing_by_seq_ignores_clock_offsets() -> None:
     tx = [Beacon(1, s, 1_000_000_000 * s) for s in range(20)] + [Beacon(2, s, 5) for s in range(5)]
-    base = RssiSample(t_s=0.0, rssi_dbm=-60, source="radiotap")
+    base = RssiReading(t_s=0.0, rssi_dbm=-60, source="radiotap")
     rx_order = [0, 1, 3, 2, 4, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]  # 5 lost, 2↔3, dup 4
     # RX clock 1 hour off and non-monotonic: pairing must not care
     rx = [replace(base, tx_id=1, seq=s, t_s=3600.0 - 0.01 * s) for s in rx_order]

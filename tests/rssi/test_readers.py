@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import struct
 
@@ -14,13 +15,13 @@ from hypothesis import strategies as st
 
 from daq.cli import main
 from daq.clock import ManualClock
-from daq.devices.rssi import RssiSourceError, open_reader, stop_stats
+from daq.devices.rssi import RssiReading, RssiSourceError, open_reader, stop_stats
 from daq.devices.rssi_iw import IwTextReader
 from daq.devices.rssi_nl80211 import Nl80211Reader
 from daq.devices.rssi_serial import SerialReader
 from daq.protocols.beacon import Beacon, encode_beacon
 from daq.protocols.pcap import pcap_file_header, pcap_record
-from daq.protocols.rssi_serial import encode_spin_frame
+from daq.protocols.rssi_serial import SensorReading, encode_rssi_line, encode_spin_frame
 from daq.sim.channel import ChannelParams, ChannelWorld
 from daq.sim.rssi_sensor import LinkPoses, SimRssiSensor
 from daq.transport import open_pty_pair
@@ -340,3 +341,23 @@ def test_text_parsers_raise_only_their_errors(text: str) -> None:
             fn(text)
         except err:
             pass
+
+
+def test_each_format_gives_its_run_clock_capture_time_once() -> None:
+    clock = ManualClock()
+    clock.advance(500.0)
+    line = SerialReader("serial:x", "x", fmt="line", clock=clock)
+    for k in range(3):  # a sensor clock 1000 s ahead of the reader's
+        raw = encode_rssi_line(SensorReading(int((1500.0 + 0.02 * k) * 1e6), "02:00:00:00:00:01", k,
+                                             -60, -95, 6))
+        (r,) = line.feed(raw)
+        clock.advance(0.02)
+    assert r.t_clock_s == pytest.approx(500.04, abs=1e-6)  # fitted: captured when written
+    assert r.to_sample(clock.now()).t_s == r.t_clock_s
+    esp = SerialReader("serial:y?fmt=esp-csi", "y", fmt="esp-csi", clock=clock)
+    header = b"type,seq,mac,rssi,rate,noise_floor,channel,local_timestamp,data\n"
+    (e,) = esp.feed(header + b'CSI_DATA,7,94:d9:b3:80:8c:81,-30,11,-93,13,2751923,"[1,2]"\n')
+    # an unfitted device time is not a run-clock time: the sample is stamped when read
+    assert e.t_clock_s is None and e.to_sample(0.0).t_s == pytest.approx(clock.now())
+    lost = RssiReading(t_s=0.0, rssi_dbm=None, source="radiotap", t_mono_ns=int(7e9)).to_sample(9.0)
+    assert math.isnan(lost.rssi_dbm) and lost.lost and lost.t_s == 7.0
