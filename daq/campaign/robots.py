@@ -204,9 +204,10 @@ class LocalRobot(Robot):
         self.name = spec.name
         self.spec = spec
         self.clock = clock
-        self.base_url = base_url or spec.base_url
-        if self.base_url is None:
+        url = base_url or spec.base_url
+        if url is None:
             raise RobotError(f"robot {spec.name}: no base URL (robots.{spec.name}.base.url)")
+        self.base_url: str = url
         self.servo = servo
         self.rssi = rssi
         self.servo_url = servo_url or (spec.servo.url if spec.servo is not None else None)

@@ -82,7 +82,8 @@ class SerialReader:
         self.source = source or f"serial:{fmt}"
         self._transport = transport
         self._line = RssiLineDecoder()
-        self._spin = MultiSpinDecoder(n_nodes, with_corr=with_corr) if fmt == "multispin" else None
+        self._spin = (MultiSpinDecoder(n_nodes, with_corr=with_corr)
+                      if fmt == "multispin" and n_nodes else None)
         self._header = header.split(",") if header else None
         self._esp_buf = bytearray()
         self.clock_fit = DeviceClockFit()
