@@ -11,22 +11,18 @@
 
 Each result is verified (convergence, residual ≤ ε, objective agreement) and the run exits 1 if a
 check fails (2 with --check when a goal is missed). Prints goal, measured, ratio, wall and CPU
-time and the load average; writes bench/results/mapping_methods.json.
+time (medians of --repeats runs for our solvers; CVXPY once) and the load average; writes
+bench/results/mapping_methods.json.
 
-Usage: python bench/mapping_methods.py [--quick] [--check]
+Usage: python bench/mapping_methods.py [--quick] [--check] [--repeats 3]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import platform
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
+from benchlib import Bench, arguments, timed
 
 from daq.mapping.bcs import bcs_reconstruct
 from daq.mapping.geometry import random_pair_rays, reference_t_map, t64_map
@@ -38,20 +34,15 @@ from daq.mapping.raymodel import ray_matrix
 from daq.mapping.tikhonov import exp_covariance_estimate, tikhonov_discrepancy
 from daq.mapping.tv import tv_reconstruct
 
-RESULTS = Path(__file__).resolve().parent / "results" / "mapping_methods.json"
-FAILURES: list[str] = []
+GOAL_TV_SPEEDUP = 10.0
+GOAL_BCS_RATIO = 1.05
+GOAL_BCS_32_S = 5.0
+BENCH: Bench | None = None
 
 
-def clocked(fn):  # type: ignore[no-untyped-def]
-    t0, c0 = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - t0, time.process_time() - c0
-
-
-def check(ok: bool, what: str) -> None:
-    if not ok:
-        FAILURES.append(what)
-        print(f"CHECK FAILED: {what}")
+def check(ok: bool, what: str, detail: str = "") -> None:
+    assert BENCH is not None
+    BENCH.check(what, ok, detail)
 
 
 def l_phantom(n: int, seed: int) -> np.ndarray:
@@ -105,10 +96,11 @@ def oracle_exp_cov(psi, y, grid, truth, sigma0) -> float:  # type: ignore[no-unt
     )
 
 
-def bench_bcs(name: str, truth, grid, psi, y, sigma0) -> dict:  # type: ignore[no-untyped-def]
-    res, wall, cpu = clocked(
-        lambda: bcs_reconstruct(psi, y, grid, sigma0_init=sigma0, prior="scalar")
+def bench_bcs(name: str, truth, grid, psi, y, sigma0, repeats: int = 1) -> dict:  # type: ignore[no-untyped-def]
+    res, t = timed(
+        lambda: bcs_reconstruct(psi, y, grid, sigma0_init=sigma0, prior="scalar"), repeats
     )
+    wall, cpu = t.wall_s, t.cpu_s
     eps = sigma0 * np.sqrt(y.size)
     tik = nmse(tikhonov_discrepancy(psi, y, grid.shape, eps).alpha, truth.ravel())
     oracle = oracle_exp_cov(psi, y, grid, truth, sigma0)
@@ -133,11 +125,12 @@ def bench_bcs(name: str, truth, grid, psi, y, sigma0) -> dict:  # type: ignore[n
 
 
 def bench_bcs_per_cell(name: str, truth, grid, psi, y, sigma0) -> dict:  # type: ignore[no-untyped-def]
-    res, wall, cpu = clocked(
+    res, t = timed(
         lambda: bcs_reconstruct(
             psi, y, grid, zeta_m=2 * grid.cell_m, sigma0_init=sigma0, prior="per-cell", guard=False
         )
     )
+    wall, cpu = t.wall_s, t.cpu_s
     return {
         "case": f"bcs per-cell EM (ζ = 2 cells) {name}",
         "nmse": nmse(res.alpha, truth.ravel()),
@@ -153,11 +146,12 @@ def bench_bcs_per_cell(name: str, truth, grid, psi, y, sigma0) -> dict:  # type:
 def bench_greedy(name: str, truth, grid, psi, y, sigma0) -> list[dict]:  # type: ignore[no-untyped-def]
     rows = []
     for method in ("omp", "romp"):
-        res, wall, cpu = clocked(
+        res, t = timed(
             lambda method=method: greedy_reconstruct(
                 psi, y, grid.shape, method=method, domain="haar", sigma0=sigma0
             )
         )
+        wall, cpu = t.wall_s, t.cpu_s
         err = nmse(res.alpha, truth.ravel())
         check(err < 1.0, f"Haar {method} better than the all-zero map on {name}")
         rows.append(
@@ -183,10 +177,12 @@ def cvxpy_tv(psi, y, shape, eps):  # type: ignore[no-untyped-def]
     return float(np.abs(d @ x.value).sum()), np.asarray(x.value)
 
 
-def bench_tv(name: str, truth, grid, psi, y, sigma) -> dict:  # type: ignore[no-untyped-def]
+def bench_tv(name: str, truth, grid, psi, y, sigma, repeats: int) -> dict:  # type: ignore[no-untyped-def]
     eps = sigma * np.sqrt(y.size)
-    (obj_ref, ref), cv_wall, cv_cpu = clocked(lambda: cvxpy_tv(psi, y, grid.shape, eps))
-    cert, wall, cpu = clocked(lambda: tv_reconstruct(psi, y, grid.shape, eps=eps))
+    (obj_ref, ref), t_cv = timed(lambda: cvxpy_tv(psi, y, grid.shape, eps))
+    cv_wall, cv_cpu = t_cv.wall_s, t_cv.cpu_s
+    cert, t_cert = timed(lambda: tv_reconstruct(psi, y, grid.shape, eps=eps), repeats)
+    wall, cpu = t_cert.wall_s, t_cert.cpu_s
     check(cert.converged and cert.residual <= eps, f"TV certified and inside the ball on {name}")
     check(cert.info["dual_bound"] <= obj_ref * (1 + 1e-6), f"TV dual bound ≤ CVXPY optimum, {name}")
 
@@ -205,8 +201,10 @@ def bench_tv(name: str, truth, grid, psi, y, sigma) -> dict:  # type: ignore[no-
         if mid <= lo:
             break
         lo, hi = (lo, mid) if within(run(mid)) else (mid, hi)
-    eq, eq_wall, eq_cpu = clocked(lambda: run(hi))
-    check(within(eq), f"TV at equal objective inside the ball on {name}")
+    eq, t_eq = timed(lambda: run(hi), repeats)
+    eq_wall, eq_cpu = t_eq.wall_s, t_eq.cpu_s
+    check(within(eq), f"TV at equal objective inside the ball on {name}",
+          f"objective/CVXPY {eq.objective / obj_ref:.5f}, residual/ε {eq.residual / eps:.6f}")
     return {
         "case": f"tv {name}",
         "cvxpy_wall_s": cv_wall,
@@ -232,10 +230,9 @@ def bench_tv(name: str, truth, grid, psi, y, sigma) -> dict:  # type: ignore[no-
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the 128² TV and per-cell EM")
-    parser.add_argument("--check", action="store_true", help="exit 2 when a goal is missed")
-    args = parser.parse_args()
+    global BENCH
+    args = arguments(__doc__.splitlines()[0], repeats={"type": int, "default": 3}).parse_args()
+    bench = BENCH = Bench("mapping_methods", args)
     rows: list[dict] = []
     t_maps = {"T64/600": t64_map(), "reference T/600": reference_t_map()}
     for name, truth in t_maps.items():
@@ -245,50 +242,35 @@ def main() -> int:
     for seed in (1, 2, 3):
         truth, grid, psi, y, sigma0 = l_problem(seed)
         row = bench_bcs(f"L-wall 32² seed {seed}", truth, grid, psi, y, sigma0)
-        row["goal_s"] = 5.0
-        row["meets_time_goal"] = row["wall_s"] <= 5.0
+        row["goal_s"] = GOAL_BCS_32_S
         rows.append(row)
         if seed == 1 and not args.quick:
             rows.append(bench_bcs_per_cell(f"L-wall 32² seed {seed}", truth, grid, psi, y, sigma0))
     grid, psi, y, sigma = t_problem(t64_map(), 600)
-    rows.append(bench_tv("64², 600 rays", t64_map(), grid, psi, y, sigma))
+    rows.append(bench_tv("64², 600 rays", t64_map(), grid, psi, y, sigma, args.repeats))
     if not args.quick:
         big = np.kron(t64_map(), np.ones((2, 2)))
         grid, psi, y, sigma = t_problem(big, 2400)
-        rows.append(bench_tv("128², 2400 rays", big, grid, psi, y, sigma))
-    load = os.getloadavg()
+        rows.append(bench_tv("128², 2400 rays", big, grid, psi, y, sigma, args.repeats))
     for r in rows:
         items = ", ".join(
             f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
             for k, v in r.items()
             if k != "case"
         )
-        print(f"{r['case']}: {items}")
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(
-        json.dumps(
-            {
-                "machine": platform.processor() or platform.machine(),
-                "cpus": os.cpu_count(),
-                "load_average": load,
-                "python": platform.python_version(),
-                "rows": rows,
-                "failed_checks": FAILURES,
-            },
-            indent=2,
-        )
-    )
-    print(f"wrote {RESULTS}")
-    if FAILURES:
-        return 1
-    missed = [
-        r["case"] for r in rows if r.get("meets_goal") is False or r.get("meets_time_goal") is False
-    ]
-    if missed:
-        print("goals missed: " + "; ".join(missed))
-        return 2 if args.check else 0
-    return 0
+        print(f"  {r['case']}: {items}")
+    for r in rows:
+        if "ratio_to_oracle" in r:
+            bench.goal(f"{r['case']}: NMSE / oracle exp-cov", r["ratio_to_oracle"], GOAL_BCS_RATIO,
+                       "ratio", higher_is_better=False)
+        if "goal_s" in r:
+            bench.goal(f"{r['case']}: solve time", r["wall_s"], r["goal_s"], "s wall",
+                       higher_is_better=False)
+        if "speedup_at_equal_objective_cpu" in r:
+            bench.goal(f"{r['case']}: vs CVXPY at equal objective",
+                       r["speedup_at_equal_objective_cpu"], GOAL_TV_SPEEDUP, "x CPU",
+                       higher_is_better=True, peer=f">= {GOAL_TV_SPEEDUP:g}x CVXPY")
+    return bench.finish(rows=rows)
 
 
 if __name__ == "__main__":

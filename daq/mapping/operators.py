@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,6 +29,44 @@ def difference_operator(shape: tuple[int, int], *, padded: bool = False) -> sp.c
     dx = sp.kron(sp.identity(ny), diff1(nx))
     dy = sp.kron(diff1(ny), sp.identity(nx))
     return sp.csr_matrix(sp.vstack([dx, dy]))
+
+
+@dataclass(frozen=True)
+class GridDifferences:
+    """The padded D = [D_x; D_y] of `difference_operator(shape, padded=True)` applied by array
+    slicing (no sparse product): `forward(α)` (2n,), `adjoint(z)` (n,); ‖D‖ ≤ √8."""
+
+    grid_shape: tuple[int, int]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        n = self.grid_shape[0] * self.grid_shape[1]
+        return 2 * n, n
+
+    @property
+    def norm_bound(self) -> float:
+        return float(np.sqrt(8.0))
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        ny, nx = self.grid_shape
+        grid = x.reshape(ny, nx)
+        out = np.zeros((2, ny, nx))
+        np.subtract(grid[:, 1:], grid[:, :-1], out=out[0, :, :-1])
+        np.subtract(grid[1:, :], grid[:-1, :], out=out[1, :-1, :])
+        return out.reshape(-1)
+
+    def adjoint(self, z: np.ndarray) -> np.ndarray:
+        ny, nx = self.grid_shape
+        zx, zy = z.reshape(2, ny, nx)
+        out = np.zeros((ny, nx))
+        out[:, :-1] -= zx[:, :-1]
+        out[:, 1:] += zx[:, :-1]
+        out[:-1, :] -= zy[:-1, :]
+        out[1:, :] += zy[:-1, :]
+        return out.reshape(-1)
+
+    def tocsr(self) -> sp.csr_matrix:
+        return difference_operator(self.grid_shape, padded=True)
 
 
 def operator_norm(
@@ -76,9 +115,11 @@ def bounds_arrays(
 
 
 def as_matrix_pair(
-    psi: sp.spmatrix | LinearOperator,
+    psi: sp.spmatrix | LinearOperator | GridDifferences,
 ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], tuple[int, int]]:
     """(forward, adjoint, shape) as plain functions; sparse Ψ gets a CSR transpose (fast adjoint)."""
+    if isinstance(psi, GridDifferences):
+        return psi.forward, psi.adjoint, psi.shape
     if sp.issparse(psi):
         csr = sp.csr_matrix(psi)
         csr_t = csr.T.tocsr()

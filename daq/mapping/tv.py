@@ -11,15 +11,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import LinearOperator
+from threadpoolctl import threadpool_limits
 
 from daq.errors import DataError
+from daq.mapping.anderson import AndersonAcceleration
 from daq.mapping.certificate import best_dual_value, certified_upper_bounds, onto_ball
-from daq.mapping.operators import as_matrix_pair, bounds_arrays, difference_operator, operator_norm
+from daq.mapping.operators import GridDifferences, as_matrix_pair, bounds_arrays, operator_norm
 
 
 class InfeasibleError(DataError, ValueError):
@@ -47,10 +50,10 @@ def _l1_groups(r: np.ndarray, isotropic: bool) -> float:
     return float(np.hypot(r[:n], r[n:]).sum())
 
 
-def pdhg_l1(
+def _pdhg_l1(
     psi: sp.spmatrix | LinearOperator,
     y: np.ndarray,
-    reg: sp.spmatrix | LinearOperator,
+    reg: sp.spmatrix | LinearOperator | GridDifferences,
     *,
     reg_norm: float | None = None,
     eps: float | None = None,
@@ -69,16 +72,20 @@ def pdhg_l1(
     step_ratio: float = 8.0,
     gap_tol: float = 1e-3,
     reg_is_difference: bool = False,
+    anderson_memory: int = 5,
 ) -> SolverResult:
     """min ‖Rα‖₁ s.t. ‖Ψα − y‖ ≤ ε (or ½‖Ψα − y‖² + λ‖Rα‖₁), lower ≤ α ≤ upper, by PDHG.
 
-        `isotropic` groups R's rows in halves (R = [R_x; R_y], padded). Warm start with `x0` (and
-        `dual0` from a previous result). Checked every `check_every` iterations, it stops on a
-        certificate (`daq.mapping.certificate`): a primal-dual gap ≤ `gap_tol` × objective at a point
-        moved exactly into the noise ball (residual ≤ ε). Where no finite dual bound exists (an
-        operator with negative entries, unbounded cells not under a difference operator) it stops
-        when residual/ε ≤ 1.01 and ‖Δα‖/‖α‖ ≤ `tol`. `step_ratio` = √(σ/τ) on the normalised problem
-    (the certificate favours a large ratio: the dual bound is what lags).
+    `isotropic` groups R's rows in halves (R = [R_x; R_y], padded). Warm start with `x0` (and
+    `dual0` from a previous result). Checked every `check_every` iterations, it stops on a
+    certificate (`daq.mapping.certificate`): a primal-dual gap ≤ `gap_tol` × objective at a point
+    moved exactly into the noise ball (residual ≤ ε). Where no finite dual bound exists (an
+    operator with negative entries, unbounded cells not under a difference operator) it stops
+    when residual/ε ≤ 1.01 and ‖Δα‖/‖α‖ ≤ `tol`. `step_ratio` = √(σ/τ) on the normalised problem
+    (the certificate favours a large ratio: the dual bound is what lags). The PDHG steps are
+    extrapolated by Anderson acceleration over the last `anderson_memory` steps
+    (`daq.mapping.anderson`; 0 turns it off), which takes the iterates to the same optimum in
+    about half the steps on 64²–128² maps; the certificate is checked on plain PDHG steps.
     """
     t_start = time.perf_counter()
     y = np.asarray(y, dtype=float).ravel()
@@ -95,7 +102,10 @@ def pdhg_l1(
     a = max(a, 1e-12)
     b = reg_norm if reg_norm is not None else operator_norm(reg, seed=seed + 1)
     b = max(b, 1e-12)
-    step = 0.99 / np.sqrt(2.0)
+    # ‖K‖ for K = [Ψ/a; R/b] is at most √2, and near 1 for ray matrices under differences
+    # (their large singular directions differ): the step from its estimate is ~1.4× longer
+    k_norm = min(stacked_norm(fwd, adj, rfwd, radj, a, b, n, seed=seed + 2), np.sqrt(2.0))
+    step = 0.99 / max(k_norm, 1e-12)
     tau, sigma = step / step_ratio, step * step_ratio
     t_setup = time.perf_counter() - t_start
 
@@ -113,7 +123,6 @@ def pdhg_l1(
     z1, z2 = (np.zeros(m), np.zeros(n_reg)) if dual0 is None else (dual0[0].copy(), dual0[1].copy())
     psi_alpha = fwd(alpha)
     reg_alpha = rfwd(alpha)
-    psi_bar, reg_bar = psi_alpha, reg_alpha
     c = y / a
     radius = (eps / a) if eps is not None else 0.0
     bound = b * (lam if lam is not None else 1.0)
@@ -132,17 +141,31 @@ def pdhg_l1(
     gap = dual = np.nan
     feasible = eps is None
 
+    def project_dual(u: np.ndarray) -> None:
+        """z2 onto its feasible set: |z2| ≤ bound, per cell discs when isotropic (in place)."""
+        if isotropic:
+            shrink = np.maximum(1.0, np.hypot(u[:half], u[half:]) / bound)
+            u[:half] /= shrink
+            u[half:] /= shrink
+        else:
+            np.clip(u, -bound, bound, out=u)
+
+    def project(s_: np.ndarray) -> None:
+        """An extrapolated state back into the box (α) and the dual set (z2), in place."""
+        np.clip(s_[:n], lo, hi, out=s_[:n])
+        project_dual(s_[n + m :])
+
     def primal_of(reg_x: np.ndarray, resid: float) -> float:
         l1 = _l1_groups(reg_x, isotropic)
         return l1 if lam is None else 0.5 * resid**2 + lam * l1
 
-    def dual_bound() -> float:
+    def dual_bound(u1: np.ndarray, u2: np.ndarray) -> float:
         assert hi_cert is not None
-        return best_dual_value(radj(z2) / b, adj(z1) / a, z1 / a, y, lo, hi_cert, eps=eps)
+        return best_dual_value(radj(u2) / b, adj(u1) / a, u1 / a, y, lo, hi_cert, eps=eps)
 
     def certify(x: np.ndarray, reg_x: np.ndarray, psi_x: np.ndarray):  # type: ignore[no-untyped-def]
         """(certified, point, its Ψ and R images, gap, dual bound) at the current iterates."""
-        d_val = dual_bound()
+        d_val = dual_bound(z1, z2)
         resid = float(np.linalg.norm(psi_x - y))
         p_val = primal_of(reg_x, resid)
         tol_abs = gap_tol * abs(p_val) + 1e-12
@@ -158,32 +181,37 @@ def pdhg_l1(
         good = ok and p_in - d_val <= gap_tol * abs(p_in) + 1e-12
         return good, x_in, psi_in, reg_in, p_in - d_val, d_val
 
+    # one PDHG step maps s = (α, z1, z2) to t; Anderson extrapolates the sequence of steps
+    size = n + m + n_reg
+    accel = None
+    if anderson_memory > 0:
+        metric = np.concatenate(
+            [np.full(n, np.sqrt(step_ratio)), np.full(m + n_reg, 1.0 / np.sqrt(step_ratio))]
+        )
+        accel = AndersonAcceleration(size, anderson_memory, weights=metric, project=project)
+    state = np.concatenate([alpha, z1, z2])
+    t = state.copy()
     for it in range(1, max_iter + 1):
-        checking = it % check_every == 0
-        v = z1 + sigma * psi_bar / a
+        x, z1_in, z2_in = state[:n], state[n : n + m], state[n + m :]
+        t = np.empty(size)
+        new, z1, z2 = t[:n], t[n : n + m], t[n + m :]
+        np.clip(x - tau * (adj(z1_in) / a + radj(z2_in) / b), lo, hi, out=new)
+        bar = 2.0 * new - x
+        v = z1_in + (sigma / a) * fwd(bar)
         if eps is not None:
             w = v / sigma - c
             nw = np.linalg.norm(w)
             if nw > radius:
                 w *= radius / nw
-            z1 = v - sigma * (c + w)
+            np.subtract(v, sigma * (c + w), out=z1)
         else:
-            z1 = (v - sigma * c) / (1.0 + sigma / a**2)
-        z2 = z2 + sigma * reg_bar / b
-        if isotropic:
-            mag = np.hypot(z2[:half], z2[half:])
-            shrink = np.maximum(1.0, mag / bound)
-            z2[:half] /= shrink
-            z2[half:] /= shrink
-        else:
-            np.clip(z2, -bound, bound, out=z2)
-        grad = adj(z1) / a + radj(z2) / b
-        new = np.clip(alpha - tau * grad, lo, hi)
-        psi_new = fwd(new)
-        reg_new = rfwd(new)
-        if checking:
-            norm_new = np.linalg.norm(new)
-            rel_change = np.linalg.norm(new - alpha) / max(norm_new, 1e-300)
+            np.divide(v - sigma * c, 1.0 + sigma / a**2, out=z1)
+        np.add(z2_in, (sigma / b) * rfwd(bar), out=z2)
+        project_dual(z2)
+        if it % check_every == 0:
+            psi_new, reg_new = fwd(new), rfwd(new)
+            norm_new = float(np.linalg.norm(new))
+            rel_change = float(np.linalg.norm(new - x)) / max(norm_new, 1e-300)
             if hi_cert is not None:
                 done, x_c, psi_c, reg_c, gap, dual = certify(new, reg_new, psi_new)
                 if done:
@@ -193,14 +221,16 @@ def pdhg_l1(
             else:
                 fit_ok = True
                 if eps is not None:
-                    fit_ok = np.linalg.norm(psi_new - y) <= 1.01 * eps + 1e-300
+                    fit_ok = float(np.linalg.norm(psi_new - y)) <= 1.01 * eps + 1e-300
                 if fit_ok and (rel_change <= tol or norm_new == 0.0):
                     alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
                     converged = True
                     break
-        psi_bar = 2.0 * psi_new - psi_alpha
-        reg_bar = 2.0 * reg_new - reg_alpha
-        alpha, psi_alpha, reg_alpha = new, psi_new, reg_new
+        state = t if accel is None else accel.step(state, t)
+    z1, z2 = t[n : n + m].copy(), t[n + m :].copy()
+    if not converged:
+        alpha = t[:n].copy()
+        psi_alpha, reg_alpha = fwd(alpha), rfwd(alpha)
     if eps is not None:
         if not converged:
             moved, ok = onto_ball(alpha, fwd, adj, y, eps, lo, hi, a)
@@ -209,7 +239,7 @@ def pdhg_l1(
                 psi_alpha, reg_alpha = fwd(alpha), rfwd(alpha)
         feasible = bool(np.linalg.norm(psi_alpha - y) <= eps)
     if hi_cert is not None and not converged:
-        dual = dual_bound()
+        dual = dual_bound(z1, z2)
         gap = primal_of(reg_alpha, float(np.linalg.norm(psi_alpha - y))) - dual
     alpha, psi_alpha, reg_alpha, y = alpha * scale, psi_alpha * scale, reg_alpha * scale, y * scale
     eps = None if eps is None else eps * scale
@@ -237,11 +267,46 @@ def pdhg_l1(
         "psi_norm": a,
         "reg_norm": b,
         "step_ratio": float(np.sqrt(sigma / tau)),
+        "operator_norm": float(k_norm),
         "problem_scale": scale,
         "setup_s": t_setup,
         "solve_s": time.perf_counter() - t_start - t_setup,
     }
     return SolverResult(alpha, converged, it, residual, eps, objective, info, (z1, z2))
+
+
+def stacked_norm(
+    fwd: Callable[[np.ndarray], np.ndarray],
+    adj: Callable[[np.ndarray], np.ndarray],
+    rfwd: Callable[[np.ndarray], np.ndarray],
+    radj: Callable[[np.ndarray], np.ndarray],
+    a: float,
+    b: float,
+    n: int,
+    *,
+    seed: int = 0,
+    iterations: int = 40,
+) -> float:
+    """‖[Ψ/a; R/b]‖₂ by power iteration on ΨᵀΨ/a² + RᵀR/b², times 1.01 (an upper bound in
+    practice, as `operator_norm`)."""
+    v = np.random.default_rng(seed).standard_normal(n)
+    v /= np.linalg.norm(v)
+    s = 0.0
+    for _ in range(iterations):
+        w = adj(fwd(v)) / a**2 + radj(rfwd(v)) / b**2
+        s = float(np.linalg.norm(w))
+        if s == 0.0:
+            return 0.0
+        v = w / s
+    return 1.01 * float(np.sqrt(s))
+
+
+def pdhg_l1(*args: Any, **kwargs: Any) -> SolverResult:
+    """min ‖Rα‖₁ s.t. ‖Ψα − y‖ ≤ ε (or ½‖Ψα − y‖² + λ‖Rα‖₁), lower ≤ α ≤ upper, by PDHG;
+    arguments as `_pdhg_l1`. BLAS runs on one thread: the products are small, and threads that
+    wait for each other (or for a busy machine) cost more than they give."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _pdhg_l1(*args, **kwargs)
 
 
 def bounded_least_squares_residual(
@@ -273,6 +338,7 @@ def tv_reconstruct(
     check_feasibility: bool = False,
     seed: int = 0,
     gap_tol: float = 1e-3,
+    anderson_memory: int = 5,
 ) -> SolverResult:
     """TV reconstruction on a (ny, nx) map: TV-ε (default), TV-λ (`lam`), or TV-eq (`equality`).
 
@@ -284,13 +350,13 @@ def tv_reconstruct(
     if equality:
         eps = 1e-6 * float(np.linalg.norm(y))
         lam = None
-    d = difference_operator(shape, padded=True)
+    d = GridDifferences(shape)
     n = shape[0] * shape[1]
     result = pdhg_l1(
         psi,
         y,
         d,
-        reg_norm=np.sqrt(8.0),
+        reg_norm=d.norm_bound,
         eps=eps,
         lam=lam,
         lower=lower,
@@ -304,6 +370,7 @@ def tv_reconstruct(
         seed=seed,
         gap_tol=gap_tol,
         reg_is_difference=True,
+        anderson_memory=anderson_memory,
     )
     result.info["method"] = "tv-eq" if equality else ("tv-lambda" if lam is not None else "tv-eps")
     result.info["isotropic"] = isotropic
