@@ -87,11 +87,13 @@ def test_projection_keeps_extrapolated_points_in_their_set() -> None:
 
 @pytest.mark.parametrize("seed", [41, 42])
 def test_accelerated_tv_certifies_the_same_optimum_in_fewer_iterations(seed: int) -> None:
+    """Plain PDHG against the default (over-relaxed, Anderson-extrapolated) steps."""
     truth = l_wall_phantom(24, seed)
     grid = Grid(24, 24, 0.125)
     psi, y, eps = simulate(truth, random_pair_rays(grid, 220, seed=seed), grid,
                            noise_frac=0.03, seed=seed + 7)
-    plain = tv_reconstruct(psi, y, grid.shape, eps=eps, gap_tol=1e-4, anderson_memory=0)
+    plain = tv_reconstruct(psi, y, grid.shape, eps=eps, gap_tol=1e-4, anderson_memory=0,
+                           relaxation=1.0)
     fast = tv_reconstruct(psi, y, grid.shape, eps=eps, gap_tol=1e-4)
     assert plain.converged and fast.converged
     assert fast.residual <= eps and plain.residual <= eps
