@@ -5,8 +5,10 @@ sections (same m within 1e-3 relative, goal >= 30x faster).
 Checks of the result, on an independent generator with known truth (both antennas see the same
 channel, so the receive chains are fitted pooled as well): η within 0.05 of the truth and its
 CI covering it; the shadowing σ of the 0.4λ local means within 10 % of 4 dB; Xc within 25 % of
-2 m; the leakage-corrected Nakagami m within 5 % of 1.3. Writes bench/results/analysis.json; exit 1 on a
-failed check, 2 with --check on a missed goal.
+2 m; the leakage-corrected Nakagami m within 5 % of 1.3. The 1e7 case runs the same pipeline as
+1e6 (every bootstrap included); its goals are CPU time and the process's peak RSS during the
+analysis (≤ 2 GB, the input table included; Linux /proc). Writes bench/results/analysis.json;
+exit 1 on a failed check, 2 with --check on a missed goal.
 
 Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--check] [--quick]
 """
@@ -60,15 +62,43 @@ def survey(seed: int = 0, n: int = N_SAMPLES, routes: int = N_ROUTES) -> pd.Data
     return pd.concat(frames, ignore_index=True)
 
 
+def _status_gb(key: str) -> float | None:
+    """A VmRSS/VmHWM figure of this process (GB), None where /proc does not have it."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024 / 1e9
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak() -> bool:
+    """Restart the peak-RSS count (Linux: writing 5 to clear_refs resets VmHWM)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def bench_full(repeats: int, n: int) -> dict[str, object]:
     table = survey(n=n)
-    times, cpu = [], []
+    times, cpu, peaks = [], [], []
+    rss_table = _status_gb("VmRSS")
     result = None
     for _ in range(repeats):
+        result = None  # the previous result's arrays are not part of this run's peak
+        reset = _reset_peak()
         t0, c0 = time.perf_counter(), time.process_time()
         result = analyze_table(table, AnalysisConfig(pool_chains=True))
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
+        peak = _status_gb("VmHWM") if reset else None
+        if peak is not None:
+            peaks.append(peak)
     assert result is not None
     pooled = result.pooled
     return {
@@ -78,6 +108,8 @@ def bench_full(repeats: int, n: int) -> dict[str, object]:
         "median_s": statistics.median(times),
         "cpu_seconds": cpu,
         "median_cpu_s": statistics.median(cpu),
+        "rss_with_table_gb": rss_table,
+        "peak_rss_gb": max(peaks) if peaks else None,  # the whole process, input table included
         "errors": pooled.errors,
         "eta": pooled.path_loss.eta if pooled.path_loss else None,
         "eta_ci": pooled.path_loss.ci.get("eta") if pooled.path_loss else None,
@@ -148,6 +180,9 @@ def main() -> int:
                     value is not None and abs(float(value) / truth - 1) <= tol)
     bench.check("Nakagami MLE equals scipy's fit", naka["max_rel_diff"] <= 1e-3,
                 f"max relative difference {naka['max_rel_diff']:.2e}")
+    if full["peak_rss_gb"] is not None:
+        print(f"  peak RSS during the analysis {full['peak_rss_gb']:.2f} GB (the input table and "
+              f"interpreter alone: {full['rss_with_table_gb']:.2f} GB)")
     print(f"  {n:,} samples: {full['median_s']:.2f} s wall, {full['median_cpu_s']:.2f} s CPU; "
           f"η {full['eta']}, σ {full['sigma_db']}, Xc {full['xc_m']}, m {full['m_all']} "
           f"(leakage-corrected {full['m_corrected']})")
@@ -156,6 +191,9 @@ def main() -> int:
     if n >= N_SAMPLES:
         bench.goal("full analysis, 1e7 samples", float(full["median_cpu_s"]), 15.0, "CPU s",
                    higher_is_better=False)
+        if full["peak_rss_gb"] is not None:
+            bench.goal("peak RSS of the analysis, 1e7 samples", float(full["peak_rss_gb"]), 2.0,
+                       "GB", higher_is_better=False)
     bench.goal("Nakagami MLE vs scipy.stats.nakagami.fit", float(naka["speedup"]), 30.0, "x",
                higher_is_better=True)
     return bench.finish(full_analysis=full, nakagami=naka)

@@ -64,24 +64,33 @@ def compare_antennas(
         raise AnalysisError("antennas: distance, power and antenna labels must have equal length")
     fits: list[AntennaFit] = []
     errors: dict[str, str] = {}
-    order = np.argsort(codes, kind="stable")
-    bounds = np.searchsorted(codes[order], np.arange(len(antenna_names) + 1))
+    one = bool(codes.size) and bool(np.all(codes == codes[0]))
     for k, label in enumerate(antenna_names):
-        sel = order[bounds[k]:bounds[k + 1]]
-        if sel.size == 0:
-            continue
-        dk, pk = d[sel], p[sel]
-        devk = None if devices is None else np.asarray(devices)[sel]
+        if one:  # a single setup: its rows are all rows, in order
+            if k != codes[0]:
+                continue
+            dk, pk = d, p
+            devk = None if devices is None else np.asarray(devices)
+            sel = None
+        else:
+            sel = np.flatnonzero(codes == k)  # rows of setup k, in row order
+            if sel.size == 0:
+                continue
+            dk, pk = d[sel], p[sel]
+            devk = None if devices is None else np.asarray(devices)[sel]
         try:
             fit = fit_path_loss(dk, pk, d0_m=d0_m, d_min_m=d_min_m, devices=devk,
                                 device_names=device_names)
             if blocks is not None and n_boot > 0:
-                fit = bootstrap_path_loss(fit, dk, pk, np.asarray(blocks)[sel], block_m=block_m,
+                bk = np.asarray(blocks) if sel is None else np.asarray(blocks)[sel]
+                fit = bootstrap_path_loss(fit, dk, pk, bk, block_m=block_m,
                                           n_boot=n_boot, seed=seed, devices=devk)
         except AnalysisError as exc:
             errors[f"antennas[{label}]"] = str(exc)
             continue
         ok = np.isfinite(dk) & np.isfinite(pk) & (dk >= d_min_m) & (dk > 0)
+        if not ok.all():
+            dk, pk, devk = dk[ok], pk[ok], None if devk is None else devk[ok]
         ci = fit.ci.get("sigma_db")
         fits.append(
             AntennaFit(
@@ -93,7 +102,7 @@ def compare_antennas(
                 sigma_ci_db=ci,
                 ci_method=fit.ci_method,
                 warnings=fit.warnings,
-                residual_db=pk[ok] - fit.predict_db(dk[ok], None if devk is None else devk[ok]),
+                residual_db=pk - fit.predict_db(dk, devk),
             )
         )
     return fits, errors

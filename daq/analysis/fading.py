@@ -14,7 +14,13 @@ import numpy as np
 from scipy import optimize, special, stats
 
 from daq.analysis.errors import AnalysisError
-from daq.analysis.fit_quality import gof_sample, ks_distance, mse_cdf, nmse_pdf
+from daq.analysis.fit_quality import (
+    density_histogram,
+    gof_sample,
+    ks_distance,
+    mse_cdf,
+    nmse_pdf_of,
+)
 
 _LN2 = math.log(2.0)
 _HALF_LN_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -267,22 +273,38 @@ def fit_fading(
     `n_boot` > 0 adds parametric-bootstrap p-values of the KS distance for both models.
     """
     name = f"fading ({section})"
-    p = _check_power(power, name, n_min=5)
+    p = np.asarray(power, dtype=float)
+    if p.size < 5 or not (np.all(np.isfinite(p)) and p.min() > 0):
+        p = _check_power(power, name, n_min=5)
     n = p.size
-    delta = _delta(p)
+    lp = np.log(p)
+    sum_p, sum_lp = float(p.sum()), float(lp.sum())
+    delta = math.log(sum_p / n) - sum_lp / n
     if not delta > 0:
         raise AnalysisError(f"{name}: all {n} power samples are equal; fading cannot be fitted")
     m = _gamma_shape_scalar(delta)
-    omega = float(np.mean(p))
+    omega = sum_p / n
     r = np.sqrt(p)
-    mu, s = lognormal_fit(r)
-    k, clipped = rician_k_moment(p)
+    lr = np.multiply(lp, 0.5, out=lp)  # ln r
+    sum_lr = 0.5 * sum_lp
+    mu = sum_lr / n
+    lr -= mu
+    # sums of products without BLAS (its threads cost more CPU than they save here)
+    s = math.sqrt(float(np.einsum("i,i->", lr, lr)) / n)  # ML std of ln r (lognormal_fit)
+    mu2, mu4 = omega, float(np.einsum("i,i->", p, p)) / n
+    disc = 2.0 * mu2 * mu2 - mu4
+    k, clipped = (0.0, True) if disc <= 0 else (math.sqrt(disc) / (mu2 - math.sqrt(disc)), False)
+    var = float(np.var(p))
+    # Both log-likelihoods from sums: Σ ln r, Σ r² = Σ p, and Σ (ln r − μ)² = n s².
+    ll_n = (n * (_LN2 + m * math.log(m) - float(special.gammaln(m)) - m * math.log(omega))
+            + (2 * m - 1) * sum_lr - m * sum_p / omega)
+    ll_l = -sum_lr - n * (math.log(s) + _HALF_LN_2PI) - 0.5 * n if s > 0 else math.nan
     return fading_from_parts(
         section=section, n=n, n_eff=n_eff, window_lambda=window_lambda, delta=delta, m=m,
-        omega=omega, mu=mu, s=s, loglik_nakagami=nakagami_loglik(r, m, omega),
-        loglik_lognormal=lognormal_loglik(r, mu, s), r_gof=gof_sample(r, seed), k_rice=k,
-        k_clipped=clipped, m_inv=moment_m(p), n_boot=n_boot, seed=seed, start_s_m=start_s_m,
-        end_s_m=end_s_m)
+        omega=omega, mu=mu, s=s, loglik_nakagami=ll_n, loglik_lognormal=ll_l,
+        r_gof=gof_sample(r, seed), k_rice=k, k_clipped=clipped,
+        m_inv=omega**2 / var if var > 0 else math.inf, n_boot=n_boot, seed=seed,
+        start_s_m=start_s_m, end_s_m=end_s_m)
 
 
 def fading_from_parts(
@@ -297,6 +319,7 @@ def fading_from_parts(
     and MSE, Rician K (moment) and m̂_INV; the bootstrap p-values are drawn here."""
     ll_n, ll_l = loglik_nakagami, loglik_lognormal
     r_sorted = np.sort(r_gof)
+    histogram = density_histogram(r_sorted)
     cdf_n = nakagami_cdf(r_sorted, m, omega)
     cdf_l = special.ndtr((np.log(r_sorted) - mu) / s)
     ks_n = float(ks_distance(r_sorted, cdf_n))
@@ -334,8 +357,8 @@ def fading_from_parts(
         aic_lognormal=4.0 - 2.0 * ll_l,
         ks_nakagami=ks_n,
         ks_lognormal=ks_l,
-        nmse_pdf_nakagami=nmse_pdf(r_gof, lambda x: nakagami_pdf(x, m, omega)),
-        nmse_pdf_lognormal=nmse_pdf(r_gof, lambda x: lognormal_pdf(x, mu, s)),
+        nmse_pdf_nakagami=nmse_pdf_of(histogram, lambda x: nakagami_pdf(x, m, omega)),
+        nmse_pdf_lognormal=nmse_pdf_of(histogram, lambda x: lognormal_pdf(x, mu, s)),
         mse_cdf_nakagami=mse_cdf(r_sorted, cdf_n),
         mse_cdf_lognormal=mse_cdf(r_sorted, cdf_l),
         p_boot_nakagami=p_n,
@@ -519,7 +542,10 @@ def stationary_sections(
     if heading_deg is not None and max_heading_change_deg is not None and n:
         h = np.asarray(heading_deg, dtype=float)
         finite = np.isfinite(h)
-        h = np.degrees(np.unwrap(np.radians(np.where(finite, h, 0.0))))
+        rad = np.radians(np.where(finite, h, 0.0))
+        if rad.size > 1 and not bool(np.all(np.abs(np.diff(rad)) < math.pi)):
+            rad = np.unwrap(rad)  # else unwrap would return it unchanged
+        h = np.degrees(rad)
         h = np.where(finite, h, np.nan)
         boundaries = np.flatnonzero(starts).tolist() + [n]
         for a, b in zip(boundaries[:-1], boundaries[1:], strict=True):

@@ -30,11 +30,29 @@ def nmse_pdf(
     x: np.ndarray, pdf: Callable[[np.ndarray], np.ndarray], bins: int = NMSE_BINS
 ) -> float:
     """Normalised squared error of the model pdf against a density histogram (definition above)."""
+    return nmse_pdf_of(density_histogram(x, bins), pdf)
+
+
+def density_histogram(x: np.ndarray, bins: int = NMSE_BINS
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The density histogram behind `nmse_pdf` and its bin centres (None: under 2 distinct
+    values), to compare several models with one pass over the sample."""
     x = np.asarray(x, dtype=float)
-    if x.size < 2 or np.ptp(x) == 0:
+    if x.size < 2:
+        return None
+    lo, hi = float(x.min()), float(x.max())
+    if hi == lo:
+        return None
+    hist, edges = np.histogram(x, bins=bins, range=(lo, hi), density=True)
+    return hist, 0.5 * (edges[:-1] + edges[1:])
+
+
+def nmse_pdf_of(histogram: tuple[np.ndarray, np.ndarray] | None,
+                pdf: Callable[[np.ndarray], np.ndarray]) -> float:
+    """`nmse_pdf` from `density_histogram`."""
+    if histogram is None:
         return float("nan")
-    hist, edges = np.histogram(x, bins=bins, range=(float(x.min()), float(x.max())), density=True)
-    centres = 0.5 * (edges[:-1] + edges[1:])
+    hist, centres = histogram
     return float(np.sum((hist - pdf(centres)) ** 2) / np.sum(hist**2))
 
 

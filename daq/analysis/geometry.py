@@ -22,6 +22,8 @@ def table_carrier_mhz(df: pd.DataFrame, default_mhz: float = DEFAULT_CARRIER_MHZ
     """The carrier in MHz: median of `channel_mhz` when present and finite, else `default_mhz`."""
     if "channel_mhz" in df.columns:
         values = pd.to_numeric(df["channel_mhz"], errors="coerce").to_numpy(dtype=float)
+        if values.size and values[0] > 0 and bool(np.all(values == values[0])):
+            return float(values[0])  # one carrier (the median, without sorting)
         values = values[np.isfinite(values) & (values > 0)]
         if values.size:
             return float(np.median(values))
@@ -52,6 +54,8 @@ def heights_known(df: pd.DataFrame, tx_z_m: float | None, rx_z_m: float | None) 
 def _height(df: pd.DataFrame, column: str, default: float | None) -> np.ndarray | float:
     if column in df.columns:
         values = df[column].to_numpy(dtype=float)
+        if bool(np.all(np.isfinite(values))):
+            return values
         if default is not None:
             values = np.where(np.isfinite(values), values, default)
         return np.where(np.isfinite(values), values, 0.0)

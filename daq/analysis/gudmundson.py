@@ -96,6 +96,10 @@ def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
     if route_s_m.size == 0:
         return 0.0
     codes = np.asarray(codes, dtype=np.int64)
+    if codes.size > 1 and bool(np.all(codes[1:] >= codes[:-1])):  # route order: one run a code
+        starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+        s = np.asarray(route_s_m, dtype=float)
+        return float(np.sum(np.maximum.reduceat(s, starts) - np.minimum.reduceat(s, starts)))
     if codes.min() >= 0 and codes.max() < codes.size + 1024:
         inverse = codes
     else:
@@ -250,7 +254,8 @@ def fit_gudmundson(
     s = np.zeros_like(x) if route_s_m is None else np.asarray(route_s_m, dtype=float)
     codes = np.zeros(x.size, np.int64) if route_codes is None else np.asarray(route_codes)
     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & np.isfinite(s)
-    x, y, r, s, codes = x[ok], y[ok], r[ok], s[ok], codes[ok]
+    if not ok.all():
+        x, y, r, s, codes = x[ok], y[ok], r[ok], s[ok], codes[ok]
     if r.size < 10:
         raise AnalysisError(f"{name}: only {r.size} usable shadowing residuals; need at least 10")
     extent = float(math.hypot(np.ptp(x), np.ptp(y)))

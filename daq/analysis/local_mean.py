@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -10,6 +11,14 @@ import numpy as np
 import pandas as pd
 
 from daq.analysis.errors import AnalysisError
+
+_DB_TO_NEPER = math.log(10.0) / 10.0
+
+
+def db_to_linear(power_db: np.ndarray) -> np.ndarray:
+    """10^(P/10) as exp(P·ln10/10) (the same to a few ulps, several times faster than a power)."""
+    out = np.multiply(power_db, _DB_TO_NEPER)
+    return np.exp(out, out=out)
 
 
 @dataclass(frozen=True)
@@ -30,17 +39,19 @@ class LocalMean:
         """Median over samples of the distinct positions in their window (NaN if not counted)."""
         if self.n_positions is None:
             return float("nan")
-        n = self.n_positions[np.isfinite(self.mean_db)]
-        return float(np.median(n)) if n.size else float("nan")
+        return _median_count(self.n_positions[self._finite])
+
+    @cached_property
+    def _finite(self) -> np.ndarray:
+        return np.isfinite(self.mean_db)
 
     @cached_property
     def _valid_n(self) -> np.ndarray:
-        return self.n_window[np.isfinite(self.mean_db)]
+        return self.n_window[self._finite]
 
     @cached_property
     def median_n(self) -> float:
-        n = self._valid_n
-        return float(np.median(n)) if n.size else float("nan")
+        return _median_count(self._valid_n)
 
     @cached_property
     def min_n(self) -> int:
@@ -52,6 +63,15 @@ class LocalMean:
         """Fraction of samples whose window holds fewer than `min_samples` samples."""
         n = self._valid_n
         return float(np.mean(n < self.min_samples)) if n.size else float("nan")
+
+
+def _median_count(n: np.ndarray) -> float:
+    """`np.median` of non-negative integer counts, from their histogram (NaN when empty)."""
+    if n.size == 0:
+        return float("nan")
+    cumulative = np.cumsum(np.bincount(n))
+    below, above = np.searchsorted(cumulative, [(n.size - 1) // 2 + 1, n.size // 2 + 1])
+    return (float(below) + float(above)) / 2.0
 
 
 @dataclass(frozen=True)
@@ -73,12 +93,19 @@ class _Basis:
     average: str
 
 
-def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Per-group running sums with a leading 0 per group (length n + groups)."""
-    running = pd.Series(values).groupby(gs, sort=False).cumsum().to_numpy()
+def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray,
+                slots: np.ndarray) -> np.ndarray:
+    """Per-group running sums with a leading 0 per group (length n + groups); `slots` is each
+    sample's index into the result (i + group + 1). Integer sums are exact from one running
+    sum; float sums restart at each group (pandas' compensated cumulative sum)."""
+    if values.dtype.kind in "biu":
+        running = np.cumsum(values, dtype=np.int64)
+        before = np.r_[0, running[starts[1:] - 1]] if starts.size else np.zeros(0, np.int64)
+        running -= np.repeat(before, np.diff(np.r_[starts, values.size]))
+    else:
+        running = pd.Series(values).groupby(gs, sort=False).cumsum().to_numpy()
     out = np.zeros(values.size + starts.size, dtype=running.dtype)
-    group_index = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, values.size]))
-    out[np.arange(values.size) + group_index + 1] = running
+    out[slots] = running
     return out
 
 
@@ -88,11 +115,13 @@ def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored:
     c = np.zeros(s.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
     valid = np.isfinite(p) & np.isfinite(s)
     if average == "linear":
-        value = np.power(10.0, p / 10.0) if linear is None else np.asarray(linear, dtype=float)
+        value = db_to_linear(p) if linear is None else np.asarray(linear, dtype=float)
     else:
         value = p
-    value = np.where(valid, value, 0.0)
-    key = np.where(np.isfinite(s), s, 0.0)
+    all_valid = bool(valid.all())
+    if not all_valid:
+        value = np.where(valid, value, 0.0)
+    key = s if all_valid else np.where(np.isfinite(s), s, 0.0)
     # Rows in route order (the pipeline's) need no sort.
     presorted = bool(np.all((g[1:] > g[:-1]) | ((g[1:] == g[:-1]) & (key[1:] >= key[:-1]))))
     order = None if presorted else np.lexsort((key, g))
@@ -101,10 +130,11 @@ def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored:
     starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]]) if gs.size else np.zeros(0, np.int64)
     ends = np.r_[starts[1:], gs.size].astype(np.int64)
     shift = np.repeat(np.arange(starts.size), ends - starts)
-    cum_v = _cumulative(take(value), gs, starts)
-    cum_n = _cumulative(take(valid).astype(np.int64), gs, starts)
-    cum_c = _cumulative(take(c).astype(np.int64), gs, starts) if bool(c.any()) else None
-    cum_p = _cumulative(_new_positions(ks, gs, take(valid)), gs, starts)
+    slots = np.arange(1, gs.size + 1) + shift
+    cum_v = _cumulative(take(value), gs, starts, slots)
+    cum_n = _cumulative(take(valid), gs, starts, slots)
+    cum_c = _cumulative(take(c), gs, starts, slots) if bool(c.any()) else None
+    cum_p = _cumulative(_new_positions(ks, gs, take(valid)), gs, starts, slots)
     return _Basis(ks, order, valid, starts, ends, shift, cum_v, cum_n, cum_c, cum_p, average)
 
 
@@ -112,46 +142,59 @@ def _new_positions(ks: np.ndarray, gs: np.ndarray, valid: np.ndarray) -> np.ndar
     """1 at each valid sample whose route distance exceeds the previous valid sample's of its
     group (or that starts the group), else 0: samples in (group, s) order. Samples at one place
     are all inside a window or all outside, so a window's sum counts its distinct positions."""
+    if ks.size == 0:
+        return np.zeros(0, bool)
+    if valid.all():
+        new = np.empty(ks.size, bool)
+        new[0] = True
+        np.greater(np.diff(ks), 1e-9, out=new[1:])
+        new[1:] |= gs[1:] != gs[:-1]
+        return new
     idx = np.flatnonzero(valid)
-    flags = np.zeros(ks.size, np.int64)
+    flags = np.zeros(ks.size, bool)
     if idx.size:
         kv, gv = ks[idx], gs[idx]
-        new = np.r_[True, (gv[1:] != gv[:-1]) | (kv[1:] - kv[:-1] > 1e-9)]
-        flags[idx] = new
+        flags[idx] = np.r_[True, (gv[1:] != gv[:-1]) | (kv[1:] - kv[:-1] > 1e-9)]
     return flags
 
 
 def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) -> LocalMean:
     half = window_m / 2.0
     ks = b.ks
-    lo = np.empty(ks.size, dtype=np.int64)
+    lo = np.empty(ks.size, dtype=np.int64)  # indices into the cumulative arrays
     hi = np.empty(ks.size, dtype=np.int64)
-    for a, z in zip(b.starts.tolist(), b.ends.tolist(), strict=True):
+    for g, (a, z) in enumerate(zip(b.starts.tolist(), b.ends.tolist(), strict=True)):
         part = ks[a:z]
-        lo[a:z] = np.searchsorted(part, part - half, side="left") + a
-        hi[a:z] = np.searchsorted(part, part + half, side="right") + a
-    lo += b.shift
-    hi += b.shift
-    count_sorted = b.cum_n[hi] - b.cum_n[lo]
-    positions_sorted = b.cum_p[hi] - b.cum_p[lo]
+        lo[a:z] = np.searchsorted(part, part - half, side="left")
+        lo[a:z] += a + g
+        hi[a:z] = np.searchsorted(part, part + half, side="right")
+        hi[a:z] += a + g
+    count_sorted = _counts(b.cum_n, lo, hi)
+    positions_sorted = _counts(b.cum_p, lo, hi)
+    mean = np.take(b.cum_v, hi)
+    mean -= np.take(b.cum_v, lo)
     with np.errstate(divide="ignore", invalid="ignore"):
-        mean = (b.cum_v[hi] - b.cum_v[lo]) / count_sorted
-        mean_db_sorted = 10.0 * np.log10(mean) if b.average == "linear" else mean
+        mean /= count_sorted
+        mean_db_sorted = np.log10(mean, out=mean) if b.average == "linear" else mean
+    if b.average == "linear":
+        mean_db_sorted *= 10.0
     n = ks.size
     if b.order is None:
         mean_db, n_window, n_positions = mean_db_sorted, count_sorted, positions_sorted
-        n_cens = b.cum_c[hi] - b.cum_c[lo] if b.cum_c is not None else np.zeros(n, np.int64)
+        n_cens = (_counts(b.cum_c, lo, hi) if b.cum_c is not None
+                  else np.zeros(n, dtype=np.int32))
     else:
         mean_db = np.empty(n)
-        n_window = np.empty(n, dtype=np.int64)
-        n_cens = np.zeros(n, dtype=np.int64)
+        n_window = np.empty(n, dtype=np.int32)
+        n_cens = np.zeros(n, dtype=np.int32)
         mean_db[b.order] = mean_db_sorted
         n_window[b.order] = count_sorted
-        n_positions = np.empty(n, dtype=np.int64)
+        n_positions = np.empty(n, dtype=np.int32)
         n_positions[b.order] = positions_sorted
         if b.cum_c is not None:
-            n_cens[b.order] = b.cum_c[hi] - b.cum_c[lo]
-    mean_db = np.where(b.valid, mean_db, np.nan)
+            n_cens[b.order] = _counts(b.cum_c, lo, hi)
+    if not b.valid.all():
+        mean_db[~b.valid] = np.nan
     return LocalMean(
         window_lambda=float(window_lambda),
         window_m=float(window_m),
@@ -162,6 +205,13 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
         min_samples=int(min_samples),
         n_positions=n_positions,
     )
+
+
+def _counts(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Window counts from a cumulative count, as int32 (exact: a window holds < 2³¹ samples)."""
+    out = np.take(cum, hi)
+    out -= np.take(cum, lo)
+    return out.astype(np.int32)
 
 
 def _check(s: np.ndarray, p: np.ndarray, window_lambda: float, average: str) -> None:

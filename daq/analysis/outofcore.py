@@ -69,7 +69,7 @@ from daq.analysis.gudmundson import (
     gudmundson_h_max,
     thinned,
 )
-from daq.analysis.local_mean import LocalMean, local_means
+from daq.analysis.local_mean import LocalMean, db_to_linear, local_means
 from daq.analysis.pathloss import (
     DualSlopeFit,
     LineSums,
@@ -117,7 +117,6 @@ TASKS_PER_WORKER_ROUND = 8  # tasks per worker sent at a time (bounds the result
 STREAMED_GROUP_GOF_SAMPLES = 100_000  # KS/NMSE/MSE subsample of a streamed group (see above)
 FIGURE_ROWS = 50_000  # rows kept for the figures of the pooled result
 GROUP_FIGURE_ROWS = 10_000  # and of each group
-DUAL_CI_MAX_ROWS = 2_000_000  # as analyze_group: no break CI above this many rows
 GUD_MAX_SAMPLES = 12_000  # fit_gudmundson's default subset size
 POOLED = -1  # target id of the pooled result; groups are 0..G-1
 _OPTIONAL_NUMERIC = ("tx_z_m", "rx_z_m", "rx_heading_deg", "channel_mhz")
@@ -512,7 +511,7 @@ class _Rows:
     def locals(self) -> dict[float, LocalMean]:
         if self._locals is None:
             with np.errstate(invalid="ignore"):
-                linear = np.power(10.0, self.p / 10.0)
+                linear = db_to_linear(self.p)
             self._locals = local_means(
                 self.s, self.p, windows_lambda=self.windows, wavelength_m=self.plan.lam,
                 groups=_chain_stream(self.frame, self.stream), censored=self.cens,
@@ -1310,7 +1309,7 @@ class _Stream:
                 self.dual_pending = False
             else:
                 self.breaks = np.geomspace(lo, hi, 80)
-                if c.n_boot > 0 and self.n_rows <= DUAL_CI_MAX_ROWS:
+                if c.n_boot > 0:
                     self.grid = np.geomspace(lo, hi, 40)
         # fading
         self._fading_after2(p2)

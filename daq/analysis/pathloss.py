@@ -120,6 +120,12 @@ class PathLossFit:
         return out
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """Σ a·b of two long vectors without BLAS, whose threads spin on after a call and cost
+    more CPU time than they save on one pass over memory."""
+    return float(np.einsum("i,i->", a, b))
+
+
 def log_distance(distance_m: np.ndarray, d0_m: float = 1.0) -> np.ndarray:
     """Regressor x = −10 log10(d/d0), so that P = β + η x."""
     return -10.0 * np.log10(np.asarray(distance_m, dtype=float) / d0_m)
@@ -134,6 +140,8 @@ def _prepare(
         raise AnalysisError(f"{name}: distance and power must be 1-D arrays of the same length")
     ok = np.isfinite(d) & np.isfinite(p) & (d > 0)
     keep = ok & (d >= d_min_m)
+    if keep.all():
+        return d, p, 0
     return d[keep], p[keep], int(np.count_nonzero(ok & (d < d_min_m)))
 
 
@@ -221,11 +229,11 @@ def fit_path_loss(
         swxx, swxy = (w * x) @ x, (w * x) @ p
     else:
         w = None
-        sw, swx, swy, swxx, swxy = float(n), x.sum(), p.sum(), x @ x, x @ p
+        sw, swx, swy, swxx, swxy = float(n), x.sum(), p.sum(), _dot(x, x), _dot(x, p)
     xtwx = np.array([[sw, swx], [swx, swxx]])
     coef = np.linalg.solve(xtwx, np.array([swy, swxy]))
     resid = p - coef[0] - coef[1] * x
-    rss = float(resid @ resid) if w is None else float(w @ (resid * resid))
+    rss = _dot(resid, resid) if w is None else float(w @ (resid * resid))
     sigma = math.sqrt(rss / (n - 2))
     cov = np.linalg.inv(xtwx) * sigma**2
     warnings = _range_warnings(d, min_decades)
@@ -274,7 +282,7 @@ def _fit_devices(
     n, n_dev = d.size, int(used.sum())
     if n <= n_dev + 1:
         raise AnalysisError(f"path loss: {n} samples for {n_dev} device intercepts and η")
-    sigma = math.sqrt(float(resid @ resid) / (n - n_dev - 1))
+    sigma = math.sqrt(_dot(resid, resid) / (n - n_dev - 1))
     labels = list(names) if names is not None else [str(i) for i in range(k)]
     by_device = {labels[i]: float(beta_k[i]) for i in np.flatnonzero(used)}
     warnings = _range_warnings(d, min_decades)
@@ -594,7 +602,7 @@ def dual_slope_sums(lg: np.ndarray, p: np.ndarray, breaks: np.ndarray) -> np.nda
     out[:size, 0] = np.bincount(interval, minlength=size)
     for k, v in enumerate((lg, p, lg * lg, lg * p), start=1):
         out[:size, k] = np.bincount(interval, v, size)
-    out[size, 0] = float(p @ p)
+    out[size, 0] = _dot(p, p)
     return out
 
 
@@ -684,8 +692,10 @@ def bootstrap_break_ci(
     d = np.asarray(distance_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
     keep = _keep_mask(d, p, d_min_m)
-    d, p = d[keep], p[keep]
-    b = _compact(np.asarray(blocks, dtype=np.int64)[keep])
+    b = np.asarray(blocks, dtype=np.int64)
+    if not keep.all():
+        d, p, b = d[keep], p[keep], b[keep]
+    b = _compact(b)
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
         return fit
@@ -698,20 +708,37 @@ def bootstrap_break_ci(
 def break_block_sums(d: np.ndarray, p: np.ndarray, blocks: np.ndarray, n_blocks: int,
                      grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per route block: [n, Σu, ΣP, Σu², ΣuP, ΣP²] with u = −10 log10 d (blocks × 6), and per
-    (block, candidate break) the hinge sums [Σh, Σh², Σhu, ΣhP] (blocks × grid × 4)."""
+    (block, candidate break) the hinge sums [Σh, Σh², Σhu, ΣhP] (blocks × grid × 4).
+
+    With a = lg − t_g > 0 (lg = log10 d, t_g = log10 of break g) the hinge is h = −10 a, so its
+    sums follow from tail sums of [1, lg, lg², lg·P, P] over the samples beyond each break: one
+    pass over the samples for every candidate at once."""
     b = blocks
     lg = np.log10(d)
     u = -10.0 * lg
     base = [np.bincount(b, minlength=n_blocks).astype(float), np.bincount(b, u, n_blocks),
             np.bincount(b, p, n_blocks), np.bincount(b, u * u, n_blocks),
             np.bincount(b, u * p, n_blocks), np.bincount(b, p * p, n_blocks)]
-    per_break = []
-    for break_m in grid:
-        h = -10.0 * np.maximum(0.0, lg - math.log10(break_m))
-        per_break.append([np.bincount(b, h, n_blocks), np.bincount(b, h * h, n_blocks),
-                          np.bincount(b, h * u, n_blocks), np.bincount(b, h * p, n_blocks)])
     stats_b = np.stack(base, axis=1)  # (blocks, 6)
-    stats_h = np.asarray(per_break).reshape(grid.size, 4, n_blocks).transpose(2, 0, 1)
+    t = np.log10(np.asarray(grid, dtype=float))
+    g = t.size
+    beyond = np.searchsorted(t, lg, side="left")  # candidates strictly below each sample's lg
+    key = np.asarray(b, np.int64) * (g + 1) + beyond
+    size = n_blocks * (g + 1)
+
+    def tail(weights: np.ndarray | None) -> np.ndarray:
+        cells = np.bincount(key, weights, size).reshape(n_blocks, g + 1).astype(float)
+        # column j: samples beyond candidates 0..j−1; break g sees columns g+1..G
+        return np.cumsum(cells[:, ::-1], axis=1)[:, ::-1][:, 1:]
+
+    n_t, s_lg, s_lg2 = tail(None), tail(lg), tail(lg * lg)
+    s_lgp, s_p = tail(lg * p), tail(p)
+    stats_h = np.stack([
+        -10.0 * (s_lg - t * n_t),
+        100.0 * (s_lg2 - 2.0 * t * s_lg + t * t * n_t),
+        100.0 * (s_lg2 - t * s_lg),
+        -10.0 * (s_lgp - t * s_p),
+    ], axis=2)  # (blocks, grid, 4)
     return stats_b, stats_h
 
 
@@ -797,7 +824,8 @@ def bootstrap_path_loss(
     keep = np.isfinite(d) & np.isfinite(p) & (d > 0) & (d >= fit.d_min_m)
     per_device = devices is not None and bool(fit.beta_by_device_db)
     dev = np.asarray(devices, dtype=np.int64)[keep] if per_device else None
-    d, p, b = d[keep], p[keep], b[keep]
+    if not keep.all():
+        d, p, b = d[keep], p[keep], b[keep]
     if dev is not None:
         b = b * (int(dev.max()) + 1) + dev  # a block never spans two devices
     b = _compact(b)

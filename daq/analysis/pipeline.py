@@ -27,7 +27,7 @@ from daq.analysis.geometry import (
     wavelength_m,
 )
 from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson, total_route_length_m
-from daq.analysis.local_mean import LocalMean, local_mean, local_means
+from daq.analysis.local_mean import LocalMean, db_to_linear, local_mean, local_means
 from daq.analysis.pathloss import (
     DualSlopeFit,
     PathLossFit,
@@ -285,6 +285,28 @@ def _codes(column: pd.Series) -> tuple[np.ndarray, tuple[str, ...]]:
     return rank[codes] if codes.size else codes, names
 
 
+def _factorize_sorted(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`pd.factorize(values, sort=True)`: int64 codes by rank of the distinct values, and those
+    values; integers of a moderate range and constant columns without hashing."""
+    v = np.asarray(values)
+    if v.size and v.dtype.kind in "iu":
+        low = int(v.min())
+        span = int(v.max()) - low
+        if span < 4 * v.size + 1024:
+            present = np.bincount(v - low, minlength=span + 1) > 0
+            rank = np.cumsum(present) - 1
+            return rank[v - low], np.flatnonzero(present) + low
+    if v.size and v.dtype.kind == "f" and v[0] == v[0] and bool(np.all(v == v[0])):
+        return np.zeros(v.size, np.int64), v[:1].copy()
+    codes, uniques = pd.factorize(v, sort=True)
+    return codes.astype(np.int64), np.asarray(uniques)
+
+
+def _distinct(codes: np.ndarray) -> int:
+    """How many distinct values non-negative integer codes take."""
+    return int(np.count_nonzero(np.bincount(codes))) if codes.size else 0
+
+
 # Label columns that are codes in the prepared frame: code key -> column.
 LABEL_COLUMNS = (("_route", "route"), ("_link_tx", "tx_id"), ("_link_rx", "rx_id"),
                  ("_antenna", "antenna"), ("_run", "run"))
@@ -362,7 +384,7 @@ def _context_and_codes(df: pd.DataFrame, config: AnalysisConfig, carrier_mhz: fl
         else:
             codes[key], names[key] = np.zeros(n_in, np.int64), ("all",)
     n_rx = len(names["_link_rx"])
-    link_code, link_values = pd.factorize(codes["_link_tx"] * n_rx + codes["_link_rx"], sort=True)
+    link_code, link_values = _factorize_sorted(codes["_link_tx"] * n_rx + codes["_link_rx"])
     links = tuple((int(v) // n_rx, int(v) % n_rx) for v in link_values)
     names["_link"] = tuple(
         ", ".join(part for part, present in ((f"tx_id={names['_link_tx'][a]}", "tx_id" in df),
@@ -370,11 +392,11 @@ def _context_and_codes(df: pd.DataFrame, config: AnalysisConfig, carrier_mhz: fl
                   if present) or "all"
         for a, b in links
     )
-    codes["_link"] = link_code.astype(np.int64)
+    codes["_link"] = link_code
     n_link, n_run = max(len(links), 1), len(names["_run"])
-    track_code, track_values = pd.factorize(
-        (codes["_route"] * n_link + codes["_link"]) * n_run + codes["_run"], sort=True)
-    codes["_track"] = track_code.astype(np.int64)
+    track_code, track_values = _factorize_sorted(
+        (codes["_route"] * n_link + codes["_link"]) * n_run + codes["_run"])
+    codes["_track"] = track_code
     tracks = tuple((int(v) // n_run // n_link, int(v) // n_run % n_link, int(v) % n_run)
                    for v in track_values)
     names["_track"] = tuple(
@@ -498,8 +520,8 @@ def prepare_table(
     data["n_lost"] = int(np.count_nonzero(~np.isfinite(rssi)))
     data["loss_model"] = config.loss_model
     data["n_rows"] = int(len(frame))
-    data["n_routes"] = int(np.unique(frame["_route"]).size) if len(frame) else 0
-    data["n_links"] = int(np.unique(frame["_link"]).size) if len(frame) else 0
+    data["n_routes"] = _distinct(frame["_route"].to_numpy())
+    data["n_links"] = _distinct(frame["_link"].to_numpy())
     return frame, data, warnings, names
 
 
@@ -655,7 +677,7 @@ def analyze_group(
     windows = sorted(set(config.windows_lambda) | {config.xc_window_lambda,
                                                     config.fading_window_lambda})
     with np.errstate(invalid="ignore"):
-        linear = np.power(10.0, p / 10.0)
+        linear = db_to_linear(p)
     chain_stream = _chain_stream(frame, stream)
     try:  # every window at once (shared sort and sums); one by one only to name a failure
         locals_.update(local_means(
@@ -749,7 +771,7 @@ def analyze_group(
                              errors.get("gudmundson"))
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
-    if dual is not None and dual.selected and config.n_boot > 0 and len(frame) <= 2_000_000:
+    if dual is not None and dual.selected and config.n_boot > 0:
         dual = _attempt(errors, "dual_slope.ci", lambda: bootstrap_break_ci(
             dual, d, p, blocks, d_min_m=config.d_min_m, n_boot=min(config.n_boot, 200),
             seed=config.seed)) or dual
@@ -760,14 +782,16 @@ def analyze_group(
     fading: list[FadingFit] = []
     fading_all: FadingFit | None = None
     lm_f = locals_.get(config.fading_window_lambda)
+    inputs = None
     if lm_f is None:
         errors.setdefault("fading", f"no local mean at {config.fading_window_lambda:g}λ")
     elif not sparse_fading:
-        fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings)
+        inputs = fading_inputs(frame, lm_f, stream, config)
+        fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings, inputs)
 
     fading_blocks = None
-    if fading_all is not None and lm_f is not None and config.n_boot > 0:
-        pn_all, ok_all, _ = fading_inputs(frame, lm_f, stream, config)
+    if fading_all is not None and inputs is not None and config.n_boot > 0:
+        pn_all, ok_all, _ = inputs
         fading_blocks = fading_block_sums(pn_all[ok_all], route_blocks(
             stream[ok_all], s[ok_all], block_m))
     fading_all = correct_fading(fading_all, shadow_by_w.get(config.fading_window_lambda), gud,
@@ -828,7 +852,7 @@ def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
     receive chains (interleaved antennas or channels on one route); codes keep track order."""
     parts = [frame["_antenna"].to_numpy()] if "_antenna" in frame else []
     if "channel_mhz" in frame:
-        parts.append(pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0])
+        parts.append(_factorize_sorted(frame["channel_mhz"].to_numpy())[0])
     parts = [q for q in parts if q.size and q.min() != q.max()]
     if not parts:
         return stream
@@ -836,7 +860,7 @@ def _chain_stream(frame: pd.DataFrame, stream: np.ndarray) -> np.ndarray:
     for q in parts:
         q = np.asarray(q, np.int64) - int(q.min())
         key = key * (int(q.max()) + 1) + q
-    return pd.factorize(key, sort=True)[0].astype(np.int64)
+    return _factorize_sorted(key)[0]
 
 
 UNCORRELATED = "the autocorrelation does not decay"  # in the error of an Xc fit on white data
@@ -900,7 +924,12 @@ def independent_positions(s: np.ndarray, codes: np.ndarray, spacing_m: float) ->
     if s.size == 0:
         return 0
     cell = np.floor(np.asarray(s, float) / spacing_m).astype(np.int64)
-    key = np.asarray(codes, np.int64) * (int(cell.max()) + 1) + cell
+    c = np.asarray(codes, np.int64)
+    step_c, step_cell = np.diff(c), np.diff(cell)
+    if bool(np.all((step_c > 0) | ((step_c == 0) & (step_cell >= 0)))):
+        # rows in route order (the pipeline's): a new cell is a change of (route, cell)
+        return int(np.count_nonzero((step_c != 0) | (step_cell != 0))) + 1
+    key = c * (int(cell.max()) + 1) + cell
     return int(np.unique(key).size)
 
 
@@ -953,13 +982,13 @@ def fading_inputs(
     """Normalised power p = 10^((P − P̄_W)/10) per row, the rows usable for fading, and the
     stationary-section label of every row (frame in track order)."""
     p_db = frame["power_db"].to_numpy()
-    pn = 10.0 ** ((p_db - lm.mean_db) / 10.0)
+    pn = db_to_linear(p_db - lm.mean_db)
     ok = np.isfinite(pn) & (pn > 0)
     change = stream.astype(np.int64)
     antenna = frame["_antenna"].to_numpy()
     change = change * (int(antenna.max(initial=0)) + 1) + antenna
     if "channel_mhz" in frame:
-        channel = pd.factorize(frame["channel_mhz"].to_numpy(), sort=True)[0]
+        channel = _factorize_sorted(frame["channel_mhz"].to_numpy())[0]
         change = change * (int(channel.max(initial=0)) + 1) + channel
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
@@ -1007,8 +1036,9 @@ def section_fits(
 def _fading(
     frame: pd.DataFrame, lm: LocalMean, lam: float, stream: np.ndarray, config: AnalysisConfig,
     errors: dict[str, str], warnings: list[str],
+    inputs: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[list[FadingFit], FadingFit | None]:
-    pn, ok, sections = fading_inputs(frame, lm, stream, config)
+    pn, ok, sections = inputs  # from `fading_inputs`
     s = frame["route_s_m"].to_numpy()
     half = lam / 2.0
     found, section_errors, small = section_fits(pn, ok, sections, s, lam, lm.window_lambda,

@@ -66,7 +66,7 @@ def _normal_loglik(r: np.ndarray, mu: float, sigma: float) -> float:
     if not sigma > 0:
         return math.nan
     z = (r - mu) / sigma
-    return float(-0.5 * (z @ z) - r.size * (math.log(sigma) + 0.5 * math.log(2 * math.pi)))
+    return float(-0.5 * float(np.einsum("i,i->", z, z)) - r.size * (math.log(sigma) + 0.5 * math.log(2 * math.pi)))
 
 
 def fit_shadowing(
@@ -92,12 +92,18 @@ def fit_shadowing(
     except AnalysisError as exc:
         raise AnalysisError(f"shadowing at {local.window_lambda:g}λ: {exc}") from exc
     usable = np.isfinite(d) & np.isfinite(local.mean_db) & (d > 0) & (d >= d_min_m)
-    expected = line.predict_db(np.where(d > 0, d, 1.0), devices)
-    residual = np.where(usable, local.mean_db - expected, np.nan)
-    r = residual[usable]
+    if usable.all():
+        residual = line.predict_db(d, devices)
+        np.subtract(local.mean_db, residual, out=residual)
+        r = residual
+        n_cens = int(np.count_nonzero(local.n_censored))
+    else:
+        expected = line.predict_db(np.where(d > 0, d, 1.0), devices)
+        residual = np.where(usable, local.mean_db - expected, np.nan)
+        r = residual[usable]
+        n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
     mu = float(np.mean(r))
     s_ml = float(np.std(r))
-    n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
     return shadowing_from_parts(
         local.window_lambda, local.window_m, line, n=int(r.size), mu=mu, s_ml=s_ml,
         loglik=_normal_loglik(r, mu, s_ml), r_gof=gof_sample(r), median_n=local.median_n,
