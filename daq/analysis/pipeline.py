@@ -449,8 +449,9 @@ def prepare_table(
         warnings.append(f"{n_bad} rows with NaN/inf time or position dropped")
     stream = codes["_track"]
     t = numeric["t_s"]
-    idx = np.flatnonzero(good)
-    st, tt = stream[idx], t[idx]
+    everything = not n_bad
+    idx = np.arange(n_in) if everything else np.flatnonzero(good)
+    st, tt = (stream, t) if everything else (stream[idx], t[idx])
     in_order = bool(np.all((st[1:] > st[:-1]) | ((st[1:] == st[:-1]) & (tt[1:] >= tt[:-1]))))
     if in_order:  # the usual case: rows already grouped by track, in time order
         unsorted = 0
@@ -464,7 +465,7 @@ def prepare_table(
     # Duplicate rows share track and time: only such runs need a full-row comparison.
     n_dup = 0
     if order.size > 1:
-        so, to = stream[order], t[order]
+        so, to = (stream, t) if everything and in_order else (stream[order], t[order])
         tie = (so[1:] == so[:-1]) & (to[1:] == to[:-1])
         if tie.any():
             cand = np.zeros(order.size, bool)
@@ -485,7 +486,8 @@ def prepare_table(
     data["n_duplicates_dropped"] = n_dup
     data["n_bad_position_dropped"] = n_bad
     data["n_time_reversals"] = unsorted
-    identity = order.size == n_in and bool(np.all(order == np.arange(n_in)))
+    identity = (everything and in_order and not n_dup) or (
+        order.size == n_in and bool(np.all(order == np.arange(n_in))))
     take = (lambda a: a) if identity else (lambda a: a[order])  # noqa: E731
     columns: dict[str, np.ndarray] = {c: take(v) for c, v in numeric.items()}
     columns.update({k: take(v) for k, v in codes.items() if not k.startswith("_link_")})
@@ -694,6 +696,7 @@ def analyze_group(
             )
             if lm is not None:
                 locals_[w] = lm
+    del linear  # 8 bytes a row, not needed past the local means
     sparse_fading = None
     skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
     for w in windows:

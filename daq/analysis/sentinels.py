@@ -82,7 +82,9 @@ def merge_not_heard(reports: Sequence[dict[str, object]]) -> dict[str, object]:
 def minimum_spike(rssi_dbm: np.ndarray) -> float | None:
     """The table minimum (dBm) when it is an implausible spike, else None (finite values only)."""
     v = np.asarray(rssi_dbm, dtype=float)
-    v = v[np.isfinite(v)]
+    finite = np.isfinite(v)
+    if not finite.all():
+        v = v[finite]
     if v.size < 2 * SPIKE_MIN_COUNT:
         return None
     lo = float(v.min())
@@ -90,10 +92,10 @@ def minimum_spike(rssi_dbm: np.ndarray) -> float | None:
     c0 = int(np.count_nonzero(at_min))
     if c0 < max(SPIKE_MIN_COUNT, SPIKE_MIN_FRACTION * v.size) or c0 == v.size:
         return None
-    rest = v[~at_min]
-    if float(rest.min()) - lo > SPIKE_GAP_DB:
+    others = ~at_min
+    if float(np.min(v, where=others, initial=np.inf)) - lo > SPIKE_GAP_DB:
         return lo
-    near = rest[rest <= lo + SPIKE_NEIGHBOUR_DB]
+    near = v[others & (v <= lo + SPIKE_NEIGHBOUR_DB)]
     if near.size == 0:
         return lo
     per_value = near.size / np.unique(near).size
@@ -112,7 +114,8 @@ def not_heard(rssi_dbm: np.ndarray, *, named_dbm: Sequence[float] = (), floor_db
     below = finite & ~named & (v < floor_dbm)
     mask = named | below
     spike_mask = np.zeros(v.size, bool)
-    spike = minimum_spike(np.where(mask, np.nan, v)) if detect_spike else None
+    spike = (minimum_spike(np.where(mask, np.nan, v) if mask.any() else v) if detect_spike
+             else None)
     if spike is not None:
         spike_mask = finite & ~mask & (np.abs(v - spike) <= 1e-9 * max(1.0, abs(spike)))
         mask = mask | spike_mask
