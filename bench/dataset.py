@@ -13,23 +13,20 @@
    on the large one, the pooled fits recover the simulated parameters and report no error.
 
 Prints goal, measured, ratio, CPU time and the load average; writes bench/results/dataset.json.
-Exits 1 on a wrong result; with --check, 2 when a goal is missed.
+Exits 1 on a wrong result; with --check, 2 when a goal is missed. --quick: 1e5 samples, 2e6 rows.
 
-Usage: python bench/dataset.py [--samples 1e6] [--rows 2e7] [--workers 2] [--check]
+Usage: python bench/dataset.py [--samples 1e6] [--rows 2e7] [--workers 2] [--check] [--quick]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
-import platform
 import shutil
 import subprocess
 import sys
 import tempfile
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -37,7 +34,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from benchlib import Bench, arguments
 from scipy.signal import lfilter
+
+from daq.store.synthetic import EXPORT_PROBE, write_synthetic_journal
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results" / "dataset.json"
@@ -51,61 +51,9 @@ TRUTH = {"eta": 3.0, "sigma_db": 4.0, "xc_m": 2.0, "m": 1.3}
 
 def write_journal(path: Path, n: int, per_step: int = 5000) -> None:
     """A journal of `n` RSSI samples as the runner writes them (steps of `per_step` samples)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    uid = path.parent.name
-    enc = json.JSONEncoder(separators=(",", ":"))
-    keys = {k: {"dtype": "number", "shape": [], "units": u, "source": ""}
-            for k, u in (("rssi_dbm", "dBm"), ("rx_x_m", "m"), ("rx_y_m", "m"),
-                         ("rx_heading_deg", "deg"), ("rx_z_m", "m"), ("tx_x_m", "m"),
-                         ("tx_y_m", "m"), ("tx_z_m", "m"), ("channel_mhz", "MHz"),
-                         ("noise_dbm", "dBm"))}
-    for k in ("tx_id", "rx_id", "antenna", "route"):
-        keys[k] = {"dtype": "string", "shape": [], "units": "", "source": ""}
-    keys["seq"] = {"dtype": "integer", "shape": [], "units": "", "source": ""}
     rssi = np.round(-60 + 6 * np.random.default_rng(0).standard_normal(n))
-    with path.open("w") as f:
-        f.write(enc.encode({"type": "start", "uid": uid, "time": 1.7e9, "campaign": "bench",
-                            "clock": "virtual", "clock_s": 0.0, "resumes": []}) + "\n")
-        f.write(enc.encode({"type": "descriptor", "uid": f"{uid}/rssi", "run_start": uid,
-                            "name": "rssi", "data_keys": keys, "time": 1.7e9}) + "\n")
-        for i in range(n):
-            step = f"r{i // per_step:04d}/leg00"
-            f.write(enc.encode({
-                "type": "event", "descriptor": f"{uid}/rssi", "seq_num": i + 1,
-                "time": 1.7e9 + i * 0.05,
-                "data": {"rssi_dbm": float(rssi[i]), "rx_x_m": 1.0 + 0.005 * (i % per_step),
-                         "rx_y_m": 2.5 + i // per_step, "rx_heading_deg": 0.0, "rx_z_m": 0.27,
-                         "tx_x_m": 0.0, "tx_y_m": 0.0, "tx_z_m": 1.5, "tx_id": "ap1",
-                         "rx_id": "rx1", "antenna": "omni/omni", "route": step[:5],
-                         "channel_mhz": 2437.0, "seq": i, "noise_dbm": -95.0},
-                "timestamps": {}, "step_id": step, "attempt": 0, "clock_s": i * 0.05}) + "\n")
-            if (i + 1) % per_step == 0 or i == n - 1:
-                f.write(enc.encode({"type": "step_done", "run_start": uid, "step_id": step,
-                                    "time": 1.7e9 + i * 0.05, "n_events": per_step,
-                                    "attempt": 0}) + "\n")
-        f.write(enc.encode({"type": "stop", "run_start": uid, "time": 1.7e9 + n * 0.05,
-                            "exit_status": "success", "reason": ""}) + "\n")
-
-
-EXPORT_PROBE = textwrap.dedent("""
-    import gc, json, sys, time
-    from daq.store.dataset import export_dataset
-
-    def rss(field):
-        for line in open("/proc/self/status"):
-            if line.startswith(field):
-                return int(line.split()[1]) * 1024
-
-    runs, root = sys.argv[1], sys.argv[2]
-    export_dataset(runs + "/warmup", root + "/warmup")  # loads every module the export uses
-    gc.collect()
-    base = rss("VmRSS:")
-    t0, c0 = time.perf_counter(), time.process_time()
-    done = export_dataset(runs + "/big", root + "/big")
-    print(json.dumps({"rows": done.rows, "files": done.files, "base": base,
-                      "peak": rss("VmHWM:"), "wall_s": time.perf_counter() - t0,
-                      "cpu_s": time.process_time() - c0}))
-""")
+    write_synthetic_journal(path, n, per_step=per_step, rssi_dbm=rssi, campaign="bench",
+                            t0_s=1.7e9)
 
 
 def bench_export(n: int, work: Path) -> dict[str, Any]:
@@ -311,70 +259,51 @@ def bench_analysis(rows: int, workers: int, work: Path, by: tuple[str, ...]) -> 
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=float, default=1e6, help="journal samples to export")
-    parser.add_argument("--rows", type=float, default=2e7, help="rows of the analysed dataset")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--by", default="campaign,route")
-    parser.add_argument("--check", action="store_true", help="exit 2 when a goal is missed")
-    parser.add_argument("--skip-export", action="store_true")
-    parser.add_argument("--skip-analysis", action="store_true")
-    args = parser.parse_args()
+    args = arguments(__doc__, samples={"type": float, "default": 1e6,
+                                       "help": "journal samples to export"},
+                     rows={"type": float, "default": 2e7, "help": "rows of the analysed dataset"},
+                     workers={"type": int, "default": 2}, by={"default": "campaign,route"},
+                     skip_export={"action": "store_true"},
+                     skip_analysis={"action": "store_true"}).parse_args()
+    bench = Bench("dataset", args)
     by = tuple(c for c in args.by.split(",") if c)
-    results: dict[str, Any] = {"machine": platform.platform(), "cpus": os.cpu_count(),
-                               "python": sys.version.split()[0],
-                               "load_average_before": os.getloadavg()}
-    failed = missed = False
-    print(f"load average {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores")
-    print(f"{'':<44}{'goal':>12}{'measured':>12}{'ratio':>8}")
+    samples, rows = (int(args.samples), int(args.rows)) if not args.quick else (100_000, 2_000_000)
+    out: dict[str, Any] = {}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=RESULTS.parent) as tmp:
         work = Path(tmp)
         if not args.skip_export:
-            e = bench_export(int(args.samples), work)
-            results["export"] = e
-            failed |= not e["ok"]
-            missed |= e["bytes_per_sample"] > EXPORT_GOAL_B
-            print(f"{'export peak memory per sample (bytes)':<44}{'<= 1024':>12}"
-                  f"{e['bytes_per_sample']:>12.0f}{e['ratio']:>8.2f}")
+            e = bench_export(samples, work)
+            out["export"] = e
+            bench.check("the streamed table equals journal_table's; every sample exported",
+                        e["ok"], "; ".join(e["problems"]))
+            bench.goal("export: peak memory per sample", e["bytes_per_sample"], EXPORT_GOAL_B,
+                       "bytes", higher_is_better=False)
             print(f"  {e['samples']:,} samples ({e['journal_mb']:.0f} MB journal) in "
                   f"{e['wall_s']:.1f} s wall, {e['cpu_s']:.1f} s CPU "
                   f"({e['samples_per_s']:,.0f} samples/s); peak RSS {e['peak_rss_mb']:.0f} MB "
                   f"over a {e['baseline_rss_mb']:.0f} MB baseline")
-            for p in e["problems"]:
-                print(f"  FAILED: {p}")
         if not args.skip_analysis:
             v = verify_small(work)
-            results["verification"] = v
-            failed |= not v["ok"]
-            print(f"  out of core = in memory on {v['rows']:,} rows: max relative difference "
-                  f"{v['max_rel_diff']:.1e} {'ok' if v['ok'] else 'FAILED'}")
-            for p in v["problems"]:
-                print(f"  FAILED: {p}")
-            a = bench_analysis(int(args.rows), args.workers, work, by)
-            results["analysis"] = a
-            failed |= not a["ok"]
-            missed |= a["peak_rss_gb"] > RSS_GOAL_GB
-            print(f"{'analyze DATASET: peak RSS, all processes (GB)':<44}{'<= 4':>12}"
-                  f"{a['peak_rss_gb']:>12.2f}{a['ratio']:>8.2f}")
+            out["verification"] = v
+            bench.check(f"out of core = in memory on {v['rows']:,} rows (1e-9; exponential-LS "
+                        "Xc 1e-6)", v["ok"], "; ".join(v["problems"]))
+            print(f"  out of core vs in memory: max relative difference {v['max_rel_diff']:.1e}")
+            a = bench_analysis(rows, args.workers, work, by)
+            out["analysis"] = a
+            bench.check("large dataset: pooled fits recover the simulated η, σ, Xc, m; no "
+                        "error; every row analysed", a["ok"], "; ".join(a["problems"]))
+            bench.goal(f"analyze DATASET ({a['rows']:,} rows): peak RSS, all processes",
+                       a["peak_rss_gb"], RSS_GOAL_GB, "GB", higher_is_better=False)
             print(f"  {a['rows']:,} rows --by {','.join(by)} ({a['groups']} groups, "
                   f"{a['tasks']} tasks, {a['workers']} workers): {a['wall_s']:.1f} s wall, "
-                  f"{a['cpu_s']:.1f} s CPU, {a['rows_per_s']:,.0f} rows/s; 1e8 rows would take "
-                  f"about {a['extrapolated_1e8_rows_s'] / 60:.1f} min")
+                  f"{a['cpu_s']:.1f} s CPU (this process and the workers), "
+                  f"{a['rows_per_s']:,.0f} rows/s; 1e8 rows would take about "
+                  f"{a['extrapolated_1e8_rows_s'] / 60:.1f} min")
             f = a["found"]
-            print(f"  pooled η = {f['eta']:.3f}, σ_0.4λ = {f['sigma_0.4lambda_db']:.2f} dB, "
-                  f"Xc = {f['xc_m']:.2f} m, m = {f['m']:.2f} (simulated 3, 4, 2, 1.3); load "
-                  f"average {a['load_average_before'][0]:.2f} before, "
-                  f"{a['load_average_after'][0]:.2f} after")
-            for p in a["problems"]:
-                print(f"  FAILED: {p}")
-    results["load_average_after"] = os.getloadavg()
-    RESULTS.write_text(json.dumps(results, indent=2, default=float) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
-    if failed:
-        return 1
-    return 2 if (missed and args.check) else 0
+            print(f"  pooled η = {f['eta']}, σ_0.4λ = {f['sigma_0.4lambda_db']} dB, "
+                  f"Xc = {f['xc_m']} m, m = {f['m']} (simulated 3, 4, 2, 1.3)")
+    return bench.finish(**out)
 
 
 if __name__ == "__main__":

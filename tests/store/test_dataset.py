@@ -8,7 +8,6 @@ import hashlib
 import json
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pandas as pd
@@ -34,6 +33,7 @@ from daq.store.documents import (
 )
 from daq.store.export import export_run, iter_table_batches, journal_table
 from daq.store.journal import JournalWriter
+from daq.store.synthetic import EXPORT_PROBE, write_synthetic_journal
 from daq.store.table import table_metadata, validate_measurement_table, write_measurement_table
 
 KEYS = {"rssi_dbm": DataKey("number", "dBm"), "rx_x_m": DataKey("number", "m"),
@@ -194,66 +194,11 @@ def test_export_cli(chain: Path, tmp_path: Path) -> None:
     assert both.exit_code != 0 and "exactly one of --out FILE and --dataset DIR" in both.output
 
 
-def write_synthetic_journal(path: Path, n: int, per_step: int = 5000) -> None:
-    """A journal of `n` RSSI samples written as the runner writes them (without fsyncs)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    uid = path.parent.name
-    enc = json.JSONEncoder(separators=(",", ":"))
-    keys = {k: {"dtype": "number", "shape": [], "units": u, "source": ""}
-            for k, u in (("rssi_dbm", "dBm"), ("rx_x_m", "m"), ("rx_y_m", "m"),
-                         ("rx_heading_deg", "deg"), ("rx_z_m", "m"), ("tx_x_m", "m"),
-                         ("tx_y_m", "m"), ("tx_z_m", "m"), ("channel_mhz", "MHz"),
-                         ("noise_dbm", "dBm"))}
-    for k in ("tx_id", "rx_id", "antenna", "route"):
-        keys[k] = {"dtype": "string", "shape": [], "units": "", "source": ""}
-    keys["seq"] = {"dtype": "integer", "shape": [], "units": "", "source": ""}
-    with path.open("w") as f:
-        f.write(enc.encode({"type": "start", "uid": uid, "time": 1e9, "campaign": "synth",
-                            "clock": "virtual", "clock_s": 0.0, "resumes": []}) + "\n")
-        f.write(enc.encode({"type": "descriptor", "uid": f"{uid}/rssi", "run_start": uid,
-                            "name": "rssi", "data_keys": keys, "time": 1e9}) + "\n")
-        for i in range(n):
-            step = f"r{i // per_step:04d}/leg00"
-            f.write(enc.encode({
-                "type": "event", "descriptor": f"{uid}/rssi", "seq_num": i + 1,
-                "time": 1e9 + i * 0.05,
-                "data": {"rssi_dbm": -60.0 - i % 17, "rx_x_m": 1.0 + 0.005 * (i % per_step),
-                         "rx_y_m": 2.5 + i // per_step, "rx_heading_deg": 0.0, "rx_z_m": 0.27,
-                         "tx_x_m": 0.0, "tx_y_m": 0.0, "tx_z_m": 1.5, "tx_id": "ap1",
-                         "rx_id": "rx1", "antenna": "omni/omni", "route": step[:5],
-                         "channel_mhz": 2437.0, "seq": i, "noise_dbm": -95.0},
-                "timestamps": {}, "step_id": step, "attempt": 0, "clock_s": i * 0.05}) + "\n")
-            if (i + 1) % per_step == 0 or i == n - 1:
-                f.write(enc.encode({"type": "step_done", "run_start": uid, "step_id": step,
-                                    "time": 1e9 + i * 0.05, "n_events": per_step,
-                                    "attempt": 0}) + "\n")
-        f.write(enc.encode({"type": "stop", "run_start": uid, "time": 1e9 + n * 0.05,
-                            "exit_status": "success", "reason": ""}) + "\n")
-
-
-MEMORY_PROBE = textwrap.dedent("""
-    import gc, json, sys
-    from daq.store.dataset import export_dataset
-
-    def rss(field):
-        for line in open("/proc/self/status"):
-            if line.startswith(field):
-                return int(line.split()[1]) * 1024
-
-    runs, root = sys.argv[1], sys.argv[2]
-    export_dataset(runs + "/warmup", root + "/warmup")  # loads every module the export uses
-    gc.collect()
-    base = rss("VmRSS:")
-    done = export_dataset(runs + "/big", root + "/big")
-    print(json.dumps({"rows": done.rows, "base": base, "peak": rss("VmHWM:")}))
-""")
-
-
 def test_streamed_export_memory_is_bounded_per_sample(tmp_path: Path) -> None:
     n = 300_000
     write_synthetic_journal(tmp_path / "runs" / "warmup" / "journal.jsonl", 2_000)
     write_synthetic_journal(tmp_path / "runs" / "big" / "journal.jsonl", n)
-    out = subprocess.run([sys.executable, "-c", MEMORY_PROBE, str(tmp_path / "runs"),
+    out = subprocess.run([sys.executable, "-c", EXPORT_PROBE, str(tmp_path / "runs"),
                           str(tmp_path / "ds")], capture_output=True, text=True, check=True)
     probe = json.loads(out.stdout)
     assert probe["rows"] == n
