@@ -1,21 +1,28 @@
-"""Mapping benchmarks: Ψ build, PDHG TV against CVXPY (Clarabel), BCS; prints a table, writes JSON.
+"""Mapping benchmarks: Ψ build, PDHG TV against CVXPY (Clarabel), BCS.
 
-Targets (reported, never asserted): Ψ for 100,000 rays on 256×256 < 5 s; TV on 64×64 with 600 rays
-< 0.5 s; TV on 128×128 with 2,400 rays < 2 s. Medians over repeats; seed 0; random perimeter rays,
-T-shaped map, 1 % noise, ε = σ·√M.
+Goals (CPU time of this process, medians over repeats): Ψ for 100,000 rays on 256×256 <= 5 s;
+TV on 64×64 with 600 rays <= 0.5 s; TV on 128×128 with 2,400 rays <= 2 s. Seed 0; random
+perimeter rays, T-shaped map, 1 % noise, ε = σ·√M.
+
+Checks of the results: every Ψ equals, on 100 sampled rays not parallel to an axis, the
+segment-in-cell lengths of an independent reference (each cell's rectangle clipped against the
+segment, Liang–Barsky) to 1e-9 m; TV converges and meets the data constraint (‖Ψα − y‖ ≤ ε
+(1 + 1e-3)); against CVXPY at the same problem, its objective is within 1 % of CVXPY's and its
+NMSE within 10 % (+ 1e-3) of CVXPY's; without CVXPY (128×128 under --quick) and for BCS the
+NMSE against the true map stays below a stated bound (TV 0.05, BCS 0.3). Writes
+bench/results/mapping.json; exit 1 on a failed check, 2 with --check on a missed goal.
+
+Usage: python bench/mapping.py [--repeats 3] [--quick] [--check]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import platform
 import statistics
+import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from benchlib import Bench, arguments
 
 from daq.mapping.bcs import bcs_reconstruct
 from daq.mapping.geometry import random_pair_rays, t_column_map
@@ -25,7 +32,7 @@ from daq.mapping.operators import difference_operator
 from daq.mapping.raymodel import ray_matrix
 from daq.mapping.tv import tv_reconstruct
 
-RESULTS = Path(__file__).parent / "results" / "mapping.json"
+NMSE_BOUND = {"tv": 0.05, "bcs": 0.3}
 
 
 CPU: dict[str, float] = {}
@@ -55,6 +62,33 @@ def problem(n: int, m: int, seed: int = 0):  # type: ignore[no-untyped-def]
     return grid, truth, rays, psi, y, sigma * np.sqrt(m), sigma
 
 
+def clipped_lengths(p0: np.ndarray, p1: np.ndarray, grid: Grid) -> np.ndarray:
+    """Reference Ψ row: the length (m) of segment p0–p1 inside every cell (k = iy·nx + ix),
+    each cell's rectangle clipped against the segment (Liang–Barsky)."""
+    h = grid.cell_m
+    x0, y0 = grid.origin_m
+    ix, iy = np.meshgrid(np.arange(grid.nx), np.arange(grid.ny))
+    lo_x, lo_y = (x0 + ix * h).ravel(), (y0 + iy * h).ravel()
+    d = p1 - p0
+    t_in, t_out = np.zeros(lo_x.size), np.ones(lo_x.size)
+    for axis, lo in ((0, lo_x), (1, lo_y)):
+        a, b = (lo - p0[axis]) / d[axis], (lo + h - p0[axis]) / d[axis]
+        t_in = np.maximum(t_in, np.minimum(a, b))
+        t_out = np.minimum(t_out, np.maximum(a, b))
+    return np.maximum(t_out - t_in, 0.0) * float(np.hypot(*d))
+
+
+def psi_error_m(psi: object, rays: object, grid: Grid, sample: int = 100) -> float:
+    """Largest |Ψ − reference| (m) over `sample` rays not parallel to an axis (seeded)."""
+    tx, rx = np.asarray(rays.tx_xy_m), np.asarray(rays.rx_xy_m)  # type: ignore[attr-defined]
+    axis_parallel = np.any(np.abs(rx - tx) < 1e-9, axis=1)  # only these can run along a line
+    pick = np.flatnonzero(~axis_parallel)
+    pick = np.random.default_rng(7).choice(pick, size=min(sample, pick.size), replace=False)
+    dense = psi[pick].toarray()  # type: ignore[index]
+    return max(float(np.max(np.abs(dense[i] - clipped_lengths(tx[k], rx[k], grid))))
+               for i, k in enumerate(pick))
+
+
 def bench_psi(n: int, m: int, repeats: int) -> dict:
     grid = Grid(n, n)
     rays = random_pair_rays(grid, m, seed=0)
@@ -63,9 +97,10 @@ def bench_psi(n: int, m: int, repeats: int) -> dict:
         "case": f"psi {n}x{n}, {m} rays",
         "median_s": t,
         "cpu_s": CPU["psi"],
-        "nnz": int(psi.nnz),
-        "mbytes": (psi.data.nbytes + psi.indices.nbytes + psi.indptr.nbytes) / 1e6,
-    }  # type: ignore[union-attr]
+        "nnz": int(psi.nnz),  # type: ignore[attr-defined]
+        "mbytes": (psi.data.nbytes + psi.indices.nbytes + psi.indptr.nbytes) / 1e6,  # type: ignore[attr-defined]
+        "max_error_vs_reference_m": psi_error_m(psi, rays, grid),
+    }
 
 
 def bench_tv(n: int, m: int, repeats: int, with_cvxpy: bool) -> dict:
@@ -128,11 +163,13 @@ def bench_bcs(n: int, m: int, iterations: int) -> dict:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--quick", action="store_true", help="skip the 128×128 CVXPY and BCS cases")
-    args = parser.parse_args()
+GOALS = {"psi 256x256, 100000 rays": 5.0, "tv 64x64, 600 rays": 0.5,
+         "tv 128x128, 2400 rays": 2.0}
+
+
+def main() -> int:
+    args = arguments(__doc__, repeats={"type": int, "default": 3}).parse_args()
+    bench = Bench("mapping", args)
     rows = [
         bench_psi(64, 600, args.repeats),
         bench_psi(64, 100_000, args.repeats),
@@ -144,45 +181,37 @@ def main() -> None:
     ]
     if not args.quick:
         rows.append(bench_bcs(128, 1200, 3))
-    targets = {
-        "psi 256x256, 100000 rays": 5.0,
-        "tv 64x64, 600 rays": 0.5,
-        "tv 128x128, 2400 rays": 2.0,
-    }
-    print(f"{'case':45s} {'median s':>9s} {'cpu s':>8s} {'target s':>9s}  notes")
     for r in rows:
-        target = targets.get(r["case"])
-        notes = ", ".join(
-            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-            for k, v in r.items()
-            if k not in ("case", "median_s", "cpu_s")
-        )
-        print(
-            f"{r['case']:45s} {r['median_s']:9.3f} {r['cpu_s']:8.3f} {'' if target is None else f'{target:9.1f}':>9s}  {notes}"
-        )
-        if target is not None:
-            r["target_s"] = target
-            r["meets_target"] = r["median_s"] < target
-            r["meets_target_cpu"] = r["cpu_s"] < target
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(
-        f"load average during the run: {load:.1f} on {os.cpu_count()} CPUs (cpu_s is this process's CPU time)"
-    )
-    RESULTS.write_text(
-        json.dumps(
-            {
-                "machine": platform.processor() or platform.machine(),
-                "cpus": os.cpu_count(),
-                "load_average": load,
-                "python": platform.python_version(),
-                "rows": rows,
-            },
-            indent=2,
-        )
-    )
-    print(f"wrote {RESULTS}")
+        case = r["case"]
+        if case.startswith("psi"):
+            bench.check(f"{case}: equals the clipped-rectangle reference",
+                        r["max_error_vs_reference_m"] <= 1e-9,
+                        f"largest difference {r['max_error_vs_reference_m']:.2e} m")
+        elif case.startswith("tv"):
+            bench.check(f"{case}: converged within ε", bool(r["converged"])
+                        and r["residual_over_eps"] <= 1.0 + 1e-3,
+                        f"converged {r['converged']}, ‖Ψα − y‖/ε {r['residual_over_eps']:.4f}")
+            if "cvxpy_nmse" in r:
+                bench.check(f"{case}: objective within 1 % of CVXPY's",
+                            r["objective_ratio_to_cvxpy"] <= 1.01,
+                            f"ratio {r['objective_ratio_to_cvxpy']:.4f}")
+                bound = 1.1 * r["cvxpy_nmse"] + 1e-3
+                bench.check(f"{case}: NMSE {r['nmse']:.4g} within 10 % of CVXPY's "
+                            f"{r['cvxpy_nmse']:.4g}", r["nmse"] <= bound)
+            else:
+                bench.check(f"{case}: NMSE {r['nmse']:.4g} <= {NMSE_BOUND['tv']}",
+                            r["nmse"] <= NMSE_BOUND["tv"])
+        else:
+            bench.check(f"{case}: NMSE {r['nmse']:.4g} <= {NMSE_BOUND['bcs']}",
+                        r["nmse"] <= NMSE_BOUND["bcs"])
+        notes = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                          for k, v in r.items() if k not in ("case", "median_s", "cpu_s"))
+        print(f"  {case}: {r['median_s']:.3f} s wall, {r['cpu_s']:.3f} s CPU; {notes}")
+        if case in GOALS:
+            bench.goal(case, r["cpu_s"], GOALS[case], "CPU s", higher_is_better=False)
+            r["goal_cpu_s"] = GOALS[case]
+    return bench.finish(rows=rows)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

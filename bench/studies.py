@@ -6,43 +6,31 @@ figure). The end-to-end speed-up, with the local cluster's start and stop and th
 first import of `daq` (a fixed few seconds that a long study or `all` amortises), is printed
 against the same goal as a second row. The result must be right:
 the parallel run must give exactly the serial run's JSON rows and findings (timing fields
-aside), else the benchmark exits 1 (with `--check`, a missed goal exits 2). Prints goal,
-measured, ratio, CPU time (this process and the workers), the load average and how many
-cores N CPU-bound processes get at that moment; writes bench/results/studies.json.
+aside), and every worker must have taken part, else the benchmark exits 1 (with `--check`, a
+missed goal exits 2). Prints goal, measured, ratio, CPU time (this process and the workers), the
+load average and how many cores N CPU-bound processes get at that moment; writes
+bench/results/studies.json.
 
 Usage: python bench/studies.py [--study perimeter] [--workers 2] [--repeats 1] [--quick] [--check]
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from daq.mapping.studies import STUDIES, run_study
+from benchlib import Bench, arguments
+
+from daq.mapping.studies import STUDIES, run_study, without_timing
 from daq.scale import dask_client
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results" / "studies.json"
 GOAL_SPEEDUP = 1.8
-TIMING = {"elapsed_s", "time_s"}
-
-
-def without_timing(value: object) -> object:
-    if isinstance(value, dict):
-        return {k: without_timing(v) for k, v in value.items() if k not in TIMING}
-    if isinstance(value, list):
-        return [without_timing(v) for v in value]
-    return value
-
-
 SPIN = "import time\nx = 0\nfor i in range(8_000_000):\n    x += i\nprint(time.process_time())\n"
 
 
@@ -89,22 +77,11 @@ def parallel(name: str, seed: int, quick: bool, workers: int, out: Path) -> dict
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--study", default="perimeter", choices=list(STUDIES))
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=1, help="serial/parallel pairs, alternated")
-    parser.add_argument("--quick", action="store_true", help="the study's quick mode")
-    parser.add_argument("--check", action="store_true", help="exit 2 when the goal is missed")
-    args = parser.parse_args()
-    load0 = os.getloadavg()
-    results: dict[str, object] = {"machine": platform.platform(), "cpus": os.cpu_count(),
-                                  "python": sys.version.split()[0], "study": args.study,
-                                  "quick": args.quick, "seed": args.seed,
-                                  "workers": args.workers, "load_average_before": load0}
-    print(f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} (1/5/15 min) "
-          f"on {os.cpu_count()} cores")
+    args = arguments(__doc__, study={"default": "perimeter", "choices": list(STUDIES)},
+                     workers={"type": int, "default": 2}, seed={"type": int, "default": 0},
+                     repeats={"type": int, "default": 1,
+                              "help": "serial/parallel pairs, alternated"}).parse_args()
+    bench = Bench("studies", args)
     room0 = headroom(args.workers)
     runs_s, runs_p = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -116,51 +93,39 @@ def main() -> int:
     wrong = [i for i, r in enumerate(runs_s + runs_p)
              if json.dumps(without_timing(r["table"])) != reference]
     units = runs_s[0]["table"]["units"]
+    bench.check("parallel rows and findings equal the serial run's", not wrong,
+                f"runs {wrong} differ from the first serial run (rows or findings)")
+    bench.check("the study ran on every worker", all(r["workers_seen"] == args.workers
+                                                    for r in runs_p),
+                f"workers seen: {[r['workers_seen'] for r in runs_p]}")
     serial_s = statistics.median(r["wall_s"] for r in runs_s)
     end_to_end_s = statistics.median(r["wall_s"] for r in runs_p)
     warm_s = statistics.median(r["study_s"] for r in runs_p)
     speedup, warm_speedup = serial_s / end_to_end_s, serial_s / warm_s
     room1 = headroom(args.workers)
-    load1 = os.getloadavg()
-    print(f"study {args.study}{' (quick)' if args.quick else ''}, seed {args.seed}: {units} units, "
-          f"{args.repeats} serial/parallel pair(s)")
-    print(f"{'':<34}{'goal':>10}{'measured':>10}{'ratio':>8}")
-    goal = ">= " + format(GOAL_SPEEDUP, "g")
-    print(f"{'speed-up, study on ' + str(args.workers) + ' workers':<34}{goal:>10}"
-          f"{warm_speedup:>9.2f}x{warm_speedup / GOAL_SPEEDUP:>8.2f}")
-    print(f"{'  end to end (cluster start/stop)':<34}{goal:>10}"
-          f"{speedup:>9.2f}x{speedup / GOAL_SPEEDUP:>8.2f}")
+    print(f"  study {args.study}{' (quick)' if args.quick else ''}, seed {args.seed}: {units} "
+          f"units, {args.repeats} serial/parallel pair(s)")
     serial_cpu_s = statistics.median(r["cpu_s"] for r in runs_s)
     print(f"  serial {serial_s:.2f} s wall, {serial_cpu_s:.2f} s CPU")
     p = runs_p[len(runs_p) // 2]
     print(f"  --workers {args.workers}: {end_to_end_s:.2f} s wall (cluster start "
           f"{p['startup_s']:.2f} s, import {p['import_s']:.2f} s, study {p['study_s']:.2f} s); "
-          f"CPU {p['worker_cpu_s']:.2f} s in "
-          f"{p['workers_seen']} workers + {p['cpu_s']:.2f} s here")
-    print(f"  load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}; {args.workers} "
-          f"CPU-bound processes got {room0:.2f} cores before, {room1:.2f} after (what the "
-          f"machine left to a parallel run)")
-    if wrong:
-        print(f"  FAILED: runs {wrong} differ from the first serial run (rows or findings)")
-    else:
-        print("  parallel rows and findings equal the serial run's")
+          f"CPU {p['worker_cpu_s']:.2f} s in {p['workers_seen']} workers + {p['cpu_s']:.2f} s "
+          "here")
+    print(f"  end to end, with the cluster's start and stop: {speedup:.2f}x (not a goal: a fixed "
+          "few seconds that a long study amortises)")
+    print(f"  {args.workers} CPU-bound processes got {room0:.2f} cores before, {room1:.2f} after "
+          "(what the machine left to a parallel run)")
+    bench.goal(f"speed-up, study on {args.workers} workers", warm_speedup, GOAL_SPEEDUP, "x",
+               higher_is_better=True)
     for r in runs_s + runs_p:
         r["findings"] = r.pop("table")["findings"]
-    results.update({
-        "units": units, "serial": runs_s, "parallel": runs_p,
-        "serial_wall_s": serial_s, "parallel_wall_s": end_to_end_s,
-        "parallel_study_s": warm_s, "speedup": warm_speedup, "speedup_end_to_end": speedup,
-        "goal_speedup": GOAL_SPEEDUP, "ratio": warm_speedup / GOAL_SPEEDUP,
-        "ratio_end_to_end": speedup / GOAL_SPEEDUP,
-        "identical_rows": not wrong, "load_average_after": load1,
-        "cores_free_before": room0, "cores_free_after": room1,
-    })
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
-    if wrong:
-        return 1
-    return 2 if (args.check and warm_speedup < GOAL_SPEEDUP) else 0
+    return bench.finish(
+        study=args.study, seed=args.seed, workers=args.workers, units=units, serial=runs_s,
+        parallel=runs_p, serial_wall_s=serial_s, serial_cpu_s=serial_cpu_s,
+        parallel_wall_s=end_to_end_s, parallel_study_s=warm_s, speedup=warm_speedup,
+        speedup_end_to_end=speedup, identical_rows=not wrong, cores_free_before=room0,
+        cores_free_after=room1)
 
 
 if __name__ == "__main__":

@@ -32,18 +32,6 @@ def rows() -> list[list[str]]:
                 out.append([path.stem, g["name"], goal, f"{_num(g['measured'])} {g['unit']}",
                             f"{g['ratio']:.2f}", f"{sum(c['ok'] for c in checks)}/{len(checks)}"
                             + ("" if ok else " FAILED"), f"{load[0]:.1f}"])
-        elif "speedup" in doc:  # bench/studies.py
-            out.append([path.stem, f"{doc['study']} study on {doc['workers']} workers",
-                        f">= {doc['goal_speedup']:g}x", f"{doc['speedup']:.2f}x",
-                        f"{doc['ratio']:.2f}", "rows equal" if doc["identical_rows"] else "FAILED",
-                        f"{load[0]:.1f}"])
-        elif "export" in doc:  # bench/dataset.py
-            for part in ("export", "analysis"):
-                for g in doc.get(part, {}).get("goals", []):
-                    out.append([path.stem, g.get("name", part), str(g.get("goal")),
-                                str(g.get("measured")), f"{g.get('ratio', float('nan')):.2f}",
-                                "ok" if doc.get("verification", {}).get("ok", True) else "FAILED",
-                                f"{load[0]:.1f}"])
     return out
 
 

@@ -171,6 +171,19 @@ class Unit:
             return self.fn(**self.kwargs)
 
 
+TIMING_FIELDS = frozenset({"elapsed_s", "time_s"})  # the only fields that differ between runs
+
+
+def without_timing(value: object) -> object:
+    """A study's result (rows, findings, table) without its timing fields: what two runs of one
+    study with one seed must give alike, serial or parallel."""
+    if isinstance(value, dict):
+        return {k: without_timing(v) for k, v in value.items() if k not in TIMING_FIELDS}
+    if isinstance(value, list):
+        return [without_timing(v) for v in value]
+    return value
+
+
 def run_unit(unit: Unit) -> Any:
     """Run one unit: the task that `run_study` hands to Dask."""
     return unit()

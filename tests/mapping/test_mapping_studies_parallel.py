@@ -18,17 +18,7 @@ from click.testing import CliRunner
 
 from daq.cli import main
 from daq.mapping import studies
-from daq.mapping.studies import STUDIES, Unit, run_unit
-
-TIMING = {"elapsed_s", "time_s"}
-
-
-def without_timing(value: object) -> object:
-    if isinstance(value, dict):
-        return {k: without_timing(v) for k, v in value.items() if k not in TIMING}
-    if isinstance(value, list):
-        return [without_timing(v) for v in value]
-    return value
+from daq.mapping.studies import STUDIES, Unit, run_unit, without_timing
 
 
 def study_json(directory: Path, name: str) -> str:
