@@ -7,7 +7,9 @@ channel, so the receive chains are fitted pooled as well): η within 0.05 of the
 CI covering it; the shadowing σ of the 0.4λ local means within 10 % of 4 dB; Xc within 25 % of
 2 m; the leakage-corrected Nakagami m within 5 % of 1.3. The 1e7 case runs the same pipeline as
 1e6 (every bootstrap included); its goals are CPU time and the process's peak RSS during the
-analysis (≤ 2 GB, the input table included; Linux /proc). Writes bench/results/analysis.json;
+analysis (≤ 2 GB, the input table included; Linux /proc). The analysis runs as `daq analyze`
+runs it: freed blocks stay in the heap for the next temporaries (`daq.cli.allocator`), and each
+repeat starts from a trimmed heap, as a fresh process would, and returns it afterwards. Writes bench/results/analysis.json;
 exit 1 on a failed check, 2 with --check on a missed goal.
 
 Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--check] [--quick]
@@ -15,6 +17,7 @@ Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--check] [--quick
 
 from __future__ import annotations
 
+import gc
 import math
 import statistics
 import sys
@@ -28,6 +31,7 @@ from scipy.signal import lfilter
 
 from daq.analysis.fading import nakagami_m_by_section, nakagami_mle
 from daq.analysis.pipeline import AnalysisConfig, analyze_table
+from daq.cli.allocator import kept_freed_memory
 
 N_SAMPLES = 10_000_000
 N_ROUTES = 200
@@ -91,9 +95,11 @@ def bench_full(repeats: int, n: int) -> dict[str, object]:
     result = None
     for _ in range(repeats):
         result = None  # the previous result's arrays are not part of this run's peak
+        gc.collect()
         reset = _reset_peak()
         t0, c0 = time.perf_counter(), time.process_time()
-        result = analyze_table(table, AnalysisConfig(pool_chains=True))
+        with kept_freed_memory():  # as `daq analyze` runs it, from a trimmed heap
+            result = analyze_table(table, AnalysisConfig(pool_chains=True))
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         peak = _status_gb("VmHWM") if reset else None

@@ -14,6 +14,7 @@ import click
 
 from daq.analysis.errors import AnalysisError
 from daq.analysis.pipeline import AnalysisConfig, AnalysisResult, analyze_table
+from daq.cli.allocator import kept_freed_memory
 
 
 def _sha256(path: Path) -> str:
@@ -199,7 +200,8 @@ def analyze(
     starts = provenance.pop("start_documents", [])
     try:
         if table is not None:
-            result = analyze_table(table, config, provenance=provenance)
+            with kept_freed_memory():  # temporaries of n × 8 bytes reused, not mapped afresh
+                result = analyze_table(table, config, provenance=provenance)
         else:
             result = _analyze_dataset(input_path, config, scheduler, workers, rows_per_task)
     except AnalysisError as exc:
