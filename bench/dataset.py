@@ -170,7 +170,8 @@ def verify_small(work: Path) -> dict[str, Any]:
 
     root = work / "small"
     make_dataset(root, 240_000, rows_per_run=60_000, routes=6, seed=1)
-    config = AnalysisConfig(by=("campaign", "route"), n_boot=200, xc_boot=100)
+    # a dataset pools its receive chains (analyze_dataset sets pool_chains): so does the reference
+    config = AnalysisConfig(by=("campaign", "route"), n_boot=200, xc_boot=100, pool_chains=True)
     reference = analyze_table(read_dataset(root), config).to_dict()
     worst, problems = 0.0, []
     for rows_per_task in (25_000, 10**9):
