@@ -15,7 +15,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def _num(x: float) -> str:
-    return f"{x:,.0f}" if abs(x) >= 10_000 else f"{x:.3g}"
+    return f"{x:,.0f}" if abs(x) >= 1_000 else f"{x:.3g}"
 
 
 def rows() -> list[list[str]]:

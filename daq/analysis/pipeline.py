@@ -689,9 +689,9 @@ def analyze_group(
         for w in windows:
             lm = _attempt(
                 errors, f"local_mean[{w:g}λ]",
-                lambda w=w: local_mean(
+                lambda w=w, lin=linear: local_mean(
                     s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream, censored=cens,
-                    min_samples=config.min_samples, linear=linear,
+                    min_samples=config.min_samples, linear=lin,
                 ),
             )
             if lm is not None:
