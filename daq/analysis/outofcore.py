@@ -46,6 +46,7 @@ import re
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -127,6 +128,17 @@ _SECTION_TOKEN = re.compile("\x00(\\d+):(\\d+)\x00")
 
 
 # ---- plan ----------------------------------------------------------------------------------------
+
+
+def _shadow_per_track(window: float, piece: dict[str, Any]) -> np.ndarray:
+    """A piece's per-track counts of the shadowing fit of `window` (λ)."""
+    return np.asarray(piece["shadow"][window]["per_track"])
+
+
+def _track_section_label(track: int, k: int) -> str:
+    """The label of stationary section `k` of `track` in fading errors."""
+    return _SECTION.format(f"{track}:{k}")
+
 
 @dataclass(frozen=True)
 class _Part:
@@ -254,7 +266,9 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
         for key, code in zip(group_keys, values, strict=True):
             text = context.names[key][int(code)]
             if key == "_link":
-                label.update(part.split("=", 1) for part in text.split(", "))
+                for link_part in text.split(", "):
+                    link_key, _, link_value = link_part.partition("=")
+                    label[link_key] = link_value
             else:
                 label[key[len("_by_"):]] = text
         labels.append(label)
@@ -305,14 +319,14 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
         placed.update(range(n_tracks))
     else:
         streamed.append(POOLED)
-        for root_group, members in components.items():
-            tracks = sorted(component_tracks[root_group])
-            n = int(track_rows[tracks].sum())
+        for root_group, group_members in components.items():
+            comp_tracks = sorted(component_tracks[root_group])
+            n = int(track_rows[comp_tracks].sum())
             if n <= rows_per_task:
-                items.append((tracks, n, members))
-                placed.update(tracks)
+                items.append((comp_tracks, n, group_members))
+                placed.update(comp_tracks)
             else:
-                streamed.extend(members)
+                streamed.extend(group_members)
         for t in range(n_tracks):
             if t not in placed:
                 items.append(([t], int(track_rows[t]), []))
@@ -330,7 +344,7 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
         tracks_of_run[run].add(t)
     route_values = _route_values(keys_full, codes)
     streamed_set = set(streamed)
-    for tracks, n, members in bins:
+    for tracks, n, bin_members in bins:
         by_run: dict[str, list[int]] = defaultdict(list)
         for t in sorted(tracks):
             by_run[track_partition[t]].append(t)
@@ -343,15 +357,16 @@ def plan_dataset(root: str | Path, config: AnalysisConfig, *, rows_per_task: int
             everything = set(mine) >= tracks_of_run[run]
             routes = None
             if not everything and "route" in columns:
-                values = [route_values.get(context.tracks[t][0]) for t in mine]
-                if all(isinstance(v, str) for v in values):
-                    routes = tuple(sorted(set(values)))  # type: ignore[arg-type]
+                found = [route_values.get(context.tracks[t][0]) for t in mine]
+                names = [v for v in found if isinstance(v, str)]
+                if len(names) == len(found):
+                    routes = tuple(sorted(set(names)))
             parts.append(_Part(part.campaign, part.run, tuple(str(f) for f in part.files),
                                routes, everything))
         present = {POOLED} if POOLED in streamed_set else set()
         for t in tracks:
             present |= track_groups.get(t, set()) & streamed_set
-        units.append(_Unit(tuple(parts), tuple(sorted(tracks)), tuple(sorted(members)), n,
+        units.append(_Unit(tuple(parts), tuple(sorted(tracks)), tuple(sorted(bin_members)), n,
                            tuple(sorted(present))))
     read = [c for c in columns if c in _needed_columns(config)]
     plan = _Plan(config=config, context=context, columns=tuple(read),
@@ -620,7 +635,7 @@ class _Rows:
             track = int(self.tracks[i])
             fits, errs, sm = section_fits(pn[sl], okf[sl], sections[sl], self.s[sl],
                                           self.plan.lam, lm_f.window_lambda, c,
-                                          label=lambda k, t=track: _SECTION.format(f"{t}:{k}"))
+                                          label=partial(_track_section_label, track))
             small += sm
             codes_ok = sections[sl][okf[sl]]
             n_sections[i] = int(np.count_nonzero(np.diff(codes_ok)) + 1) if codes_ok.size else 0
@@ -742,8 +757,7 @@ class _Rows:
             for a in params["antennas"]:
                 sel = antenna == a
                 xa, pa = log_distance(d[kept][sel], c.d0_m), pk[sel]
-                ant[a] = _block_sums(key_t[sel], key_k[sel],
-                                     lambda b, n, xa=xa, pa=pa: line_block_sums(xa, pa, b, n))
+                ant[a] = _block_sums(key_t[sel], key_k[sel], partial(line_block_sums, xa, pa))
             out["antenna_blocks"] = ant
         if params.get("fading"):
             pn, okf, _ = fading_inputs(f, self.locals()[c.fading_window_lambda], self.stream, c)
@@ -1009,7 +1023,7 @@ class _Stream:
         def per_track(get: Callable[[dict[str, Any]], np.ndarray]) -> np.ndarray:
             return np.concatenate([get(p) for p in p1])[order]
 
-        self.per_track = per_track
+        self.per_track: Callable[[Callable[[dict[str, Any]], np.ndarray]], np.ndarray] = per_track
         pl_sums = _merge_all([p["pl_bins" if c.weights else "pl"] for p in p1])
         self.pl_sums = _merge_all([p["pl"] for p in p1])
 
@@ -1069,8 +1083,7 @@ class _Stream:
                     nw[int(value)] += int(count)
             self.shadow_parts[w] = {"n_window": nw,
                                     "n_cens": sum(p["shadow"][w]["n_cens"] for p in p1),
-                                    "per_track": per_track(lambda p, w=w: p["shadow"][w]
-                                                           ["per_track"])}
+                                    "per_track": per_track(partial(_shadow_per_track, w))}
 
             def line(w: float = w, sums: LineSums = sums) -> PathLossFit:
                 try:
@@ -1125,7 +1138,8 @@ class _Stream:
             "fading": self.fading_gof,
         }
         self.has_heading = any(p["has_heading"] for p in p1)
-        self.tx = defaultdict(lambda: [np.inf, -np.inf, np.inf, -np.inf])
+        self.tx: defaultdict[Any, list[float]] = defaultdict(
+            lambda: [np.inf, -np.inf, np.inf, -np.inf])
         for p in p1:
             for link, (a, b, cc, dd) in p["tx"].items():
                 box = self.tx[link]
@@ -1137,7 +1151,7 @@ class _Stream:
         w = c.xc_window_lambda
         if w not in self.lines:
             reason = self.errors.get(f"shadowing[{w:g}λ]", "no shadowing fit")
-            self.gud_error = f"gudmundson needs the {w:g}λ shadowing: {reason}"
+            self.gud_error: str | None = f"gudmundson needs the {w:g}λ shadowing: {reason}"
             return None
         self.gud_error = None
         g = [p["gud"] for p in self.p1]
@@ -1180,6 +1194,7 @@ class _Stream:
             n_thin = self.per_track(lambda p: p["gud"]["thin"])
             ranges, note = choose_stretches(int(n_thin.sum()), GUD_MAX_SAMPLES, c.bin_m, h_max,
                                             rng)
+            selection: dict[int, Any]
             if ranges is None:
                 selection = {int(t): (0, 0, 1) for t in self.tracks}
             else:
@@ -1236,14 +1251,11 @@ class _Stream:
             nw = self.shadow_parts[w]["n_window"]
             median_n, min_n, below = _window_counts(nw, c.min_samples)
             resid = self.figure[f"__r{w!r}"].to_numpy() if len(self.figure) else np.zeros(0)
-            sh = _attempt(self.errors, f"shadowing[{w:g}λ]", lambda line=line, n=n, mu=mu,
-                          s_ml=s_ml, loglik=loglik, gof=gof, median_n=median_n, min_n=min_n,
-                          below=below, w=w, resid=resid: shadowing_from_parts(
-                              float(w), w * self.plan.lam, line, n=n, mu=mu, s_ml=s_ml,
-                              loglik=loglik, r_gof=np.concatenate(gof), median_n=median_n,
-                              min_n=min_n, below=below, min_samples=c.min_samples,
-                              n_censored_windows=self.shadow_parts[w]["n_cens"],
-                              residual=resid))
+            sh = _attempt(self.errors, f"shadowing[{w:g}λ]", partial(
+                shadowing_from_parts, float(w), w * self.plan.lam, line, n=n, mu=mu, s_ml=s_ml,
+                loglik=loglik, r_gof=np.concatenate(gof), median_n=median_n, min_n=min_n,
+                below=below, min_samples=c.min_samples,
+                n_censored_windows=self.shadow_parts[w]["n_cens"], residual=resid))
             if sh is not None:
                 self.shadowing_all[w] = sh
         # Gudmundson
@@ -1413,30 +1425,32 @@ class _Stream:
         p3 = self.p3
         pl = self.pl
         dual: DualSlopeFit | None = None
-        if self.dual_pending and self.breaks is not None:
-            sums = sum(piece["dual"] for piece in p3 if "dual" in piece)
+        breaks = self.breaks
+        if self.dual_pending and breaks is not None:
+            sums: Any = sum(piece["dual"] for piece in p3 if "dual" in piece)
             n = self.pl_sums.n
             single = fit_path_loss_sums(self.pl_sums, d0_m=1.0, d_min_m=0.0)
             rss_single = single.sigma_db**2 * (n - 2)
-            dual = _attempt(self.errors, "dual_slope", lambda: fit_dual_slope_sums(
-                sums, self.breaks, n, rss_single))
+            dual = _attempt(self.errors, "dual_slope",
+                            partial(fit_dual_slope_sums, sums, breaks, n, rss_single))
             if dual is not None:
                 dual = reselect_dual(dual, self.gud,
                                      self.pl.sigma_db if self.pl is not None else None,
                                      self.errors.get("gudmundson"))
-        if dual is not None and dual.selected and c.n_boot > 0 and self.grid is not None:
+        grid = self.grid
+        if dual is not None and dual.selected and c.n_boot > 0 and grid is not None:
             keys, (stats_b, stats_h) = _merge_blocks([piece["dual_blocks"] for piece in p3
                                                       if "dual_blocks" in piece])
-            dual = _attempt(self.errors, "dual_slope.ci", lambda: bootstrap_break_ci_sums(
-                dual, stats_b, stats_h, self.grid, n_boot=min(c.n_boot, 200),
+            dual = _attempt(self.errors, "dual_slope.ci", partial(
+                bootstrap_break_ci_sums, dual, stats_b, stats_h, grid, n_boot=min(c.n_boot, 200),
                 seed=c.seed)) or dual
         if pl is not None and c.n_boot > 0:
             keys, stats = _merge_blocks([piece["pl_blocks"] for piece in p3
                                          if "pl_blocks" in piece])
             block_dev = self._block_devices(keys) if pl.beta_by_device_db else None
-            pl = _attempt(self.errors, "path_loss.ci", lambda: bootstrap_path_loss_sums(
-                pl, stats if stats is not None else np.zeros((0, 6)), block_dev,
-                block_m=self.block_m, n_boot=c.n_boot, seed=c.seed)) or pl
+            pl = _attempt(self.errors, "path_loss.ci", partial(
+                bootstrap_path_loss_sums, pl, stats if stats is not None else np.zeros((0, 6)),
+                block_dev, block_m=self.block_m, n_boot=c.n_boot, seed=c.seed)) or pl
         antennas: list[AntennaFit] = []
         errors = dict(self.antenna_errors)
         for a in sorted(self.antenna_sums):

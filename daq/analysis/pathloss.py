@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -406,7 +407,7 @@ def fit_path_loss_sums(
         raise ValueError(f"weights must be None or 'log_distance_bins', got {weights!r}")
     warnings = _range_warnings_of(sums.d_lo, sums.d_hi, min_decades)
     warnings.append("OLS standard errors assume independent residuals (too small for shadowing)")
-    common = dict(d0_m=d0_m, n=n, n_excluded=sums.n_excluded, d_min_m=d_min_m,
+    common: dict[str, Any] = dict(d0_m=d0_m, n=n, n_excluded=sums.n_excluded, d_min_m=d_min_m,
                   d_range_m=(sums.d_lo, sums.d_hi), method="ols")
     if per_device and len(sums.moments) > 1:
         if weights:
@@ -699,7 +700,8 @@ def bootstrap_break_ci(
     n_blocks = int(b.max()) + 1 if b.size else 0
     if n_blocks < 5:
         return fit
-    grid = np.geomspace(*np.percentile(d, [10, 90]), n_grid)
+    d_lo, d_hi = np.percentile(d, [10, 90])
+    grid = np.geomspace(float(d_lo), float(d_hi), n_grid)
     stats_b, stats_h = break_block_sums(d, p, b, n_blocks, grid)
     return bootstrap_break_ci_sums(fit, stats_b, stats_h, grid, n_boot=n_boot, seed=seed,
                                    level=level)
