@@ -40,6 +40,7 @@ class EngineState:
     fsync_interval_s: float
     next_step: Callable[[Path], Step | None] | None
     n_rssi: int
+    n_rssi_heard: int
     warnings: list[str]
     _pause_requested: threading.Event
     _abort_requested: threading.Event
@@ -70,7 +71,8 @@ class EngineState:
         def _pose_event(self, name: str, step: Step, attempt: int,
                         target: tuple[float, float]) -> None: ...
         def _record(self, samples: list[RssiSample], step: Step, attempt: int, *,
-                    wait_for_pose: bool = False, final: bool = False) -> int: ...
+                    wait_for_pose: bool = False, final: bool = False,
+                    not_before_s: float = ...) -> int: ...
 
         # pose history
         def _track(self, name: str) -> RobotPose: ...

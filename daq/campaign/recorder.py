@@ -151,13 +151,17 @@ class RunRecorder(EngineState):
         return row
 
     def _record(self, samples: list[RssiSample], step: Step, attempt: int, *,
-                wait_for_pose: bool = False, final: bool = False) -> int:
+                wait_for_pose: bool = False, final: bool = False,
+                not_before_s: float = -math.inf) -> int:
         """Journal RSSI samples with the robots' poses at their times.
 
         With `wait_for_pose` (moving robots) a sample waits until an odometry update later than
         it has arrived, so its position is interpolated, not the last one known; `final`
-        flushes whatever waits (the robots are at rest).
+        flushes whatever waits (the robots are at rest). Samples stamped before `not_before_s`
+        (the start of the step's measurement) belong to no step: a lost packet that a later
+        packet revealed, or one captured before the robots set off.
         """
+        samples = [s for s in samples if s.t_s >= not_before_s]
         if not wait_for_pose:
             ready = list(samples)
         else:
@@ -174,6 +178,7 @@ class RunRecorder(EngineState):
             self._event("rssi", self._sample_row(sample, step), step_id=step.step_id,
                         attempt=attempt, time_s=self._wall_of(sample.t_s), clock_s=sample.t_s)
         self.n_rssi += len(ready)
+        self.n_rssi_heard += sum(1 for sample in ready if not sample.lost)
         return len(ready)
 
     def _wall_of(self, t_s: float) -> float:

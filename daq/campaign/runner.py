@@ -113,6 +113,7 @@ class RunEngine(RunRecorder, PoseHistory, Suspenders, StepExecutor):
         self._robots_closed = False
         self._paused = False
         self.n_rssi = 0
+        self.n_rssi_heard = 0
         self.warnings: list[str] = []  # for the run result (each also in its step_done)
 
     def request_pause(self) -> None:

@@ -31,6 +31,7 @@ class StepExecutor(EngineState):
 
     def _run_step(self, step: Step) -> None:
         self.progress.step_started(step.step_id)
+        heard_before = self.n_rssi_heard
         attempt = 0
         while True:
             self._cancel.clear()
@@ -51,9 +52,10 @@ class StepExecutor(EngineState):
         assert self._journal is not None
         self._journal.checkpoint()  # the step's events are durable before step_done says so
         extra: dict[str, Any] = {}
-        if step.sampling != "stationary" and n_events == 0:
-            extra["warning"] = (f"step {step.step_id}: the continuous leg recorded no RSSI sample "
-                                f"(receiver silent, or every packet below its sensitivity?)")
+        if step.sampling != "stationary" and self.n_rssi_heard == heard_before:
+            extra["warning"] = (f"step {step.step_id}: the continuous leg heard no packet: "
+                                f"{n_events} samples, all lost (receiver silent, or every packet "
+                                f"below its sensitivity?)")
             log.warning("%s", extra["warning"])
             self.warnings.append(extra["warning"])
             self.progress.robot_status(self._rx_name(), "no sample on this leg")
@@ -151,7 +153,7 @@ class StepExecutor(EngineState):
                 raise _Interrupted(self._abort_reason if self._abort_requested.is_set()
                                    else (self._suspend_reason() or "interrupted"))
             samples = rx.read_rssi()[: wanted - n]
-            n += self._record(samples, step, attempt)
+            n += self._record(samples, step, attempt, not_before_s=began)
             last_s = max([last_s, *(sample.t_s for sample in samples)])
             if n < wanted and self.clock.now() - began > timeout_s:
                 # nothing heard: the link is below the receiver's sensitivity here; each packet
@@ -162,7 +164,7 @@ class StepExecutor(EngineState):
                         for k in range(missing)]
                 log.info("step %s: %d of %d packets not heard in %.1f s", step.step_id,
                          wanted - n, wanted, timeout_s)
-                n += self._record(lost, step, attempt)
+                n += self._record(lost, step, attempt, not_before_s=began)
             if n < wanted:
                 self.clock.sleep(POLL_S)
         return n
@@ -188,6 +190,7 @@ class StepExecutor(EngineState):
                 done.set()
 
         self._status_all(f"sampling at {speed:.2f} m/s")
+        leg_start_s = last_s = self.clock.now()
         driver = self.clock.thread(drive, name="leg")
         driver.start()
         n = 0
@@ -196,7 +199,10 @@ class StepExecutor(EngineState):
             while not done.is_set():
                 for name in legs:
                     self._track(name)
-                n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True)
+                samples = rx.read_rssi()
+                last_s = max([last_s, *(sample.t_s for sample in samples)])
+                n += self._record(samples, step, attempt, wait_for_pose=True,
+                                  not_before_s=leg_start_s)
                 self.clock.sleep(POLL_S)
         except BaseException:
             self._stop_all()
@@ -209,5 +215,22 @@ class StepExecutor(EngineState):
             raise outcome["error"]
         for name in legs:
             self._track(name)
-        n += self._record(rx.read_rssi(), step, attempt, wait_for_pose=True, final=True)
+        samples = rx.read_rssi()
+        last_s = max([last_s, *(sample.t_s for sample in samples)])
+        samples += self._silent_tail(step, last_s, m.sample_rate_hz)
+        n += self._record(samples, step, attempt, wait_for_pose=True, final=True,
+                          not_before_s=leg_start_s)
         return n
+
+    def _silent_tail(self, step: Step, last_s: float, rate_hz: float) -> list[RssiSample]:
+        """Lost samples for the packets of a leg's end that nothing was heard of (none of them
+        has a later heard packet to reveal the gap before the step is closed): one per packet
+        interval after the last heard one, up to one interval before now."""
+        interval_s = 1.0 / rate_hz
+        silence_s = self.clock.now() - last_s
+        count = int(silence_s / interval_s) - 1
+        if silence_s <= 2.0 * interval_s or count <= 0:
+            return []
+        log.info("step %s: nothing heard for the last %.1f s of the leg: %d packets lost",
+                 step.step_id, silence_s, count)
+        return [RssiSample.lost_packet(last_s + k * interval_s) for k in range(1, count + 1)]

@@ -267,6 +267,10 @@ def test_a_continuous_leg_without_samples_is_done_with_a_warning(tmp_path: Path,
     assert result.exit_status == "success", result.reason
     journal = read_journal(result.run_dir)
     done = list(journal.of_type("step_done"))
-    assert [d["n_events"] for d in done] == [0, 0, 0]
-    assert all("recorded no RSSI sample" in d["warning"] for d in done)
-    assert [p for p in result.problems if "recorded no RSSI sample" in p] == [d["warning"] for d in done]
+    # every packet of the legs is a lost sample of its leg: one per packet interval
+    assert all(d["n_events"] > 0 for d in done)
+    rows = [e["data"] for e in journal.of_type("event") if e.get("descriptor_name", "rssi") == "rssi"
+            and "rssi_dbm" in e["data"]]
+    assert rows and all(r["rssi_dbm"] is None for r in rows)
+    assert all("heard no packet" in d["warning"] for d in done)
+    assert [p for p in result.problems if "heard no packet" in p] == [d["warning"] for d in done]
