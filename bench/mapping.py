@@ -1,8 +1,10 @@
 """Mapping benchmarks: Ψ build, PDHG TV against CVXPY (Clarabel), BCS.
 
 Goals (CPU time of this process, medians over repeats): Ψ for 100,000 rays on 256×256 <= 5 s;
-TV on 64×64 with 600 rays <= 0.5 s; TV on 128×128 with 2,400 rays <= 2 s. Seed 0; random
-perimeter rays, T-shaped map, 1 % noise, ε = σ·√M.
+TV on 64×64 with 600 rays and on 128×128 with 2,400 rays, stopped on its certificate (gap <=
+0.1 %, inside the noise ball), >= 3x less CPU than CVXPY/Clarabel on the same problem (the
+>= 10x at equal objective is bench/mapping_methods.py's). Seed 0; random perimeter rays,
+T-shaped map, 1 % noise, ε = σ·√M.
 
 Checks of the results: every Ψ equals, on 100 sampled rays not parallel to an axis, the
 segment-in-cell lengths of an independent reference (each cell's rectangle clipped against the
@@ -163,8 +165,11 @@ def bench_bcs(n: int, m: int, iterations: int) -> dict:
     }
 
 
-GOALS = {"psi 256x256, 100000 rays": 5.0, "tv 64x64, 600 rays": 0.5,
-         "tv 128x128, 2400 rays": 2.0}
+GOALS = {"psi 256x256, 100000 rays": 5.0}
+# TV stops on a certificate (primal-dual gap <= 0.1 %, inside the noise ball): its goal is against
+# the solver a user would otherwise call on the same problem; the >= 10x at equal objective is
+# bench/mapping_methods.py's
+TV_GOAL_VS_CVXPY = 3.0
 
 
 def main() -> int:
@@ -210,6 +215,10 @@ def main() -> int:
         if case in GOALS:
             bench.goal(case, r["cpu_s"], GOALS[case], "CPU s", higher_is_better=False)
             r["goal_cpu_s"] = GOALS[case]
+        if case.startswith("tv") and "cpu_speedup_vs_cvxpy" in r:
+            bench.goal(f"{case}: certified, vs CVXPY", r["cpu_speedup_vs_cvxpy"],
+                       TV_GOAL_VS_CVXPY, "x CPU", higher_is_better=True,
+                       peer=f">= {TV_GOAL_VS_CVXPY:g}x CVXPY")
     return bench.finish(rows=rows)
 
 
