@@ -168,7 +168,9 @@ def _pdhg_l1(
         assert hi_cert is not None
         return best_dual_value(radj(u2) / b, adj(u1) / a, u1 / a, y, lo, hi_cert, eps=eps)
 
-    def certify(x: np.ndarray, reg_x: np.ndarray, psi_x: np.ndarray):  # type: ignore[no-untyped-def]
+    def certify(
+        x: np.ndarray, reg_x: np.ndarray, psi_x: np.ndarray
+    ) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, float, float]:
         """(certified, point, its Ψ and R images, gap, dual bound) at the current iterates."""
         d_val = dual_bound(z1, z2)
         resid = float(np.linalg.norm(psi_x - y))
@@ -436,13 +438,13 @@ def tv_discrepancy(
     *,
     lam_range: tuple[float, float] = (1e-4, 1e3),
     steps: int = 12,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> SolverResult:
     """TV-λ with λ chosen by the discrepancy principle: bisection on log λ until ‖Ψα̂ − y‖ ≈ ε."""
 
     def solve(lam: float, previous: SolverResult | None) -> SolverResult:
         x0 = None if previous is None else previous.alpha
-        return tv_reconstruct(psi, y, shape, lam=lam, x0=x0, **kwargs)  # type: ignore[arg-type]
+        return tv_reconstruct(psi, y, shape, lam=lam, x0=x0, **kwargs)
 
     best = discrepancy_bisection(solve, eps, lam_range=lam_range, steps=steps)
     best.info["method"] = "tv-lambda-discrepancy"
