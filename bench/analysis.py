@@ -31,7 +31,7 @@ from scipy.signal import lfilter
 
 from daq.analysis.fading import nakagami_m_by_section, nakagami_mle
 from daq.analysis.pipeline import AnalysisConfig, analyze_table
-from daq.cli.allocator import kept_freed_memory
+from daq.cli.allocator import kept_freed_memory, release_freed_memory
 
 N_SAMPLES = 10_000_000
 N_ROUTES = 200
@@ -96,10 +96,12 @@ def bench_full(repeats: int, n: int) -> dict[str, object]:
     for _ in range(repeats):
         result = None  # the previous result's arrays are not part of this run's peak
         gc.collect()
+        release_freed_memory()  # a trimmed heap, as a fresh process has
         reset = _reset_peak()
         t0, c0 = time.perf_counter(), time.process_time()
         with kept_freed_memory():  # as `daq analyze` runs it, from a trimmed heap
-            result = analyze_table(table, AnalysisConfig(pool_chains=True))
+            # as `daq analyze --json` runs it: no figures, so no per-row arrays kept for them
+            result = analyze_table(table, AnalysisConfig(pool_chains=True), keep_rows=False)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         peak = _status_gb("VmHWM") if reset else None

@@ -540,13 +540,19 @@ def stationary_sections(
         cc = np.asarray(change_codes)
         starts[1:] |= cc[1:] != cc[:-1]
     if heading_deg is not None and max_heading_change_deg is not None and n:
-        h = np.asarray(heading_deg, dtype=float)
+        h = np.array(heading_deg, dtype=float)  # a copy, worked on in place
         finite = np.isfinite(h)
-        rad = np.radians(np.where(finite, h, 0.0))
-        if rad.size > 1 and not bool(np.all(np.abs(np.diff(rad)) < math.pi)):
-            rad = np.unwrap(rad)  # else unwrap would return it unchanged
-        h = np.degrees(rad)
-        h = np.where(finite, h, np.nan)
+        np.copyto(h, 0.0, where=~finite)
+        np.radians(h, out=h)
+        if h.size > 1:
+            step = np.diff(h)
+            jumps = not bool(np.all(np.abs(step, out=step) < math.pi))
+            del step
+            if jumps:
+                _unwrap_in_place(h)  # else unwrap would return it unchanged
+        np.degrees(h, out=h)
+        np.copyto(h, np.nan, where=~finite)
+        del finite
         boundaries = np.flatnonzero(starts).tolist() + [n]
         for a, b in zip(boundaries[:-1], boundaries[1:], strict=True):
             i = a
@@ -560,7 +566,25 @@ def stationary_sections(
                     break
                 starts[j] = True
                 i = j
-    return np.cumsum(starts) - 1
+    labels = np.cumsum(starts)
+    labels -= 1
+    return labels
+
+
+def _unwrap_in_place(rad: np.ndarray) -> None:
+    """`np.unwrap(rad)` (period 2π, discontinuity π) into `rad` itself, step for step the same
+    arithmetic, with two temporaries of the array's size instead of five."""
+    step = np.diff(rad)
+    correction = np.add(step, math.pi)
+    np.mod(correction, 2.0 * math.pi, out=correction)
+    correction -= math.pi
+    np.copyto(correction, math.pi, where=(correction == -math.pi) & (step > 0))
+    correction -= step
+    np.abs(step, out=step)
+    np.copyto(correction, 0.0, where=step < math.pi)
+    del step
+    np.cumsum(correction, out=correction)
+    rad[1:] += correction
 
 
 def _first_departure(h: np.ndarray, i: int, b: int, ref: float, limit: float) -> int:

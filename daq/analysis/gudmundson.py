@@ -116,9 +116,15 @@ def total_route_length_m(route_s_m: np.ndarray, codes: np.ndarray) -> float:
 def thinned(s: np.ndarray, codes: np.ndarray, bin_m: float) -> np.ndarray:
     """Mask of the samples kept when thinning to ≥ bin/2 along each route: the first sample of
     each bin/2 cell of route distance (samples in route order: by code, then s)."""
-    cell = np.floor(s / (bin_m / 2.0)).astype(np.int64)
-    return np.concatenate([[True], (cell[1:] != cell[:-1]) | (codes[1:] != codes[:-1])]) \
-        if s.size else np.zeros(0, bool)
+    if not s.size:
+        return np.zeros(0, bool)
+    cell = np.divide(s, bin_m / 2.0)
+    np.floor(cell, out=cell)  # whole numbers as floats: equal exactly when the cells are
+    keep = np.empty(s.size, bool)
+    keep[0] = True
+    np.not_equal(cell[1:], cell[:-1], out=keep[1:])
+    keep[1:] |= codes[1:] != codes[:-1]
+    return keep
 
 
 def choose_stretches(n_thin: int, max_samples: int, bin_m: float, h_max_m: float,
@@ -151,10 +157,10 @@ def _subsample(
         pick = np.sort(rng.choice(s.size, size=max_samples, replace=False))
         return pick, "a seeded random subset"
     if np.all((codes[1:] > codes[:-1]) | ((codes[1:] == codes[:-1]) & (s[1:] >= s[:-1]))):
-        order = np.arange(s.size)  # already in route order, as the pipeline passes it
+        thin = np.flatnonzero(thinned(s, codes, bin_m))  # in route order, as the pipeline has it
     else:
         order = np.lexsort((s, codes))
-    thin = order[thinned(s[order], codes[order], bin_m)]
+        thin = order[thinned(s[order], codes[order], bin_m)]
     ranges, note = choose_stretches(thin.size, max_samples, bin_m, h_max_m, rng)
     if ranges is None:
         return np.sort(thin), note
@@ -253,29 +259,45 @@ def fit_gudmundson(
     r = np.asarray(residual_db, dtype=float)
     s = np.zeros_like(x) if route_s_m is None else np.asarray(route_s_m, dtype=float)
     codes = np.zeros(x.size, np.int64) if route_codes is None else np.asarray(route_codes)
-    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & np.isfinite(s)
-    if not ok.all():
-        x, y, r, s, codes = x[ok], y[ok], r[ok], s[ok], codes[ok]
-    if r.size < 10:
-        raise AnalysisError(f"{name}: only {r.size} usable shadowing residuals; need at least 10")
-    extent = float(math.hypot(np.ptp(x), np.ptp(y)))
+    ok = np.isfinite(x)
+    for a in (y, r, s):
+        ok &= np.isfinite(a)
+    # Only route distance and codes are needed for every usable row; x, y and r only at the
+    # rows that enter the pair sums.
+    usable = None if ok.all() else np.flatnonzero(ok)
+    if usable is not None:
+        s, codes = s[usable], codes[usable]
+    n_total = s.size
+    if n_total < 10:
+        raise AnalysisError(f"{name}: only {n_total} usable shadowing residuals; need at least 10")
+    extent = float(math.hypot(_ptp(x, ok), _ptp(y, ok)))
     if route_s_m is not None:
         route_length = total_route_length_m(s, codes)
     else:
         route_length = extent
     h_max_m = gudmundson_h_max(route_length, h_max_m, bin_m)
     rng = np.random.default_rng(seed)
-    n_total = r.size
     subset_note = None
-    if r.size > max_samples:
+    if n_total > max_samples:
         pick, subset_note = _subsample(s, codes, max_samples, bin_m, h_max_m, rng,
                                        route_s_m is not None)
-        x, y, r, s, codes = x[pick], y[pick], r[pick], s[pick], codes[pick]
+        s, codes = s[pick], codes[pick]
+        rows = pick if usable is None else usable[pick]
+        x, y, r = x[rows], y[rows], r[rows]
+    elif usable is not None:
+        x, y, r = x[usable], y[usable], r[usable]
     return fit_gudmundson_subset(
         x, y, r, s, codes, rng=rng, n_total=n_total, route_length_m=route_length,
         extent_m=extent, h_max_m=h_max_m, subset_note=subset_note,
         along_route=route_s_m is not None, bin_m=bin_m, min_pairs=min_pairs, rho_min=rho_min,
         window_m=window_m, n_boot=n_boot, block_m=block_m)
+
+
+def _ptp(values: np.ndarray, ok: np.ndarray) -> float:
+    """Range of `values` over the rows where `ok` holds (without a copy of them)."""
+    high = np.max(values, where=ok, initial=-np.inf)
+    low = np.min(values, where=ok, initial=np.inf)
+    return float(high - low)
 
 
 def gudmundson_h_max(route_length_m: float, h_max_m: float | None, bin_m: float) -> float:

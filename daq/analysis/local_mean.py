@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -15,9 +15,10 @@ from daq.analysis.errors import AnalysisError
 _DB_TO_NEPER = math.log(10.0) / 10.0
 
 
-def db_to_linear(power_db: np.ndarray) -> np.ndarray:
-    """10^(P/10) as exp(P·ln10/10) (the same to a few ulps, several times faster than a power)."""
-    out = np.multiply(power_db, _DB_TO_NEPER)
+def db_to_linear(power_db: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """10^(P/10) as exp(P·ln10/10) (the same to a few ulps, several times faster than a power);
+    `out` (may be `power_db` itself) receives it without a new array."""
+    out = np.multiply(power_db, _DB_TO_NEPER, out=out)
     return np.exp(out, out=out)
 
 
@@ -85,7 +86,6 @@ class _Basis:
     valid: np.ndarray
     starts: np.ndarray  # first sorted index of each group
     ends: np.ndarray
-    shift: np.ndarray  # per sorted sample: index into the cumulative arrays = i + shift
     cum_v: np.ndarray
     cum_n: np.ndarray
     cum_c: np.ndarray | None
@@ -97,10 +97,12 @@ def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray,
                 slots: np.ndarray) -> np.ndarray:
     """Per-group running sums with a leading 0 per group (length n + groups); `slots` is each
     sample's index into the result (i + group + 1). Integer sums are exact from one running
-    sum; float sums restart at each group (pandas' compensated cumulative sum)."""
+    sum (of the index type: a sum of counts never exceeds the row count); float sums restart
+    at each group (pandas' compensated cumulative sum)."""
     if values.dtype.kind in "biu":
-        running = np.cumsum(values, dtype=np.int64)
-        before = np.r_[0, running[starts[1:] - 1]] if starts.size else np.zeros(0, np.int64)
+        running = np.cumsum(values, dtype=slots.dtype)
+        before = np.r_[0, running[starts[1:] - 1]].astype(slots.dtype) if starts.size \
+            else np.zeros(0, slots.dtype)
         running -= np.repeat(before, np.diff(np.r_[starts, values.size]))
     else:
         running = pd.Series(values).groupby(gs, sort=False).cumsum().to_numpy()
@@ -129,13 +131,20 @@ def _basis(s: np.ndarray, p: np.ndarray, *, groups: np.ndarray | None, censored:
     ks, gs = take(key), take(g)
     starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]]) if gs.size else np.zeros(0, np.int64)
     ends = np.r_[starts[1:], gs.size].astype(np.int64)
-    shift = np.repeat(np.arange(starts.size), ends - starts)
-    slots = np.arange(1, gs.size + 1) + shift
+    index = _index_dtype(gs.size + starts.size)
+    slots = np.repeat(np.arange(starts.size, dtype=index), ends - starts)
+    slots += np.arange(1, gs.size + 1, dtype=index)  # i + group + 1
     cum_v = _cumulative(take(value), gs, starts, slots)
+    del value
     cum_n = _cumulative(take(valid), gs, starts, slots)
     cum_c = _cumulative(take(c), gs, starts, slots) if bool(c.any()) else None
     cum_p = _cumulative(_new_positions(ks, gs, take(valid)), gs, starts, slots)
-    return _Basis(ks, order, valid, starts, ends, shift, cum_v, cum_n, cum_c, cum_p, average)
+    return _Basis(ks, order, valid, starts, ends, cum_v, cum_n, cum_c, cum_p, average)
+
+
+def _index_dtype(size: int) -> type[np.signedinteger]:
+    """int32 for indices and counts up to `size` where they fit (half the memory), else int64."""
+    return np.int32 if size < 2**31 - 1 else np.int64
 
 
 def _new_positions(ks: np.ndarray, gs: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -161,8 +170,9 @@ def _new_positions(ks: np.ndarray, gs: np.ndarray, valid: np.ndarray) -> np.ndar
 def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) -> LocalMean:
     half = window_m / 2.0
     ks = b.ks
-    lo = np.empty(ks.size, dtype=np.int64)  # indices into the cumulative arrays
-    hi = np.empty(ks.size, dtype=np.int64)
+    index = b.cum_n.dtype  # indices into the cumulative arrays, of their size
+    lo = np.empty(ks.size, dtype=index)
+    hi = np.empty(ks.size, dtype=index)
     for g, (a, z) in enumerate(zip(b.starts.tolist(), b.ends.tolist(), strict=True)):
         part = ks[a:z]
         lo[a:z] = np.searchsorted(part, part - half, side="left")
@@ -211,7 +221,7 @@ def _counts(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Window counts from a cumulative count, as int32 (exact: a window holds < 2³¹ samples)."""
     out = np.take(cum, hi)
     out -= np.take(cum, lo)
-    return out.astype(np.int32)
+    return out.astype(np.int32, copy=False)
 
 
 def _check(s: np.ndarray, p: np.ndarray, window_lambda: float, average: str) -> None:
@@ -262,11 +272,31 @@ def local_means(
     linear: np.ndarray | None = None,
 ) -> dict[float, LocalMean]:
     """`local_mean` for several windows at once (the sort and cumulative sums are shared)."""
+    return dict(iter_local_means(route_s_m, power_db, windows_lambda=windows_lambda,
+                                 wavelength_m=wavelength_m, groups=groups, censored=censored,
+                                 average=average, min_samples=min_samples, linear=linear))
+
+
+def iter_local_means(
+    route_s_m: np.ndarray,
+    power_db: np.ndarray,
+    *,
+    windows_lambda: Sequence[float],
+    wavelength_m: float,
+    groups: np.ndarray | None = None,
+    censored: np.ndarray | None = None,
+    average: str = "linear",
+    min_samples: int = 10,
+    linear: np.ndarray | None = None,
+) -> Iterator[tuple[float, LocalMean]]:
+    """`local_means` one window at a time, (window in λ, local mean): a caller that is done
+    with a window before the next holds one window's per-row arrays, not all of them."""
     s = np.asarray(route_s_m, dtype=float)
     p = np.asarray(power_db, dtype=float)
     for w in windows_lambda:
         _check(s, p, w, average)
     if not windows_lambda:
-        return {}
+        return
     basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear)
-    return {float(w): _window(basis, w, w * wavelength_m, min_samples) for w in windows_lambda}
+    for w in windows_lambda:
+        yield float(w), _window(basis, w, w * wavelength_m, min_samples)

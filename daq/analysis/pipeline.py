@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from typing import Any, TypeVar
 
 import numpy as np
@@ -27,7 +28,7 @@ from daq.analysis.geometry import (
     wavelength_m,
 )
 from daq.analysis.gudmundson import GudmundsonFit, fit_gudmundson, total_route_length_m
-from daq.analysis.local_mean import LocalMean, db_to_linear, local_mean, local_means
+from daq.analysis.local_mean import LocalMean, db_to_linear, iter_local_means, local_mean
 from daq.analysis.pathloss import (
     DualSlopeFit,
     PathLossFit,
@@ -636,8 +637,11 @@ def analyze_group(
     *,
     names: dict[str, tuple[str, ...]] | None = None,
     sensitivity_dbm: float | None = None,
+    keep_rows: bool = True,
 ) -> GroupResult:
-    """All fits on one group of prepared rows (see `prepare_table`)."""
+    """All fits on one group of prepared rows (see `prepare_table`). `keep_rows` keeps the
+    per-row arrays only figures read (each window's local mean in `frame`, the shadowing
+    residuals); without it they are freed as soon as the fits are done with them."""
     names = names or {}
     errors: dict[str, str] = {}
     warnings: list[str] = []
@@ -673,57 +677,67 @@ def analyze_group(
         errors["dual_slope"] = (f"dual slope is fitted per link, not pooled over {n_links} links "
                                 "with different β (see groups)")
     elif config.dual_slope:
-        dual = _attempt(errors, "dual_slope", lambda: fit_dual_slope(d, p, d_min_m=config.d_min_m))
+        def dual_slope() -> DualSlopeFit:
+            return fit_dual_slope(d, p, d_min_m=config.d_min_m)
 
-    locals_: dict[float, LocalMean] = {}
+        dual = _attempt(errors, "dual_slope", dual_slope)
+
+    locals_: dict[float, LocalMean] = {}  # the windows kept past their shadowing fit
     windows = sorted(set(config.windows_lambda) | {config.xc_window_lambda,
                                                     config.fading_window_lambda})
-    with np.errstate(invalid="ignore"):
-        linear = db_to_linear(p)
     chain_stream = _chain_stream(frame, stream)
-    try:  # every window at once (shared sort and sums); one by one only to name a failure
-        locals_.update(local_means(
-            s, p, windows_lambda=windows, wavelength_m=lam, groups=chain_stream, censored=cens,
-            min_samples=config.min_samples, linear=linear))
-    except (AnalysisError, ValueError):
-        for w in windows:
-            lm = _attempt(
-                errors, f"local_mean[{w:g}λ]",
-                lambda w=w, lin=linear: local_mean(
-                    s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream, censored=cens,
-                    min_samples=config.min_samples, linear=lin,
-                ),
-            )
-            if lm is not None:
-                locals_[w] = lm
-    del linear  # 8 bytes a row, not needed past the local means
     sparse_fading = None
     skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
-    for w in windows:
-        if w in locals_:
-            reason = sparse_window(locals_[w], config, fading=False)
-            if w == config.fading_window_lambda:
-                sparse_fading = reason or sparse_window(locals_[w], config, fading=True)
-                if sparse_fading and sparse_fading != reason:
-                    warnings.append(sparse_fading)
-            if reason:
-                warnings.append(reason)
-                skipped[f"shadowing[{w:g}λ]"] = reason
-                del locals_[w]
-    shadowing: list[ShadowingFit] = []
     shadow_by_w: dict[float, ShadowingFit] = {}
-    for w in windows:
-        if w not in locals_:
-            continue
-        sh = _attempt(
-            errors, f"shadowing[{w:g}λ]",
-            lambda w=w: fit_shadowing(d, locals_[w], d0_m=config.d0_m, d_min_m=config.d_min_m,
-                                      devices=devices, device_names=device_names),
-        )
+
+    def one_window(w: float) -> LocalMean:
+        return local_mean(s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream,
+                          censored=cens, min_samples=config.min_samples)
+
+    def shadowing_fit(lm: LocalMean) -> ShadowingFit:
+        return fit_shadowing(d, lm, d0_m=config.d0_m, d_min_m=config.d_min_m, devices=devices,
+                             device_names=device_names)
+
+    def window_done(w: float, lm: LocalMean) -> None:
+        """Sparse-window check and shadowing fit of one window; its per-row arrays are kept
+        only where a later fit (or, with `keep_rows`, a figure) needs them."""
+        nonlocal sparse_fading
+        reason = sparse_window(lm, config, fading=False)
+        if w == config.fading_window_lambda:
+            sparse_fading = reason or sparse_window(lm, config, fading=True)
+            if sparse_fading and sparse_fading != reason:
+                warnings.append(sparse_fading)
+        if reason:
+            warnings.append(reason)
+            skipped[f"shadowing[{w:g}λ]"] = reason
+            return
+        if keep_rows or w == config.fading_window_lambda:
+            locals_[w] = lm
+        sh = _attempt(errors, f"shadowing[{w:g}λ]", lambda: shadowing_fit(lm))
         if sh is not None:
+            if not keep_rows and w != config.xc_window_lambda:
+                sh = replace(sh, residual_db=np.empty(0))  # only Gudmundson reads residuals
             shadow_by_w[w] = sh
-            if w in config.windows_lambda:
-                shadowing.append(sh)
+
+    done: set[float] = set()
+    # Window by window on a shared sort and sums (the linear power lives only inside them);
+    # one by one only to name a failure.
+    try:
+        with np.errstate(invalid="ignore"):
+            for w, lm in iter_local_means(
+                    s, p, windows_lambda=windows, wavelength_m=lam, groups=chain_stream,
+                    censored=cens, min_samples=config.min_samples):
+                done.add(w)
+                window_done(w, lm)
+                del lm
+    except (AnalysisError, ValueError):
+        for w in windows:
+            if w not in done:
+                with np.errstate(invalid="ignore"):
+                    lm_w = _attempt(errors, f"local_mean[{w:g}λ]", partial(one_window, w))
+                if lm_w is not None:
+                    window_done(w, lm_w)
+                del lm_w
 
     def gudmundson() -> GudmundsonFit:
         sh = shadow_by_w.get(config.xc_window_lambda)
@@ -734,8 +748,9 @@ def analyze_group(
                 f"gudmundson needs the {config.xc_window_lambda:g}λ shadowing: {reason}"
             )
         gap = config.h_max_m or 3.0
+        x_m = frame["rx_x_m"].to_numpy()
         return fit_gudmundson(
-            frame["rx_x_m"].to_numpy() + _separate_links(frame, gap),
+            x_m + _separate_links(frame, gap) if n_links > 1 else x_m,
             frame["rx_y_m"].to_numpy(),
             sh.residual_db,
             route_s_m=s,
@@ -750,6 +765,12 @@ def analyze_group(
         )
 
     gud = _attempt(errors, "gudmundson", gudmundson)
+    xc_shadow = shadow_by_w.get(config.xc_window_lambda)
+    if not keep_rows and xc_shadow is not None:
+        shadow_by_w[config.xc_window_lambda] = replace(xc_shadow, residual_db=np.empty(0))
+    del xc_shadow
+    shadowing = [shadow_by_w[w] for w in windows
+                 if w in shadow_by_w and w in config.windows_lambda]
     if gud is not None:
         moved = _tx_motion_m(frame)
         if moved > 0.1:
@@ -775,12 +796,20 @@ def analyze_group(
     block_m = config.block_m or (max(5.0 * gud.xc_m, 2.0) if gud is not None else 2.0)
     blocks = route_blocks(stream, s, block_m)
     if dual is not None and dual.selected and config.n_boot > 0:
-        dual = _attempt(errors, "dual_slope.ci", lambda: bootstrap_break_ci(
-            dual, d, p, blocks, d_min_m=config.d_min_m, n_boot=min(config.n_boot, 200),
-            seed=config.seed)) or dual
+        selected = dual  # narrowed: the closure sees a fit, not an Optional
+
+        def break_ci() -> DualSlopeFit:
+            return bootstrap_break_ci(selected, d, p, blocks, d_min_m=config.d_min_m,
+                                      n_boot=min(config.n_boot, 200), seed=config.seed)
+
+        dual = _attempt(errors, "dual_slope.ci", break_ci) or dual
     if pl is not None and config.n_boot > 0:
-        pl = _attempt(errors, "path_loss.ci", lambda: _path_loss_ci(pl, frame, blocks, block_m,
-                                                                      config, devices)) or pl
+        fitted = pl
+
+        def path_loss_ci() -> PathLossFit:
+            return _path_loss_ci(fitted, frame, blocks, block_m, config, devices)
+
+        pl = _attempt(errors, "path_loss.ci", path_loss_ci) or pl
 
     fading: list[FadingFit] = []
     fading_all: FadingFit | None = None
@@ -790,13 +819,21 @@ def analyze_group(
         errors.setdefault("fading", f"no local mean at {config.fading_window_lambda:g}λ")
     elif not sparse_fading:
         inputs = fading_inputs(frame, lm_f, stream, config)
-        fading, fading_all = _fading(frame, lm_f, lam, stream, config, errors, warnings, inputs)
+        if not keep_rows:
+            locals_.clear()  # the normalised power holds what the fading fits need
+        w_f = lm_f.window_lambda
+        del lm_f
+        fading, fading_all = _fading(frame, w_f, lam, stream, config, errors, warnings, inputs)
 
     fading_blocks = None
     if fading_all is not None and inputs is not None and config.n_boot > 0:
         pn_all, ok_all, _ = inputs
-        fading_blocks = fading_block_sums(pn_all[ok_all], route_blocks(
-            stream[ok_all], s[ok_all], block_m))
+        if ok_all.all():  # the route blocks of every row are those of the path-loss CI
+            fading_blocks = fading_block_sums(pn_all, blocks)
+        else:
+            # `route_blocks` of the usable rows: the blocks they fall in, renumbered in order
+            fading_blocks = fading_block_sums(pn_all[ok_all],
+                                              _factorize_sorted(blocks[ok_all])[0])
     fading_all = correct_fading(fading_all, shadow_by_w.get(config.fading_window_lambda), gud,
                                 config, fading_blocks, block_m)
     antennas: tuple[AntennaFit, ...] = ()
@@ -827,7 +864,7 @@ def analyze_group(
         errors=errors,
         warnings=tuple(warnings),
         wavelength_m=lam,
-        frame=_figure_frame(frame, locals_),
+        frame=_figure_frame(frame, locals_ if keep_rows else {}),
         names=names,
     )
 
@@ -973,8 +1010,10 @@ def _path_loss_ci(
     if len(est) < n_boot // 2:
         return replace(pl, warnings=pl.warnings + ("tobit bootstrap failed on most resamples",))
     arr = np.array(est)
-    ci = {k: tuple(float(v) for v in np.percentile(arr[:, i], [2.5, 97.5]))
-          for i, k in enumerate(("beta_db", "eta", "sigma_db"))}
+    ci: dict[str, tuple[float, float]] = {}
+    for i, k in enumerate(("beta_db", "eta", "sigma_db")):
+        low, high = np.percentile(arr[:, i], [2.5, 97.5])
+        ci[k] = (float(low), float(high))
     return replace(pl, ci=ci, ci_method=f"route-block bootstrap (tobit refits), {n_boot} resamples",
                    block_m=block_m, n_blocks=int(ids.size))
 
@@ -984,15 +1023,19 @@ def fading_inputs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Normalised power p = 10^((P − P̄_W)/10) per row, the rows usable for fading, and the
     stationary-section label of every row (frame in track order)."""
-    p_db = frame["power_db"].to_numpy()
-    pn = db_to_linear(p_db - lm.mean_db)
-    ok = np.isfinite(pn) & (pn > 0)
-    change = stream.astype(np.int64)
+    pn = np.subtract(frame["power_db"].to_numpy(), lm.mean_db)
+    db_to_linear(pn, out=pn)
+    ok = np.isfinite(pn)
+    ok &= pn > 0
+    change = stream.astype(np.int64)  # in place from here: one array of codes, not several
     antenna = frame["_antenna"].to_numpy()
-    change = change * (int(antenna.max(initial=0)) + 1) + antenna
+    change *= int(antenna.max(initial=0)) + 1
+    change += antenna
     if "channel_mhz" in frame:
         channel = _factorize_sorted(frame["channel_mhz"].to_numpy())[0]
-        change = change * (int(channel.max(initial=0)) + 1) + channel
+        change *= int(channel.max(initial=0)) + 1
+        change += channel
+        del channel
     heading = frame["rx_heading_deg"].to_numpy(dtype=float) if "rx_heading_deg" in frame else None
     sections = stationary_sections(heading, change,
                                    max_heading_change_deg=config.max_heading_change_deg)
@@ -1012,9 +1055,10 @@ def section_fits(
     small = 0
     if not ok.any():
         return out, errors, small
-    codes = sections[ok]
-    values = pn[ok]
-    s_ok = s[ok]
+    every = bool(ok.all())  # the usual case: views, not copies
+    codes = sections if every else sections[ok]
+    values = pn if every else pn[ok]
+    s_ok = s if every else s[ok]
     boundaries = np.flatnonzero(np.diff(codes)) + 1
     for k, (a, b) in enumerate(zip(np.r_[0, boundaries], np.r_[boundaries, codes.size],
                                    strict=True)):
@@ -1026,25 +1070,24 @@ def section_fits(
         n_eff = max(min(length / half, float(cells)), 1.0)
         fit = _attempt(
             errors, f"fading[section {label(k)}]",
-            lambda a=a, b=b, n_eff=n_eff, k=k: fit_fading(
-                values[a:b], section=f"section {label(k)}", n_eff=n_eff,
-                window_lambda=window_lambda, start_s_m=float(s_ok[a]),
-                end_s_m=float(s_ok[b - 1]),
-            ),
+            partial(fit_fading, values[a:b], section=f"section {label(k)}", n_eff=n_eff,
+                    window_lambda=window_lambda, start_s_m=float(s_ok[a]),
+                    end_s_m=float(s_ok[b - 1])),
         )
         out.append((k, fit))
     return out, errors, small
 
 
 def _fading(
-    frame: pd.DataFrame, lm: LocalMean, lam: float, stream: np.ndarray, config: AnalysisConfig,
+    frame: pd.DataFrame, window_lambda: float, lam: float, stream: np.ndarray,
+    config: AnalysisConfig,
     errors: dict[str, str], warnings: list[str],
     inputs: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[list[FadingFit], FadingFit | None]:
     pn, ok, sections = inputs  # from `fading_inputs`
     s = frame["route_s_m"].to_numpy()
     half = lam / 2.0
-    found, section_errors, small = section_fits(pn, ok, sections, s, lam, lm.window_lambda,
+    found, section_errors, small = section_fits(pn, ok, sections, s, lam, window_lambda,
                                                 config)
     errors.update(section_errors)
     fits = [fit for _, fit in found if fit is not None]
@@ -1055,13 +1098,15 @@ def _fading(
         errors.setdefault("fading", f"no stationary section holds {config.min_section_samples} "
                           "samples")
     route_length = total_route_length_m(s, stream)
-    cells = independent_positions(s[ok], stream[ok], half)
+    every = bool(ok.all())
+    cells = independent_positions(s if every else s[ok], stream if every else stream[ok], half)
     n_ok = int(ok.sum())
     n_boot = config.gof_boot if n_ok <= config.gof_boot_max_n else 0
     fading_all = _attempt(
         errors, "fading_all",
-        lambda: fit_fading(pn[ok], section="all", n_eff=max(min(route_length / half, cells), 1.0),
-                           window_lambda=lm.window_lambda, n_boot=n_boot, seed=config.seed),
+        partial(fit_fading, pn if every else pn[ok], section="all",
+                n_eff=max(min(route_length / half, cells), 1.0), window_lambda=window_lambda,
+                n_boot=n_boot, seed=config.seed),
     )
     if fading_all is not None and n_boot == 0 and config.gof_boot > 0:
         warnings.append(f"no bootstrap p-value: {n_ok} samples > {config.gof_boot_max_n}")
@@ -1073,6 +1118,7 @@ def analyze_table(
     config: AnalysisConfig | None = None,
     *,
     provenance: dict[str, Any] | None = None,
+    keep_rows: bool = True,
 ) -> AnalysisResult:
     """Every fit on a measurement table, per receive chain and per group.
 
@@ -1081,6 +1127,8 @@ def analyze_table(
     The top-level (pooled) result fits all rows together when they form one chain or when
     `config.pool_chains` asks for it (groups are then `by` and links only, as pooled data have
     one β per link); otherwise it holds no fits and says why. Fit failures land in `errors`.
+    `keep_rows=False` (no figures to draw) frees the per-row arrays of the local means and
+    shadowing residuals as soon as the fits are done with them: the same estimates, less memory.
     """
     config = config or AnalysisConfig()
     chain_by = () if config.pool_chains else tuple(
@@ -1108,7 +1156,7 @@ def analyze_table(
                                 tuple(warnings))
     else:
         pooled = analyze_group(frame, config, lam, {"pooled": "all"}, names=names,
-                               sensitivity_dbm=sensitivity)
+                               sensitivity_dbm=sensitivity, keep_rows=keep_rows)
         pooled = replace(pooled, warnings=tuple(warnings) + pooled.warnings)
     groups: list[GroupResult] = []
     if keys:
@@ -1118,11 +1166,14 @@ def analyze_table(
             for key, code in zip(keys, vals, strict=True):
                 text = names[key][int(code)]
                 if key == "_link":
-                    label.update(part.split("=", 1) for part in text.split(", "))
+                    for part in text.split(", "):
+                        name, _, value = part.partition("=")
+                        label[name] = value
                 else:
                     label[key[len("_by_"):]] = text
             groups.append(analyze_group(sub.reset_index(drop=True), config, lam, label,
-                                        names=names, sensitivity_dbm=sensitivity))
+                                        names=names, sensitivity_dbm=sensitivity,
+                                        keep_rows=keep_rows))
     etas = [g.path_loss.eta for g in groups if g.path_loss is not None]
     if len(etas) > 1:
         data["eta_by_group"] = {"min": float(np.min(etas)), "median": float(np.median(etas)),

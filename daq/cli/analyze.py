@@ -201,7 +201,9 @@ def analyze(
     try:
         if table is not None:
             with kept_freed_memory():  # temporaries of n × 8 bytes reused, not mapped afresh
-                result = analyze_table(table, config, provenance=provenance)
+                # per-row arrays only the report's figures read are kept only for a report
+                result = analyze_table(table, config, provenance=provenance,
+                                       keep_rows=report_out is not None)
         else:
             result = _analyze_dataset(input_path, config, scheduler, workers, rows_per_task)
     except AnalysisError as exc:
