@@ -12,7 +12,8 @@ runs it: freed blocks stay in the heap for the next temporaries (`daq.cli.alloca
 repeat starts from a trimmed heap, as a fresh process would, and returns it afterwards. Writes bench/results/analysis.json;
 exit 1 on a failed check, 2 with --check on a missed goal.
 
-Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--check] [--quick]
+Usage: python bench/analysis.py [--repeats 3] [--samples 1e7] [--allocator kept|glibc] [--check]
+       [--quick]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import math
 import statistics
 import sys
 import time
+from contextlib import nullcontext
 
 import numpy as np
 import pandas as pd
@@ -88,7 +90,7 @@ def _reset_peak() -> bool:
         return False
 
 
-def bench_full(repeats: int, n: int) -> dict[str, object]:
+def bench_full(repeats: int, n: int, allocator: str = "kept") -> dict[str, object]:
     table = survey(n=n)
     times, cpu, peaks = [], [], []
     rss_table = _status_gb("VmRSS")
@@ -99,8 +101,9 @@ def bench_full(repeats: int, n: int) -> dict[str, object]:
         release_freed_memory()  # a trimmed heap, as a fresh process has
         reset = _reset_peak()
         t0, c0 = time.perf_counter(), time.process_time()
-        with kept_freed_memory():  # as `daq analyze` runs it, from a trimmed heap
-            # as `daq analyze --json` runs it: no figures, so no per-row arrays kept for them
+        # as `daq analyze --json` runs it: no figures, so no per-row arrays kept for them;
+        # freed blocks kept in the heap unless --allocator glibc asks for glibc's defaults
+        with kept_freed_memory() if allocator == "kept" else nullcontext():
             result = analyze_table(table, AnalysisConfig(pool_chains=True), keep_rows=False)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
@@ -117,7 +120,8 @@ def bench_full(repeats: int, n: int) -> dict[str, object]:
         "cpu_seconds": cpu,
         "median_cpu_s": statistics.median(cpu),
         "rss_with_table_gb": rss_table,
-        "peak_rss_gb": max(peaks) if peaks else None,  # the whole process, input table included
+        "peak_rss_gb": max(peaks) if peaks else None,
+        "allocator": allocator,  # the whole process, input table included
         "errors": pooled.errors,
         "eta": pooled.path_loss.eta if pooled.path_loss else None,
         "eta_ci": pooled.path_loss.ci.get("eta") if pooled.path_loss else None,
@@ -165,11 +169,14 @@ def bench_nakagami(n_sections: int = 300, size: int = 500, seed: int = 1) -> dic
 
 def main() -> int:
     args = arguments(__doc__, repeats={"type": int, "default": 3},
-                     samples={"type": float, "default": N_SAMPLES}).parse_args()
+                     samples={"type": float, "default": N_SAMPLES},
+                     allocator={"choices": ["kept", "glibc"], "default": "kept",
+                                "help": "kept: freed blocks stay in the heap (daq analyze); "
+                                        "glibc: the C library's default thresholds"}).parse_args()
     bench = Bench("analysis", args)
     n = 1_000_000 if args.quick else int(args.samples)
     naka = bench_nakagami()
-    full = bench_full(1 if args.quick else args.repeats, n)
+    full = bench_full(1 if args.quick else args.repeats, n, args.allocator)
     t = TRUTH
     eta, ci = full["eta"], full["eta_ci"]
     bench.check("path loss fitted", eta is not None, str(full["errors"]))

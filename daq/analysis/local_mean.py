@@ -93,6 +93,9 @@ class _Basis:
     average: str
 
 
+CHUNK = 1 << 20  # rows per piece of work where a whole-table temporary is not needed
+
+
 def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray,
                 slots: np.ndarray) -> np.ndarray:
     """Per-group running sums with a leading 0 per group (length n + groups); `slots` is each
@@ -104,10 +107,16 @@ def _cumulative(values: np.ndarray, gs: np.ndarray, starts: np.ndarray,
         before = np.r_[0, running[starts[1:] - 1]].astype(slots.dtype) if starts.size \
             else np.zeros(0, slots.dtype)
         running -= np.repeat(before, np.diff(np.r_[starts, values.size]))
-    else:
-        running = pd.Series(values).groupby(gs, sort=False).cumsum().to_numpy()
-    out = np.zeros(values.size + starts.size, dtype=running.dtype)
-    out[slots] = running
+        out = np.zeros(values.size + starts.size, dtype=running.dtype)
+        out[slots] = running
+        return out
+    out = np.zeros(values.size + starts.size)
+    # whole groups at a time, about CHUNK rows each: temporaries of a chunk, not of the table
+    cut = starts[np.unique(np.searchsorted(starts, np.arange(0, values.size, CHUNK),
+                                           side="right") - 1)] if starts.size else starts
+    for a, z in zip(cut.tolist(), np.r_[cut[1:], values.size].tolist(), strict=True):
+        running = pd.Series(values[a:z]).groupby(gs[a:z], sort=False).cumsum().to_numpy()
+        out[slots[a:z]] = running
     return out
 
 
@@ -181,8 +190,7 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
         hi[a:z] += a + g
     count_sorted = _counts(b.cum_n, lo, hi)
     positions_sorted = _counts(b.cum_p, lo, hi)
-    mean = np.take(b.cum_v, hi)
-    mean -= np.take(b.cum_v, lo)
+    mean = _window_sums(b.cum_v, lo, hi)
     with np.errstate(divide="ignore", invalid="ignore"):
         mean /= count_sorted
         mean_db_sorted = np.log10(mean, out=mean) if b.average == "linear" else mean
@@ -219,9 +227,15 @@ def _window(b: _Basis, window_lambda: float, window_m: float, min_samples: int) 
 
 def _counts(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Window counts from a cumulative count, as int32 (exact: a window holds < 2³¹ samples)."""
+    return _window_sums(cum, lo, hi).astype(np.int32, copy=False)
+
+
+def _window_sums(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """cum[hi] − cum[lo], the second gather taken a chunk at a time."""
     out = np.take(cum, hi)
-    out -= np.take(cum, lo)
-    return out.astype(np.int32, copy=False)
+    for a in range(0, out.size, CHUNK):
+        out[a:a + CHUNK] -= np.take(cum, lo[a:a + CHUNK])
+    return out
 
 
 def _check(s: np.ndarray, p: np.ndarray, window_lambda: float, average: str) -> None:

@@ -572,8 +572,13 @@ def _route_s(frame: pd.DataFrame) -> np.ndarray:
     if x.size == 0:
         return np.zeros(0)
     stream = frame["_track"].to_numpy()
-    same = stream[1:] == stream[:-1]
-    step = np.concatenate([[0.0], np.where(same, np.hypot(np.diff(x), np.diff(y)), 0.0)])
+    step = np.empty(x.size)  # 0, then the step from the previous row within a track
+    step[0] = 0.0
+    np.subtract(x[1:], x[:-1], out=step[1:])
+    dy = np.diff(y)
+    np.hypot(step[1:], dy, out=step[1:])
+    del dy
+    np.copyto(step[1:], 0.0, where=stream[1:] != stream[:-1])
     return pd.Series(step).groupby(stream, sort=False).cumsum().to_numpy()
 
 

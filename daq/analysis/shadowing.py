@@ -65,7 +65,8 @@ class ShadowingFit:
 def _normal_loglik(r: np.ndarray, mu: float, sigma: float) -> float:
     if not sigma > 0:
         return math.nan
-    z = (r - mu) / sigma
+    z = np.subtract(r, mu)
+    z /= sigma  # in place: one temporary of the residuals' size
     return float(-0.5 * float(np.einsum("i,i->", z, z)) - r.size * (math.log(sigma) + 0.5 * math.log(2 * math.pi)))
 
 
@@ -98,8 +99,9 @@ def fit_shadowing(
         r = residual
         n_cens = int(np.count_nonzero(local.n_censored))
     else:
-        expected = line.predict_db(np.where(d > 0, d, 1.0), devices)
-        residual = np.where(usable, local.mean_db - expected, np.nan)
+        residual = line.predict_db(np.where(d > 0, d, 1.0), devices)
+        np.subtract(local.mean_db, residual, out=residual)  # in place: no second array
+        np.copyto(residual, np.nan, where=~usable)
         r = residual[usable]
         n_cens = int(np.count_nonzero(local.n_censored[usable] > 0))
     mu = float(np.mean(r))
