@@ -312,5 +312,6 @@ def iter_local_means(
     if not windows_lambda:
         return
     basis = _basis(s, p, groups=groups, censored=censored, average=average, linear=linear)
+    del groups, censored, linear  # the basis holds what the windows need
     for w in windows_lambda:
         yield float(w), _window(basis, w, w * wavelength_m, min_samples)

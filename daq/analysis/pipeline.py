@@ -690,13 +690,14 @@ def analyze_group(
     locals_: dict[float, LocalMean] = {}  # the windows kept past their shadowing fit
     windows = sorted(set(config.windows_lambda) | {config.xc_window_lambda,
                                                     config.fading_window_lambda})
-    chain_stream = _chain_stream(frame, stream)
+    # receive-chain codes, 8 bytes a row: built where they are needed and freed after
+    chains = partial(_chain_stream, frame, stream)
     sparse_fading = None
     skipped: dict[str, str] = {}  # windows too sparse: a warning, not a failed fit
     shadow_by_w: dict[float, ShadowingFit] = {}
 
     def one_window(w: float) -> LocalMean:
-        return local_mean(s, p, window_lambda=w, wavelength_m=lam, groups=chain_stream,
+        return local_mean(s, p, window_lambda=w, wavelength_m=lam, groups=chains(),
                           censored=cens, min_samples=config.min_samples)
 
     def shadowing_fit(lm: LocalMean) -> ShadowingFit:
@@ -730,7 +731,7 @@ def analyze_group(
     try:
         with np.errstate(invalid="ignore"):
             for w, lm in iter_local_means(
-                    s, p, windows_lambda=windows, wavelength_m=lam, groups=chain_stream,
+                    s, p, windows_lambda=windows, wavelength_m=lam, groups=chains(),
                     censored=cens, min_samples=config.min_samples):
                 done.add(w)
                 window_done(w, lm)

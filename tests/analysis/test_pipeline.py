@@ -235,3 +235,22 @@ def test_moving_transmitter_is_flagged_for_xc() -> None:
     table["tx_x_m"] = np.linspace(0.0, 2.0, len(table))  # both ends move
     moving = analyze_table(table, AnalysisConfig(**FAST))
     assert "transmitter moves by up to 2 m" in moving.pooled.gudmundson.warning
+
+
+def test_without_keep_rows_the_same_estimates_and_no_figure_arrays() -> None:
+    table = _simulate(7, nakagami_m=1.3, shadowing_sigma_db=4.0, shadowing_xc_m=2.0)
+    table.loc[table.index[::37], "rssi_dbm"] = np.nan  # lost samples: not every row usable
+    config = AnalysisConfig(**FAST, by=("route",))
+    kept = analyze_table(table, config)
+    lean = analyze_table(table, config, keep_rows=False)
+    assert json.dumps(lean.to_dict(), sort_keys=True) == json.dumps(kept.to_dict(),
+                                                                    sort_keys=True)
+    for full, small in zip((kept.pooled, *kept.groups), (lean.pooled, *lean.groups),
+                           strict=True):
+        assert full.shadowing and all(s.residual_db.size == full.n_rows for s in full.shadowing)
+        assert all(s.residual_db.size == 0 for s in small.shadowing)
+        figure_columns = [c for c in full.frame.columns if c.startswith("local_mean_")]
+        assert len(figure_columns) == len(config.windows_lambda)
+        assert not [c for c in small.frame.columns if c.startswith("local_mean_")]
+        assert list(small.frame.columns) == [c for c in full.frame.columns
+                                             if c not in figure_columns]
