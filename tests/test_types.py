@@ -14,9 +14,8 @@ STRICT = ["daq/protocols", "daq/transport", "daq/store", "daq/clock.py", "daq/er
           "daq/geometry.py"]
 # Files being rewritten elsewhere at the time this check came in; their remaining errors need
 # code changes there (not only annotations) and are fixed after those rewrites merge:
-# analysis/{pathloss,pipeline,outofcore}.py (performance rewrite).
-NOT_YET_CHECKED = {"daq/analysis/pathloss.py", "daq/analysis/pipeline.py",
-                   "daq/analysis/outofcore.py"}
+# analysis/{pathloss,outofcore}.py (performance rewrite).
+NOT_YET_CHECKED = {"daq/analysis/pathloss.py", "daq/analysis/outofcore.py"}
 ERROR_LINE = re.compile(r"^(?P<file>[^:\s]+\.py):\d+: error: ", re.MULTILINE)
 
 
