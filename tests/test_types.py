@@ -12,10 +12,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = ["daq/protocols", "daq/transport", "daq/store", "daq/clock.py", "daq/errors.py",
           "daq/geometry.py"]
-# Files being rewritten elsewhere at the time this check came in; their remaining errors need
-# code changes there (not only annotations) and are fixed after those rewrites merge:
-# analysis/pipeline.py (performance rewrite).
-NOT_YET_CHECKED = {"daq/analysis/pipeline.py"}
 ERROR_LINE = re.compile(r"^(?P<file>[^:\s]+\.py):\d+: error: ", re.MULTILINE)
 
 
@@ -31,7 +27,7 @@ def test_package_passes_mypy(tmp_path: Path) -> None:
     found = [(m["file"], line) for line in done.stdout.splitlines()
              if (m := ERROR_LINE.match(line))]
     assert found or done.returncode == 0, done.stdout[-2000:]  # a failure we could not parse
-    errors = [line for file, line in found if file not in NOT_YET_CHECKED]
+    errors = [line for _, line in found]
     assert errors == [], "\n".join(errors[:60])
 
 
