@@ -22,6 +22,7 @@ from pathlib import Path
 from benchlib import Bench, arguments
 
 from daq.campaign.runner import RSSI_KEYS
+from daq.clock import host_monotonic_s
 from daq.store.documents import (
     descriptor_document,
     event_document,
@@ -50,15 +51,15 @@ def plain_jsonl_throughput(n_samples: int, directory: Path) -> dict[str, float]:
     path = directory / f"plain-{time.monotonic_ns()}.jsonl"
     t0, c0 = time.perf_counter(), time.process_time()
     with open(path, "ab") as f:
-        last_sync = time.monotonic()
+        last_sync = host_monotonic_s()
         step = 0
         for i in range(n_samples):
             f.write((json.dumps({"time": 1.7e9 + i * 0.05, "step_id": f"r{step:03d}/leg00",
                                  **_sample(i, step)}, separators=(",", ":")) + "\n").encode())
             f.flush()
-            if (i + 1) % SAMPLES_PER_STEP == 0 or time.monotonic() - last_sync >= 2.0:
+            if (i + 1) % SAMPLES_PER_STEP == 0 or host_monotonic_s() - last_sync >= 2.0:
                 os.fsync(f.fileno())
-                last_sync = time.monotonic()
+                last_sync = host_monotonic_s()
                 step += (i + 1) % SAMPLES_PER_STEP == 0
         os.fsync(f.fileno())
     wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0

@@ -192,6 +192,12 @@ class _RealEvent:
         return self._event.wait(None if timeout_s is None else max(timeout_s, 0.0) / self._scale)
 
 
+def host_monotonic_s() -> float:
+    """Seconds on the host's monotonic clock, for what runs in real time whatever a run's clock
+    is: network peers' idle, eviction and retransmit timeouts."""
+    return time.monotonic()
+
+
 class RealClock:
     """Real time, optionally sped up for a simulator process: clock s = real s × `time_scale`."""
 

@@ -17,13 +17,13 @@ import logging
 import selectors
 import socket
 import threading
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
 from urllib.parse import urlsplit
 
+from daq.clock import host_monotonic_s
 from daq.errors import DeviceError
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,7 @@ class LinkAddress:
 class _PeerState:
     parser: Any
     sock: socket.socket | None = None
-    last_heard_s: float = field(default_factory=time.monotonic)
+    last_heard_s: float = field(default_factory=host_monotonic_s)
 
 
 @dataclass
@@ -197,7 +197,7 @@ class MavLink:
                     state = self._peers.get(peer)  # type: ignore[assignment]
                 if state is None:
                     continue
-            state.last_heard_s = time.monotonic()
+            state.last_heard_s = host_monotonic_s()
             out.extend((msg, peer) for msg in self._parse(state, data))
         self._prune()
         return out
@@ -218,10 +218,10 @@ class MavLink:
             if len(tcp) >= self.max_tcp_peers:
                 # make room by dropping the connection silent the longest, if it is idle
                 quiet = min(tcp, key=lambda p: tcp[p].last_heard_s)
-                if time.monotonic() - tcp[quiet].last_heard_s >= self.evict_idle_s:
+                if host_monotonic_s() - tcp[quiet].last_heard_s >= self.evict_idle_s:
                     self.counts["idle_evicted"] += 1
                     log.info("closing TCP connection %s, silent for %.1f s, to admit %s",
-                             quiet, time.monotonic() - tcp[quiet].last_heard_s, addr[0])
+                             quiet, host_monotonic_s() - tcp[quiet].last_heard_s, addr[0])
                     self.forget(quiet)
                     tcp.pop(quiet)
             if len(tcp) >= self.max_tcp_peers:
@@ -257,7 +257,7 @@ class MavLink:
         """Forget peers (UDP parsers, idle TCP connections) silent for `idle_timeout_s`."""
         if not self.server:
             return
-        cutoff = time.monotonic() - self.idle_timeout_s
+        cutoff = host_monotonic_s() - self.idle_timeout_s
         with self._lock:
             idle = [p for p, s in self._peers.items() if s.last_heard_s < cutoff]
         for peer in idle:

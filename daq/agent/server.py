@@ -46,7 +46,7 @@ from daq.agent.signing import (
     signing_timestamp,
 )
 from daq.campaign.robot import Robot
-from daq.clock import Clock, RealClock
+from daq.clock import Clock, RealClock, host_monotonic_s
 from daq.geometry import wrap_deg
 from daq.store.sample import RssiSample
 
@@ -162,7 +162,7 @@ class Agent:
         self._health_detail = ""
         self._lock = threading.RLock()
         self._stop = threading.Event()
-        self._boot_s = time.monotonic()
+        self._boot_s = host_monotonic_s()
 
     # ---- main loop -------------------------------------------------------------------------
     def serve(self) -> None:
@@ -207,7 +207,7 @@ class Agent:
 
     # ---- receiving -------------------------------------------------------------------------
     def _handle(self, message: Any, peer: Peer) -> None:
-        now = time.monotonic()
+        now = host_monotonic_s()
         verdict = self.verifier.check(message.get_msgbuf(), now_unix_s=_unix_now())
         kind = message.get_type()
         if verdict is not Verdict.OK:
@@ -251,7 +251,7 @@ class Agent:
             last = self._last_authentic_s
             if last is None or self._watchdog_tripped:
                 return
-            silent_s = time.monotonic() - last
+            silent_s = host_monotonic_s() - last
             if silent_s <= self.watchdog_s:
                 return
             self._watchdog_tripped = True
@@ -288,7 +288,7 @@ class Agent:
         key = (cmd,) + tuple(round(p, 6) if math.isfinite(p) else str(p) for p in params)
         with self._lock:
             done = self._done.get(key)
-            if done is not None and time.monotonic() - done[2] < RETRANSMIT_WINDOW_S:
+            if done is not None and host_monotonic_s() - done[2] < RETRANSMIT_WINDOW_S:
                 # a retransmission of a command that just finished: answer, do not redo it
                 self._ack(peer, cmd, done[0], done[1])
                 return
@@ -324,7 +324,7 @@ class Agent:
             if self._job is job:
                 self._job = None
             if result == d.MAV_RESULT_ACCEPTED and not job.cancel.is_set():
-                self._done[job.key] = (result, value, time.monotonic())
+                self._done[job.key] = (result, value, host_monotonic_s())
                 if len(self._done) > 256:
                     self._done.pop(next(iter(self._done)))
         self._ack(job.peer, job.command, result, value)
@@ -488,7 +488,7 @@ class Agent:
 
     def _live_peers(self) -> list[Peer]:
         """Peers authenticated within `PEER_TIMEOUT_S` (the others are forgotten)."""
-        now = time.monotonic()
+        now = host_monotonic_s()
         with self._lock:
             for peer in [p for p, t in self._peers_heard.items() if now - t >= PEER_TIMEOUT_S]:
                 del self._peers_heard[peer]
@@ -529,12 +529,12 @@ class Agent:
             except Exception as exc:  # telemetry must outlive any one failure
                 self.counts["telemetry_errors"] += 1
                 log.error("telemetry: %s: %s (telemetry goes on)", type(exc).__name__, exc)
-                next_status = time.monotonic() + 1.0
+                next_status = host_monotonic_s() + 1.0
             time.sleep(self.telemetry_period_s)
 
     def _telemetry_once(self, next_status: float) -> float:
         """One round of telemetry; returns when the next status round is due (monotonic s)."""
-        now = time.monotonic()
+        now = host_monotonic_s()
         peers = self._live_peers()
         with self._lock:
             unauth = bool(self._unauth)

@@ -162,6 +162,18 @@ class Pilot:
             self.tracker.wait_update()
         return self.pose
 
+    def _guarded(self, motion: Callable[[], bool], interrupt: Interrupt) -> bool:
+        """Run a control loop; the robot is told to stop when it is interrupted (False) or raises,
+        and waited for at rest when it finished."""
+        try:
+            if not motion():
+                self._halt()
+                return False
+        except BaseException:
+            self._halt()
+            raise
+        return self.stop(interrupt=interrupt)
+
     def _timeout(self, nominal_s: float) -> float:
         return scaled_timeout_s(self.tracker.clock, 3.0 * nominal_s + 15.0)
 
@@ -170,14 +182,8 @@ class Pilot:
         """Drive `distance_mm` (negative: reverse) along `heading_deg` (default: the present one),
         holding the line through the start point; stops, waits for rest and returns True
         (False: interrupted, the robot told to stop)."""
-        try:
-            if not self._straight(distance_mm, heading_deg, speed_mm_s, interrupt):
-                self._halt()
-                return False
-        except BaseException:
-            self._halt()
-            raise
-        return self.stop(interrupt=interrupt)
+        return self._guarded(
+            lambda: self._straight(distance_mm, heading_deg, speed_mm_s, interrupt), interrupt)
 
     def _straight(self, distance_mm: float, heading_deg: float | None, speed_mm_s: float | None,
                   interrupt: Interrupt) -> bool:
@@ -235,14 +241,9 @@ class Pilot:
         """One turn towards `heading_deg`, then rest; a correction (`must_finish` False) that
         cannot converge in its time (a heading drifting faster than the creep speed) stops where
         it is."""
-        try:
-            if not self._turn_loop(heading_deg, rot_speed_deg_s, must_finish, interrupt):
-                self._halt()
-                return False
-        except BaseException:
-            self._halt()
-            raise
-        return self.stop(interrupt=interrupt)
+        return self._guarded(
+            lambda: self._turn_loop(heading_deg, rot_speed_deg_s, must_finish, interrupt),
+            interrupt)
 
     def _turn_loop(self, heading_deg: float, rot_speed_deg_s: float | None, must_finish: bool,
                    interrupt: Interrupt) -> bool:
